@@ -1,0 +1,3 @@
+from mission_planner.cli import main
+
+main()

@@ -1,0 +1,114 @@
+"""The mission model every exporter, reader, uploader and validator shares.
+
+A `Mission` is what a ground station holds: a planned home and three lists of MAVLink items
+(mission, geofence, rally), each item in the MAVLink MISSION_ITEM layout (command, frame,
+param1..4, x = latitude deg, y = longitude deg, z = altitude m in the item's frame).
+Latitude/longitude are kept as float degrees; the MAVLink INT encoding (degE7) happens on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+# MAV_CMD numbers used by name throughout the project.
+NAV_WAYPOINT = 16
+NAV_LOITER_UNLIM = 17
+NAV_LOITER_TURNS = 18
+NAV_LOITER_TIME = 19
+NAV_RETURN_TO_LAUNCH = 20
+NAV_LAND = 21
+NAV_TAKEOFF = 22
+NAV_LOITER_TO_ALT = 31
+DO_JUMP = 177
+DO_CHANGE_SPEED = 178
+DO_LAND_START = 189
+
+# Commands whose x/y/z are a position (lat, lon, alt).
+NAV_POSITION_COMMANDS = frozenset(
+    {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF,
+     NAV_LOITER_TO_ALT, 82, 84, 85, 5001, 5002, 5003, 5004, 5100}
+)
+
+# MAV_FRAME numbers.
+FRAME_GLOBAL = 0  # AMSL
+FRAME_MISSION = 2  # no position (DO_ commands)
+FRAME_GLOBAL_RELATIVE_ALT = 3  # relative to home
+FRAME_GLOBAL_INT = 5
+FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+FRAME_GLOBAL_TERRAIN_ALT = 10  # above terrain (AGL)
+FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+
+# The INT frames mean the same as their float twins; normalise to the float numbers.
+FRAME_FROM_INT = {FRAME_GLOBAL_INT: FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT,
+                  FRAME_GLOBAL_TERRAIN_ALT_INT: FRAME_GLOBAL_TERRAIN_ALT}
+
+# MAV_MISSION_TYPE
+MISSION_TYPE_MISSION = 0
+MISSION_TYPE_FENCE = 1
+MISSION_TYPE_RALLY = 2
+
+# QGC firmwareType (MAV_AUTOPILOT) and vehicleType (MAV_TYPE)
+AUTOPILOT_ARDUPILOT = 3
+AUTOPILOT_PX4 = 12
+MAV_TYPE_FIXED_WING = 1
+
+FIRMWARES = {"ardupilot": AUTOPILOT_ARDUPILOT, "px4": AUTOPILOT_PX4}
+
+
+@dataclass
+class MissionItem:
+    """One MAVLink mission item. `params` is param1..param4 (None = NaN/unset); x, y, z the position."""
+
+    command: int
+    frame: int = FRAME_GLOBAL
+    params: tuple[float | None, float | None, float | None, float | None] = (0.0, 0.0, 0.0, 0.0)
+    x: float = 0.0  # latitude, degrees (or a raw x for non-position commands)
+    y: float = 0.0  # longitude, degrees
+    z: float = 0.0  # altitude, metres in `frame`
+    autocontinue: bool = True
+    # What a reader saw that the MAVLink item does not carry (QGC's AltitudeMode, Altitude,
+    # AMSLAltAboveTerrain, doJumpId...) so that a re-export keeps it.
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def is_position(self) -> bool:
+        """True when x/y/z are a geographic position."""
+        return self.command in NAV_POSITION_COMMANDS and self.frame != FRAME_MISSION
+
+    def params7(self) -> list[float | None]:
+        """The seven MAVLink parameters in order (param1..4, x, y, z)."""
+        return [*self.params, self.x, self.y, self.z]
+
+    def normalised(self) -> MissionItem:
+        """The same item with INT frames mapped to their float twins (what a download compares)."""
+        return MissionItem(self.command, FRAME_FROM_INT.get(self.frame, self.frame), self.params,
+                           self.x, self.y, self.z, self.autocontinue, dict(self.extra))
+
+
+@dataclass
+class Mission:
+    """A ground-station mission: planned home (lat, lon, alt AMSL) and the three item lists."""
+
+    items: list[MissionItem] = field(default_factory=list)
+    home: tuple[float, float, float] | None = None
+    firmware: str | None = None  # "ardupilot", "px4" or None (generic)
+    vehicle_type: int = MAV_TYPE_FIXED_WING
+    cruise_speed_ms: float | None = None
+    hover_speed_ms: float | None = None
+    fence: list[MissionItem] = field(default_factory=list)
+    rally: list[MissionItem] = field(default_factory=list)
+    # Raw QGC JSON objects this project does not model (ComplexItems, fence polygons), kept for a
+    # pass-through re-export; each entry is (index in the QGC items list, object).
+    passthrough: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+
+    def of_type(self, mission_type: int) -> list[MissionItem]:
+        """Items of a MAV_MISSION_TYPE (0 mission, 1 fence, 2 rally)."""
+        return {MISSION_TYPE_MISSION: self.items, MISSION_TYPE_FENCE: self.fence,
+                MISSION_TYPE_RALLY: self.rally}[mission_type]
+
+
+def float_or_nan(value: float | None) -> float:
+    """MAVLink float for a parameter (None → NaN)."""
+    return math.nan if value is None else float(value)

@@ -1,0 +1,91 @@
+"""One interface for every optimizer: a `Problem`, a seed, parameters in; an `OptimizerResult` out.
+
+An optimizer is a class with a `name`, a `defaults` dict (the paper's parameters, SPEC.md §7) and
+`run(problem, rng, iterations, particles, **params) -> OptimizerResult`. It evaluates whole swarms at
+once through `problem.evaluate` (routes shaped (particles, waypoints, 3)), never particle by particle.
+Adding an algorithm is one module and one line in `mission_planner.optimizers.REGISTRY`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+
+@dataclass
+class OptimizerResult:
+    """What every optimizer returns (the route excludes S and T: shape (Nw, 3) in the planning frame)."""
+
+    algorithm: str
+    seed: int | None
+    route: np.ndarray
+    cost: float
+    terms: dict[str, float]
+    feasible: bool
+    history: list[float]  # gbest F after each iteration (index 0 = after initialisation)
+    gc: int | None  # first iteration whose gbest was feasible (0 = initial swarm), None if never
+    evaluations: int  # full-route evaluations (a group-cost evaluation of the window counts as its share)
+    runtime_s: float
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+class Optimizer(Protocol):
+    name: str
+    defaults: dict[str, Any]
+
+    def run(self, problem, rng: np.random.Generator, iterations: int, particles: int,
+            **params: Any) -> OptimizerResult: ...
+
+
+class Tracker:
+    """Book-keeping every optimizer shares: gbest, history, Gc, evaluation count, wall time.
+
+    Call `update(routes, costs, feasible)` with each evaluated swarm and `end_iteration()` once per
+    iteration; `result()` builds the `OptimizerResult`.
+    """
+
+    def __init__(self, problem, algorithm: str, seed: int | None, params: dict[str, Any]):
+        self.problem = problem
+        self.algorithm = algorithm
+        self.seed = seed
+        self.params = params
+        self.best_route: np.ndarray | None = None
+        self.best_cost = np.inf
+        self.best_feasible = False
+        self.history: list[float] = []
+        self.gc: int | None = None
+        self.evaluations = 0
+        self._t0 = time.perf_counter()
+
+    def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Total cost and feasibility of a swarm (counts evaluations, updates gbest)."""
+        costs, feasible = self.problem.evaluate(routes)
+        self.evaluations += len(routes)
+        self.offer(routes, costs, feasible)
+        return costs, feasible
+
+    def offer(self, routes: np.ndarray, costs: np.ndarray, feasible: np.ndarray) -> None:
+        """Take the best of already evaluated routes as gbest if it beats the current one."""
+        i = int(np.argmin(costs))
+        if costs[i] < self.best_cost:
+            self.best_cost = float(costs[i])
+            self.best_route = routes[i].copy()
+            self.best_feasible = bool(feasible[i])
+
+    def end_iteration(self) -> None:
+        """Record gbest after one iteration (the first call records the initial swarm, iteration 0)."""
+        if self.best_feasible and self.gc is None:
+            self.gc = len(self.history)
+        self.history.append(self.best_cost)
+
+    def result(self) -> OptimizerResult:
+        terms = self.problem.terms(self.best_route[None])
+        return OptimizerResult(
+            algorithm=self.algorithm, seed=self.seed, route=self.best_route.copy(),
+            cost=self.best_cost, terms={k: float(v[0]) for k, v in terms.items()},
+            feasible=self.best_feasible, history=list(self.history), gc=self.gc,
+            evaluations=self.evaluations, runtime_s=time.perf_counter() - self._t0,
+            params=dict(self.params))
