@@ -1,0 +1,207 @@
+"""Reading elevation models: any raster rasterio opens, several tiles as one mosaic, and the built-in
+Jacksboro DEM that matplotlib ships. Nodata becomes NaN; it is never a silent zero (SPEC.md §1)."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from affine import Affine
+
+from mission_planner.errors import DemError
+
+BUILTIN_PREFIX = "builtin:"
+BUILTINS = ("jacksboro",)
+FILL_MODES = ("nearest", "interpolate")
+
+
+@dataclass
+class Dem:
+    """A DEM in its native CRS: `elevation[row, col]` (float64, NaN = nodata), pixel-area `transform`."""
+
+    source: str
+    driver: str
+    crs: object  # rasterio.crs.CRS
+    transform: Affine
+    elevation: np.ndarray
+    nodata_count: int  # nodata cells in the file (before any fill)
+    filled: str | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.elevation.shape
+
+    @property
+    def resolution(self) -> tuple[float, float]:
+        """Pixel size (x, y) in CRS units."""
+        return abs(self.transform.a), abs(self.transform.e)
+
+    def native_bounds(self) -> tuple[float, float, float, float]:
+        """(left, bottom, right, top) of the raster in its CRS (pixel edges, as rasterio reports)."""
+        rows, cols = self.shape
+        x0, y0 = self.transform * (0, 0)
+        x1, y1 = self.transform * (cols, rows)
+        return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
+
+    def lonlat_bounds(self) -> tuple[float, float, float, float]:
+        """(west, south, east, north) in degrees."""
+        from rasterio.warp import transform_bounds
+
+        return tuple(transform_bounds(self.crs, "EPSG:4326", *self.native_bounds(), densify_pts=21))
+
+    def resolution_m(self) -> float:
+        """Approximate ground size of one pixel in metres (the finer of its two sides)."""
+        rx, ry = self.resolution
+        if self.crs.is_geographic:
+            west, south, east, north = self.lonlat_bounds()
+            lat = np.radians((south + north) / 2)
+            return float(min(rx * 111_320.0 * np.cos(lat), ry * 110_574.0))
+        factor = self.crs.linear_units_factor[1] if self.crs.linear_units_factor else 1.0
+        return float(min(rx, ry) * factor)
+
+
+def open_dem(source: str | Path | Sequence[str | Path], fill: str | None = None) -> Dem:
+    """Open a DEM (path, list of adjoining tiles, or "builtin:jacksboro"); `fill` fills nodata."""
+    if fill is not None and fill not in FILL_MODES:
+        raise DemError(f"unknown nodata fill {fill!r}: choose one of {', '.join(FILL_MODES)}")
+    if isinstance(source, (list, tuple)):
+        dem = _open_mosaic([str(s) for s in source]) if len(source) > 1 else _open_file(str(source[0]))
+    elif str(source).startswith(BUILTIN_PREFIX):
+        dem = _open_builtin(str(source)[len(BUILTIN_PREFIX):])
+    else:
+        dem = _open_file(str(source))
+    if not np.isfinite(dem.elevation).any():
+        raise DemError(f"{dem.source}: the DEM holds no valid elevation (every cell is nodata)")
+    if fill is not None and dem.nodata_count:
+        dem.elevation = _fill(dem.elevation, fill)
+        dem.filled = fill
+    return dem
+
+
+def _open_builtin(name: str) -> Dem:
+    """The real 3-arc-second Jacksboro fault DEM (Tennessee) from matplotlib's sample data.
+
+    The npz stores ymin = 36.7329 (first row) and ymax = 36.4463 (last row): row 0 is the north edge,
+    as matplotlib's own example (`linspace(ymin, ymax, nrows)`) and the terrain (the Cumberland
+    Mountains in the south rows) show. The extents are cell edges.
+    """
+    if name not in BUILTINS:
+        raise DemError(f"unknown built-in DEM {BUILTIN_PREFIX}{name}: available: "
+                       + ", ".join(BUILTIN_PREFIX + b for b in BUILTINS))
+    import matplotlib.cbook as cbook
+    from rasterio.crs import CRS
+
+    data = cbook.get_sample_data("jacksboro_fault_dem.npz")
+    z = np.asarray(data["elevation"], dtype=np.float64)
+    dx, dy = float(data["dx"]), float(data["dy"])
+    north, west = float(data["ymin"]), float(data["xmin"])
+    transform = Affine(dx, 0.0, west, 0.0, -dy, north)
+    return Dem(BUILTIN_PREFIX + name, "builtin (matplotlib jacksboro_fault_dem.npz)", CRS.from_epsg(4326),
+               transform, z, 0)
+
+
+def _read_dataset(ds, source: str) -> tuple[np.ndarray, int]:
+    if ds.count < 1:
+        raise DemError(f"{source}: the raster has no band")
+    if ds.width == 0 or ds.height == 0:
+        raise DemError(f"{source}: the raster is empty ({ds.width} x {ds.height})")
+    if ds.crs is None:
+        raise DemError(f"{source}: the raster has no CRS; a DEM must say where it is "
+                       "(georeference it, e.g. gdal_edit.py -a_srs EPSG:4326)")
+    _check_vertical(ds.crs, source)
+    band = ds.read(1, masked=True)
+    z = np.ma.filled(band.astype(np.float64), np.nan)
+    bad = ~np.isfinite(z)
+    if ds.nodata is None:
+        # Without a declared nodata value, only the float sentinels GeoTIFF writers use are voids.
+        bad |= np.abs(z) > 1e30
+    z[bad] = np.nan
+    return z, int(bad.sum())
+
+
+def _check_vertical(crs, source: str) -> None:
+    """Refuse ellipsoidal heights: the planner works in orthometric (≈ AMSL) heights (SPEC.md §1)."""
+    from pyproj import CRS as ProjCRS
+
+    pcrs = ProjCRS.from_user_input(crs.to_wkt())
+    if pcrs.is_geographic and len(pcrs.axis_info) == 3:
+        raise DemError(f"{source}: heights are ellipsoidal ({pcrs.name}); convert the DEM to "
+                       "orthometric (AMSL) heights first")
+
+
+def _open_file(path: str) -> Dem:
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    if not Path(path).exists():
+        raise DemError(f"{path}: no such file")
+    if Path(path).is_dir():
+        raise DemError(f"{path}: is a directory, not a DEM file")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled below as "no CRS"
+            with rasterio.open(path) as ds:
+                z, nodata = _read_dataset(ds, path)
+                return Dem(path, ds.driver, ds.crs, ds.transform, z, nodata)
+    except RasterioIOError as exc:
+        raise DemError(f"{path}: not a raster rasterio can read ({exc})") from None
+    except DemError:
+        raise
+    except Exception as exc:  # GDAL reports truncated/corrupt files in many ways
+        raise DemError(f"{path}: cannot read the raster ({type(exc).__name__}: {exc})") from None
+
+
+def _open_mosaic(paths: list[str]) -> Dem:
+    """Adjoining tiles as one raster (rasterio.merge); all tiles must share a CRS."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.merge import merge
+
+    datasets = []
+    try:
+        for p in paths:
+            if not Path(p).exists():
+                raise DemError(f"{p}: no such file")
+            try:
+                ds = rasterio.open(p)
+            except RasterioIOError as exc:
+                raise DemError(f"{p}: not a raster rasterio can read ({exc})") from None
+            datasets.append(ds)
+            if ds.crs is None:
+                raise DemError(f"{p}: the raster has no CRS")
+            if ds.crs != datasets[0].crs:
+                raise DemError(f"{p}: CRS {ds.crs} differs from {paths[0]}'s {datasets[0].crs}; "
+                               "a mosaic needs tiles in one CRS")
+        _check_vertical(datasets[0].crs, paths[0])
+        nodata = datasets[0].nodata if datasets[0].nodata is not None else -32768
+        mosaic, transform = merge(datasets, nodata=nodata)
+        z = mosaic[0].astype(np.float64)
+        bad = (z == nodata) | ~np.isfinite(z)
+        z[bad] = np.nan
+        # Cells outside every tile are not voids of the data, but they are unknown all the same.
+        return Dem("+".join(paths), datasets[0].driver, datasets[0].crs, transform, z, int(bad.sum()))
+    finally:
+        for ds in datasets:
+            ds.close()
+
+
+def _fill(z: np.ndarray, mode: str) -> np.ndarray:
+    """Fill NaN cells: "nearest" takes the nearest valid cell, "interpolate" GDAL's inverse-distance fill."""
+    bad = ~np.isfinite(z)
+    if mode == "nearest":
+        from scipy.ndimage import distance_transform_edt
+
+        _, (ri, ci) = distance_transform_edt(bad, return_indices=True)
+        return z[ri, ci]
+    from rasterio.fill import fillnodata
+
+    out = fillnodata(np.where(bad, 0.0, z).astype(np.float32), mask=(~bad).astype(np.uint8),
+                     max_search_distance=max(z.shape))
+    out = out.astype(np.float64)
+    still = ~np.isfinite(out) | (bad & (out == 0.0))
+    if still.any():  # beyond the search distance: fall back to nearest
+        out[still] = _fill(np.where(still, np.nan, out), "nearest")[still]
+    return out
