@@ -165,19 +165,30 @@ def _open_mosaic(paths: list[str]) -> Dem:
         for p in paths:
             if not Path(p).exists():
                 raise DemError(f"{p}: no such file")
+            if Path(p).is_dir():
+                raise DemError(f"{p}: is a directory, not a DEM file")
             try:
-                ds = rasterio.open(p)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled below as "no CRS"
+                    ds = rasterio.open(p)
             except RasterioIOError as exc:
                 raise DemError(f"{p}: not a raster rasterio can read ({exc})") from None
             datasets.append(ds)
+            if ds.count < 1 or ds.width == 0 or ds.height == 0:
+                raise DemError(f"{p}: the raster is empty ({ds.width} x {ds.height}, {ds.count} bands)")
             if ds.crs is None:
                 raise DemError(f"{p}: the raster has no CRS")
             if ds.crs != datasets[0].crs:
                 raise DemError(f"{p}: CRS {ds.crs} differs from {paths[0]}'s {datasets[0].crs}; "
                                "a mosaic needs tiles in one CRS")
-        _check_vertical(datasets[0].crs, paths[0])
+            _check_vertical(ds.crs, p)
+        _check_adjoining(datasets, paths)
         nodata = datasets[0].nodata if datasets[0].nodata is not None else -32768
-        mosaic, transform = merge(datasets, nodata=nodata)
+        try:
+            mosaic, transform = merge(datasets, nodata=nodata)
+        except Exception as exc:  # a tile whose header reads but whose data does not (truncated, corrupt)
+            raise DemError(f"{' + '.join(paths)}: cannot read the mosaic's tiles "
+                           f"({type(exc).__name__}: {exc})") from None
         z = mosaic[0].astype(np.float64)
         bad = (z == nodata) | ~np.isfinite(z)
         z[bad] = np.nan
@@ -186,6 +197,17 @@ def _open_mosaic(paths: list[str]) -> Dem:
     finally:
         for ds in datasets:
             ds.close()
+
+
+def _check_adjoining(datasets, paths: list[str]) -> None:
+    """Refuse tiles far apart: their mosaic would be mostly empty (and may not fit in memory)."""
+    rx, ry = datasets[0].res
+    lefts, bottoms, rights, tops = zip(*(ds.bounds for ds in datasets), strict=True)
+    union_px = (max(rights) - min(lefts)) / rx * (max(tops) - min(bottoms)) / ry
+    tiles_px = sum(ds.width * ds.height for ds in datasets)
+    if union_px > 2.0 * tiles_px + 4 * (max(ds.width + ds.height for ds in datasets)):
+        raise DemError(f"{' + '.join(paths)}: the tiles do not adjoin (their bounding box is "
+                       f"{union_px / tiles_px:.0f} times their area); a mosaic needs adjoining tiles")
 
 
 def _fill(z: np.ndarray, mode: str) -> np.ndarray:
