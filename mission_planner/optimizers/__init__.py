@@ -1,0 +1,27 @@
+"""Optimizers behind one interface (`optimizers/base.py`); `REGISTRY` maps each name to its object.
+
+Adding an algorithm is one module and one line here.
+"""
+
+from __future__ import annotations
+
+from mission_planner.optimizers.base import OptimizerResult, Tracker
+from mission_planner.optimizers.dcastar_pso import DCAStarPSO
+
+REGISTRY = {
+    "dcastar-pso": DCAStarPSO(),
+}
+
+
+def run_optimizer(name: str, problem, seed: int, iterations: int, particles: int, callback=None,
+                  **params) -> OptimizerResult:
+    """Run `name` on `problem` with a fresh `numpy.random.Generator(PCG64(seed))`."""
+    import numpy as np
+
+    opt = REGISTRY[name]
+    rng = np.random.default_rng(seed)
+    return opt.run(problem, rng, iterations=iterations, particles=particles, seed=seed, callback=callback,
+                   **params)
+
+
+__all__ = ["REGISTRY", "OptimizerResult", "Tracker", "run_optimizer"]

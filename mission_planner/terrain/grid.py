@@ -150,8 +150,13 @@ class Terrain:
 
     def _sample(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         out = np.empty(x.size, dtype=np.float64)
-        sample_kernel(x, y, self._cmap, self._rmap, self._mx0, self._my0, self._mstep, self._z, out)
+        sample_kernel(x, y, *self.kernel_args, out)
         return out
+
+    @property
+    def kernel_args(self) -> tuple:
+        """What compiled kernels pass to `ground_at` (map, its origin and step, the DEM posts)."""
+        return (self._cmap, self._rmap, self._mx0, self._my0, self._mstep, self._z)
 
     def _raise_for(self, x: float, y: float) -> None:
         lat, lon = self.frame.to_geodetic(x, y)
@@ -176,33 +181,36 @@ def _bilerp(grid: np.ndarray, i: np.ndarray, j: np.ndarray, fu: np.ndarray, fv: 
     return top + fv * (bot - top)
 
 
-@njit(cache=True, nogil=True)
-def sample_kernel(x, y, cmap, rmap, mx0, my0, mstep, z, out):  # pragma: no cover - compiled
-    """Frame points → ground: the frame→pixel map, then the DEM's four posts (NaN outside/nodata)."""
+@njit(cache=True, nogil=True, inline="always")
+def ground_at(x, y, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover - compiled
+    """Ground under one frame point: the frame→pixel map, then the DEM's four posts (NaN outside)."""
     ny_map, nx_map = cmap.shape
     rows, cols = z.shape
-    inv = 1.0 / mstep
+    u = (x - mx0) / mstep
+    v = (y - my0) / mstep
+    if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
+        return np.nan
+    i = min(int(u), nx_map - 2)
+    j = min(int(v), ny_map - 2)
+    fu = u - i
+    fv = v - j
+    c = (cmap[j, i] * (1 - fu) + cmap[j, i + 1] * fu) * (1 - fv) + \
+        (cmap[j + 1, i] * (1 - fu) + cmap[j + 1, i + 1] * fu) * fv
+    r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
+        (rmap[j + 1, i] * (1 - fu) + rmap[j + 1, i + 1] * fu) * fv
+    if not (c >= 0.0 and c <= cols - 1 and r >= 0.0 and r <= rows - 1):
+        return np.nan
+    c0 = min(int(c), cols - 2)
+    r0 = min(int(r), rows - 2)
+    fc = c - c0
+    fr = r - r0
+    top = z[r0, c0] + fc * (z[r0, c0 + 1] - z[r0, c0])
+    bot = z[r0 + 1, c0] + fc * (z[r0 + 1, c0 + 1] - z[r0 + 1, c0])
+    return top + fr * (bot - top)
+
+
+@njit(cache=True, nogil=True)
+def sample_kernel(x, y, cmap, rmap, mx0, my0, mstep, z, out):  # pragma: no cover - compiled
+    """`ground_at` over arrays of frame points."""
     for k in range(x.size):
-        u = (x[k] - mx0) * inv
-        v = (y[k] - my0) * inv
-        if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
-            out[k] = np.nan
-            continue
-        i = min(int(u), nx_map - 2)
-        j = min(int(v), ny_map - 2)
-        fu = u - i
-        fv = v - j
-        c = (cmap[j, i] * (1 - fu) + cmap[j, i + 1] * fu) * (1 - fv) + \
-            (cmap[j + 1, i] * (1 - fu) + cmap[j + 1, i + 1] * fu) * fv
-        r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
-            (rmap[j + 1, i] * (1 - fu) + rmap[j + 1, i + 1] * fu) * fv
-        if not (c >= 0.0 and c <= cols - 1 and r >= 0.0 and r <= rows - 1):
-            out[k] = np.nan
-            continue
-        c0 = min(int(c), cols - 2)
-        r0 = min(int(r), rows - 2)
-        fc = c - c0
-        fr = r - r0
-        top = z[r0, c0] + fc * (z[r0, c0 + 1] - z[r0, c0])
-        bot = z[r0 + 1, c0] + fc * (z[r0 + 1, c0 + 1] - z[r0 + 1, c0])
-        out[k] = top + fr * (bot - top)
+        out[k] = ground_at(x[k], y[k], cmap, rmap, mx0, my0, mstep, z)

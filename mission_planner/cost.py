@@ -1,0 +1,281 @@
+"""The paper's cost model (SPEC.md §2–4) over whole swarms, and the `Problem` optimizers solve.
+
+Routes are arrays shaped (particles, Nw, 3) of the free waypoints W1..W_Nw (x, y, z AMSL); S and T are
+added here. One compiled pass over all particles and segments (`_segment_kernel`) measures, per
+segment, its length, mean altitude, length inside threats (exact segment–sphere intersection),
+dividing points at or below the terrain and the slope flag; the six terms of F (5)–(17) and the group
+costs F_g (21) are sums of those arrays, so nothing loops over particles in Python.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from mission_planner.terrain.grid import ground_at
+
+PE = 3.5  # penalty constant Pe of (13)–(17)
+TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
+
+
+@dataclass
+class SegmentMetrics:
+    """Per-segment measurements of a swarm: arrays (m, Nw+1); `turn_bad` is (m, Nw) per waypoint."""
+
+    length: np.ndarray
+    altitude: np.ndarray  # mean AMSL altitude of the segment
+    inside: np.ndarray  # length inside threat spheres, summed over spheres
+    under: np.ndarray  # dividing points at or below the terrain (u_i)
+    slope_bad: np.ndarray  # 1 where the flight-path angle is outside [φ_min, φ_max] (b_i)
+    turn_bad: np.ndarray  # 1 where the heading change at W_i exceeds θ_max (a_i)
+
+
+class Problem:
+    """A scenario as an optimisation problem over Nw free waypoints (SPEC.md §2–5).
+
+    `clearance_m` lifts the collision surface above the terrain: 0 is the paper's C_collision
+    (dividing points at or below the ground); `plan` uses the vehicle's min_clearance_m so that a
+    cost-feasible route also keeps the clearance the fixed-wing checker demands.
+    """
+
+    def __init__(self, scenario, n_waypoints: int | None = None, divisions: int | None = None,
+                 clearance_m: float = 0.0):
+        self.scenario = scenario
+        self.n_waypoints = int(n_waypoints or scenario.planner.waypoints)
+        self.divisions = int(divisions or scenario.planner.divisions)
+        self.clearance_m = float(clearance_m)
+        self.start = np.asarray(scenario.start, dtype=np.float64)
+        self.goal = np.asarray(scenario.goal, dtype=np.float64)
+        self.threats = np.ascontiguousarray(scenario.threats, dtype=np.float64).reshape(-1, 4)
+        self.threat_norm = float(2.0 * self.threats[:, 3].sum()) if len(self.threats) else 1.0
+        v = scenario.vehicle
+        self.max_turn_rad = math.radians(v.max_turn_deg)
+        self.phi_min = -math.radians(v.max_dive_deg)
+        self.phi_max = math.radians(v.max_climb_deg)
+        self.safe_m = v.min_clearance_m
+        sp = scenario.space
+        self.z_min, self.z_max = sp.z_min_m, sp.z_max_m
+        self.direct_m = float(np.linalg.norm(self.goal - self.start))
+        n = self.n_waypoints
+        self.lower = np.tile([sp.x_min, sp.y_min, sp.z_min_m], (n, 1)).astype(np.float64)
+        self.upper = np.tile([sp.x_max, sp.y_max, sp.z_max_m], (n, 1)).astype(np.float64)
+        self.terrain = scenario.terrain
+        self._targs = scenario.terrain.kernel_args
+
+    # --- routes -----------------------------------------------------------------------------------
+    def full(self, routes: np.ndarray) -> np.ndarray:
+        """(m, Nw, 3) free waypoints → (m, Nw+2, 3) with S and T."""
+        m = routes.shape[0]
+        return np.concatenate([np.broadcast_to(self.start, (m, 1, 3)), routes,
+                               np.broadcast_to(self.goal, (m, 1, 3))], axis=1)
+
+    def clip(self, routes: np.ndarray) -> np.ndarray:
+        """Positions clamped to the flight space (2)."""
+        return np.clip(routes, self.lower, self.upper)
+
+    # --- cost ---------------------------------------------------------------------------------------
+    def metrics(self, routes: np.ndarray) -> SegmentMetrics:
+        """Per-segment measurements of every route in the swarm (one compiled pass)."""
+        pts = np.ascontiguousarray(self.full(np.asarray(routes, dtype=np.float64)))
+        m, npts, _ = pts.shape
+        length = np.empty((m, npts - 1))
+        alt = np.empty((m, npts - 1))
+        inside = np.empty((m, npts - 1))
+        under = np.empty((m, npts - 1))
+        slope = np.empty((m, npts - 1))
+        _segment_kernel(pts, self.threats, self.divisions, self.clearance_m, self.phi_min, self.phi_max,
+                        *self._targs, length, alt, inside, under, slope)
+        turn = turn_flags(pts, self.max_turn_rad)
+        return SegmentMetrics(length, alt, inside, under, slope, turn)
+
+    def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
+        """The six terms of F (5)–(17) for each route: {name: (m,)}."""
+        return self.terms_from(self.metrics(routes))
+
+    def terms_from(self, mt: SegmentMetrics) -> dict[str, np.ndarray]:
+        """The six terms from precomputed segment metrics."""
+        nw = mt.turn_bad.shape[1]
+        nseg = nw + 1
+        u = mt.under.sum(axis=1)
+        a = mt.turn_bad.sum(axis=1)
+        b = mt.slope_bad.sum(axis=1)
+        return {
+            "length": mt.length.sum(axis=1) / self.direct_m,  # (7)
+            "altitude": ((mt.altitude - self.z_min) / (self.z_max - self.z_min)).mean(axis=1),  # (9)
+            "threat": np.clip(mt.inside.sum(axis=1) / self.threat_norm, 0.0, 1.0),  # (11)
+            "collision": np.where(u > 0, PE + u / self.divisions, 0.0),  # (13)
+            "turn": np.where(a > 0, PE + a / nw, 0.0),  # (14)–(15)
+            "slope": np.where(b > 0, PE + b / nseg, 0.0),  # (16)–(17)
+        }
+
+    def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (5) and feasibility (SPEC §3: no collision, turn or slope penalty, J_threat = 0)."""
+        t = self.terms(routes)
+        total = sum(t[k] for k in TERMS)
+        feasible = (t["collision"] == 0) & (t["turn"] == 0) & (t["slope"] == 0) & (t["threat"] == 0)
+        return total, feasible
+
+    def group_costs(self, routes: np.ndarray, n_groups: int, mt: SegmentMetrics | None = None) -> np.ndarray:
+        """F_g (21) of each of `n_groups` consecutive waypoint groups: (m, g).
+
+        Group j's window runs from two waypoints before the group to two after it (clamped to S, T);
+        its terms use the whole route's |T − S| and the window's own segment and waypoint counts.
+        """
+        mt = mt or self.metrics(routes)
+        return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_max, self.threat_norm,
+                                self.divisions)
+
+    # --- initialisation ---------------------------------------------------------------------------
+    def straight_route(self) -> np.ndarray:
+        """(36): Nw waypoints evenly spaced on S→T, z = terrain + D_safe. Shape (Nw, 3)."""
+        n = self.n_waypoints
+        f = np.arange(1, n + 1)[:, None] / (n + 1)
+        xy = self.start[:2] + f * (self.goal[:2] - self.start[:2])
+        z = self._safe_z(xy[:, 0], xy[:, 1])
+        return self.clip(np.column_stack([xy, z])[None])[0]
+
+    def initial_swarm(self, m: int, rng: np.random.Generator) -> np.ndarray:
+        """(36)–(37) for m particles (no A* particle): particle 0 is the straight line; the others
+        are evenly spread along S→T with uniform random cross-track offsets inside the flight space,
+        z = terrain + D_safe. Shape (m, Nw, 3)."""
+        n = self.n_waypoints
+        base = self.straight_route()
+        along = self.goal[:2] - self.start[:2]
+        normal = np.array([-along[1], along[0]]) / max(np.linalg.norm(along), 1e-9)
+        lo, hi = self._cross_track_range(base[:, :2], normal)
+        t = lo + rng.random((m - 1, n)) * (hi - lo)
+        xy = base[None, :, :2] + t[..., None] * normal
+        sp = self.scenario.space
+        xy[..., 0] = np.clip(xy[..., 0], sp.x_min, sp.x_max)
+        xy[..., 1] = np.clip(xy[..., 1], sp.y_min, sp.y_max)
+        z = self._safe_z(xy[..., 0], xy[..., 1])
+        swarm = np.concatenate([base[None], np.concatenate([xy, z[..., None]], axis=-1)], axis=0)
+        return self.clip(swarm)
+
+    def _safe_z(self, x, y) -> np.ndarray:
+        ground = self.terrain.elevation(x, y, strict=False)
+        ground = np.where(np.isfinite(ground), ground, self.z_max)
+        return np.clip(ground + self.safe_m, self.z_min, self.z_max)
+
+    def _cross_track_range(self, pts: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each point, the offsets t along `normal` that keep point + t·normal in the space."""
+        sp = self.scenario.space
+        lo = np.full(len(pts), -np.inf)
+        hi = np.full(len(pts), np.inf)
+        for k, (a, b) in enumerate(((sp.x_min, sp.x_max), (sp.y_min, sp.y_max))):
+            if abs(normal[k]) < 1e-12:
+                continue
+            t1 = (a - pts[:, k]) / normal[k]
+            t2 = (b - pts[:, k]) / normal[k]
+            lo = np.maximum(lo, np.minimum(t1, t2))
+            hi = np.minimum(hi, np.maximum(t1, t2))
+        return lo, hi
+
+
+def turn_flags(pts: np.ndarray, max_turn_rad: float) -> np.ndarray:
+    """a_i (14): 1 where the horizontal heading change at W_i (i = 1..Nw) exceeds θ_max. (m, Nw)."""
+    return (turn_angles(pts) > max_turn_rad).astype(np.float64)
+
+
+def turn_angles(pts: np.ndarray) -> np.ndarray:
+    """Horizontal heading change (rad) at every interior point of routes (m, n, 3) → (m, n−2)."""
+    d = np.diff(pts[..., :2], axis=-2)
+    d1, d2 = d[..., :-1, :], d[..., 1:, :]
+    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+    dot = (d1 * d2).sum(axis=-1)
+    return np.abs(np.arctan2(cross, dot))
+
+
+def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: float, z_max: float,
+                     threat_norm: float, divisions: int) -> np.ndarray:
+    """F_g (21) for g consecutive groups from segment metrics, with cumulative sums (no loops over
+    particles or groups' members)."""
+    m, nw = mt.turn_bad.shape
+    b = int(math.ceil(nw / n_groups))
+    g = int(math.ceil(nw / b))
+    first = np.arange(g) * b + 1  # 1-based waypoint index of each group's first member
+    last = np.minimum(first + b - 1, nw)
+    lo = np.maximum(first - 2, 0)  # window in route points 0..Nw+1 (S = 0, T = Nw+1)
+    hi = np.minimum(last + 2, nw + 1)
+    # Window segments are lo+1..hi (segment s joins points s−1 and s): 0-based columns lo..hi−1.
+    # Window turn points are waypoints lo+1..hi−1: 0-based columns lo..hi−2 of turn_bad.
+
+    def window_sum(arr, a, z):
+        c = np.concatenate([np.zeros((m, 1)), np.cumsum(arr, axis=1)], axis=1)
+        return c[:, z] - c[:, a]
+
+    nseg = (hi - lo).astype(np.float64)
+    nturn = (hi - lo - 1).astype(np.float64)
+    length = window_sum(mt.length, lo, hi) / direct_m
+    alt = window_sum((mt.altitude - z_min) / (z_max - z_min), lo, hi) / nseg
+    threat = np.clip(window_sum(mt.inside, lo, hi) / threat_norm, 0.0, 1.0)
+    u = window_sum(mt.under, lo, hi)
+    a = window_sum(mt.turn_bad, lo, hi - 1)
+    bb = window_sum(mt.slope_bad, lo, hi)
+    return (length + alt + threat + np.where(u > 0, PE + u / divisions, 0.0)
+            + np.where(a > 0, PE + a / nturn, 0.0) + np.where(bb > 0, PE + bb / nseg, 0.0))
+
+
+def group_slices(n_waypoints: int, n_groups: int) -> list[slice]:
+    """The 0-based waypoint slices of g consecutive groups of b = ceil(Nw/g) (SPEC §4)."""
+    b = int(math.ceil(n_waypoints / n_groups))
+    return [slice(s, min(s + b, n_waypoints)) for s in range(0, n_waypoints, b)]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def segment_inside(ax, ay, az, bx, by, bz, threats):  # pragma: no cover - compiled
+    """Length of segment a→b inside the threat spheres, summed over spheres (exact)."""
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    qa = dx * dx + dy * dy + dz * dz
+    total = 0.0
+    if qa <= 0.0:
+        return 0.0
+    seg = math.sqrt(qa)
+    for k in range(threats.shape[0]):
+        cx, cy, cz, r = threats[k, 0], threats[k, 1], threats[k, 2], threats[k, 3]
+        fx, fy, fz = ax - cx, ay - cy, az - cz
+        qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+        qc = fx * fx + fy * fy + fz * fz - r * r
+        disc = qb * qb - 4.0 * qa * qc
+        if disc <= 0.0:
+            continue
+        sq = math.sqrt(disc)
+        t1 = max((-qb - sq) / (2.0 * qa), 0.0)
+        t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+        if t2 > t1:
+            total += (t2 - t1) * seg
+    return total
+
+
+@njit(cache=True, nogil=True, inline="always")
+def segment_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover
+    """Dividing points D_k = a + (k/Nd)(b − a), k = 1..Nd (4), at or below terrain + clearance
+    (nodata counts as below)."""
+    u = 0.0
+    for k in range(1, nd + 1):
+        f = k / nd
+        px, py, pz = ax + f * (bx - ax), ay + f * (by - ay), az + f * (bz - az)
+        g = ground_at(px, py, cmap, rmap, mx0, my0, mstep, z)
+        if not (pz > g + clearance):
+            u += 1.0
+    return u
+
+
+@njit(cache=True, nogil=True)
+def _segment_kernel(pts, threats, nd, clearance, phi_min, phi_max, cmap, rmap, mx0, my0, mstep, z,
+                    length, alt, inside, under, slope):  # pragma: no cover - compiled
+    m, npts, _ = pts.shape
+    for p in range(m):
+        for s in range(npts - 1):
+            ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
+            bx, by, bz = pts[p, s + 1, 0], pts[p, s + 1, 1], pts[p, s + 1, 2]
+            h = math.hypot(bx - ax, by - ay)
+            length[p, s] = math.sqrt(h * h + (bz - az) ** 2)
+            alt[p, s] = 0.5 * (az + bz)
+            inside[p, s] = segment_inside(ax, ay, az, bx, by, bz, threats)
+            under[p, s] = segment_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+            phi = math.atan2(bz - az, h)
+            slope[p, s] = 1.0 if (phi < phi_min or phi > phi_max) else 0.0

@@ -1,0 +1,251 @@
+"""Mission items as they travel (MISSION_ITEM_INT), how autopilots return them, and how to compare.
+
+Comparison is done on the wire encoding (float32 params, degE7 integers) so that "equal" means the
+vehicle holds exactly the bytes that were sent, after ArduPilot's documented rewrites and nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass, replace
+from typing import Any
+
+from mission_planner.mission import (
+    FRAME_FROM_INT,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_INT,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_GLOBAL_RELATIVE_ALT_INT,
+    FRAME_GLOBAL_TERRAIN_ALT,
+    FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MISSION_TYPE_MISSION,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_WAYPOINT,
+    MissionItem,
+    float_or_nan,
+)
+
+# Frames whose x/y are latitude/longitude (sent as degE7 in MISSION_ITEM_INT).
+GLOBAL_FRAMES = frozenset({FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT})
+
+MISSION_RESULT_NAMES = {
+    0: "MAV_MISSION_ACCEPTED", 1: "MAV_MISSION_ERROR", 2: "MAV_MISSION_UNSUPPORTED_FRAME",
+    3: "MAV_MISSION_UNSUPPORTED", 4: "MAV_MISSION_NO_SPACE", 5: "MAV_MISSION_INVALID",
+    6: "MAV_MISSION_INVALID_PARAM1", 7: "MAV_MISSION_INVALID_PARAM2", 8: "MAV_MISSION_INVALID_PARAM3",
+    9: "MAV_MISSION_INVALID_PARAM4", 10: "MAV_MISSION_INVALID_PARAM5_X", 11: "MAV_MISSION_INVALID_PARAM6_Y",
+    12: "MAV_MISSION_INVALID_PARAM7", 13: "MAV_MISSION_INVALID_SEQUENCE", 14: "MAV_MISSION_DENIED",
+    15: "MAV_MISSION_OPERATION_CANCELLED",
+}
+MISSION_TYPE_NAMES = {0: "mission", 1: "geofence", 2: "rally"}
+
+
+def result_name(code: int) -> str:
+    """MAV_MISSION_RESULT name of an ACK code."""
+    return MISSION_RESULT_NAMES.get(code, f"MAV_MISSION_RESULT {code}")
+
+
+def _f32(value: float | None) -> float:
+    """A parameter as float32 on the wire (None → NaN)."""
+    return struct.unpack("<f", struct.pack("<f", float_or_nan(value)))[0]
+
+
+@dataclass(frozen=True)
+class WireItem:
+    """One MISSION_ITEM_INT's content (seq excluded): what is sent and what comes back."""
+
+    frame: int
+    command: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+
+    def fields(self) -> dict[str, Any]:
+        """Field name → value, in MISSION_ITEM_INT order."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+def encode_item(item: MissionItem) -> WireItem:
+    """A MissionItem as MISSION_ITEM_INT fields (lat/lon → degE7 for global frames)."""
+    if item.frame in GLOBAL_FRAMES:
+        x, y = int(round(item.x * 1e7)), int(round(item.y * 1e7))
+    else:
+        x, y = int(round(item.x)), int(round(item.y))
+    p = item.params
+    return WireItem(item.frame, item.command, int(bool(item.autocontinue)), _f32(p[0]), _f32(p[1]), _f32(p[2]),
+                    _f32(p[3]), x, y, _f32(item.z))
+
+
+def decode_message(msg: Any) -> WireItem:
+    """A received MISSION_ITEM_INT (or legacy float MISSION_ITEM) as a WireItem."""
+    if msg.get_type() == "MISSION_ITEM":
+        scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1.0
+        x, y = int(round(msg.x * scale)), int(round(msg.y * scale))
+    else:
+        x, y = int(msg.x), int(msg.y)
+    return WireItem(msg.frame, msg.command, int(msg.autocontinue), _f32(msg.param1), _f32(msg.param2),
+                    _f32(msg.param3), _f32(msg.param4), x, y, _f32(msg.z))
+
+
+def wire_to_item(wire: WireItem) -> MissionItem:
+    """A WireItem back into the shared model (NaN params → None, degE7 → degrees)."""
+    params = tuple(None if math.isnan(v) else float(v) for v in (wire.param1, wire.param2, wire.param3, wire.param4))
+    if wire.frame in GLOBAL_FRAMES:
+        x, y = wire.x / 1e7, wire.y / 1e7
+    else:
+        x, y = float(wire.x), float(wire.y)
+    return MissionItem(wire.command, wire.frame, params, x, y, float(wire.z), bool(wire.autocontinue))  # type: ignore[arg-type]
+
+
+def home_item(home: tuple[float, float, float] | None) -> MissionItem:
+    """ArduPilot's item 0: the planned home as a NAV_WAYPOINT in AMSL (the vehicle overwrites it)."""
+    lat, lon, alt = home if home is not None else (0.0, 0.0, 0.0)
+    return MissionItem(NAV_WAYPOINT, FRAME_GLOBAL_INT, (0.0, 0.0, 0.0, 0.0), lat, lon, alt, True)
+
+
+def ardupilot_returned(wire: WireItem) -> WireItem:
+    """What ArduPilot sends back for an item it stored: INT frames as their float numbers, RTL in frame 0."""
+    frame = FRAME_FROM_INT.get(wire.frame, wire.frame)
+    if wire.command == NAV_RETURN_TO_LAUNCH:
+        frame = FRAME_GLOBAL
+    return replace(wire, frame=frame)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: bool = False,
+                  mission_type: int = MISSION_TYPE_MISSION) -> list[str]:
+    """Differences between what was sent and what came back, one line each (empty = identical).
+
+    With `ardupilot`, exactly ArduPilot's rewrites are allowed: INT frames returned as float frames
+    (6→3, 5→0, 11→10), RTL returned with frame 0, and mission item 0 replaced by the vehicle's home.
+    """
+    problems: list[str] = []
+    if len(sent) != len(received):
+        problems.append(f"vehicle holds {len(received)} items, {len(sent)} were sent")
+    for seq, (a, b) in enumerate(zip(sent, received, strict=False)):
+        if ardupilot and mission_type == MISSION_TYPE_MISSION and seq == 0:
+            continue  # the vehicle's own home
+        expected = ardupilot_returned(a) if ardupilot else a
+        for name, want in expected.fields().items():
+            got = getattr(b, name)
+            if not _same(want, got):
+                problems.append(f"item {seq}: {name} is {got!r}, sent {getattr(a, name)!r}")
+    return problems
+
+
+def ardupilot_checksum(received: list[WireItem], mission_type: int = MISSION_TYPE_MISSION) -> int:
+    """ArduPilot's mission opaque_id: CRC32 (its crc_crc32, seed 0, no final xor) over each item's
+    frame, command, autocontinue, param1-4, x, y, z as stored, little-endian; home (item 0) excluded
+    for missions; 0 is sent as 0xFFFFFFFF.
+    """
+    crc = 0
+    first = 1 if mission_type == MISSION_TYPE_MISSION else 0
+    for w in received[first:]:
+        data = struct.pack("<BHBffffiif", w.frame, w.command, w.autocontinue, w.param1, w.param2, w.param3,
+                           w.param4, w.x, w.y, w.z)
+        # zlib's CRC32 pre- and post-inverts; ArduPilot's does neither.
+        crc = zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+    return crc or 0xFFFFFFFF
+
+
+def raw_payload(msg: Any, length: int) -> bytes:
+    """A message's payload bytes as sent, zero-extended to `length` (MAVLink 2 trims trailing zeros).
+
+    pymavlink 2.4.50 does not know the `opaque_id` extensions, so they are read from here.
+    """
+    buf = bytes(msg.get_msgbuf())
+    if buf[:1] == b"\xfd":
+        payload = buf[10:10 + buf[1]]
+    else:
+        payload = buf[6:6 + buf[1]]
+    return payload[:length].ljust(length, b"\0")
+
+
+def opaque_id(msg: Any) -> int:
+    """The opaque_id extension of MISSION_ACK or MISSION_COUNT (0 if absent)."""
+    kind = msg.get_type()
+    if kind == "MISSION_ACK":
+        return struct.unpack_from("<I", raw_payload(msg, 8), 4)[0]
+    if kind == "MISSION_COUNT":
+        return struct.unpack_from("<I", raw_payload(msg, 9), 5)[0]
+    return 0
+
+
+# PX4 events (message 410, EVENT): id = 1 << 24 | FNV-1a(name) & 0xFFFFFF. Navigator's refusals of a
+# mission, by name, with the text PX4 gives them.
+PX4_MISSION_REFUSALS = {
+    "navigator_mis_land_missing": "Mission rejected: landing waypoint/pattern required",
+    "navigator_mis_multiple_land": "Mission rejected: more than one land start commands",
+    "navigator_mis_land_without_start": "Mission rejected: land start item before land item",
+    "navigator_mis_takeoff_too_low": "Mission rejected: takeoff altitude too low",
+    "navigator_mis_takeoff_missing": "Mission rejected: takeoff waypoint required",
+    "navigator_mis_takeoff_not_first": "Mission rejected: takeoff not first waypoint item",
+    "navigator_mis_unsup_cmd": "Mission rejected: unsupported command",
+    "navigator_mis_no_home_rel_alt": "Mission rejected: no home position, a waypoint uses relative altitude",
+    "navigator_mis_starts_w_landing": "Mission rejected: starts with landing",
+    "navigator_mis_geofence_violation": "Geofence violation for a waypoint",
+    "navigator_mis_geofence_path_violation": "Geofence breach on the path to a waypoint",
+    "navigator_mis_geofence_no_home": "Geofence requires a valid home position",
+    "navigator_mis_first_wp_too_far": "Mission rejected: first waypoint too far away",
+    "navigator_mis_wp_dist_too_far": "Mission rejected: distance between waypoints too far",
+    "navigator_mis_sd_failure": "Mission rejected: cannot access mission storage",
+    "navigator_mis_act_index": "Actuator number out of bounds",
+    "navigator_mis_act_range": "Actuator value out of bounds",
+    "navigator_mis_no_pos_lock": "Not yet ready for mission, no position lock",
+    "navigator_mis_land_approach_too_short": "Mission rejected: landing approach too short",
+    "navigator_mis_land_angle_too_steep": "Mission rejected: landing glide slope too steep",
+}
+
+
+def px4_event_id(name: str) -> int:
+    """PX4's events::ID(name) for the autopilot component."""
+    h = 0x811C9DC5
+    for byte in name.encode():
+        h = ((h ^ byte) * 0x01000193) & 0xFFFFFFFF
+    return (1 << 24) | (h & 0xFFFFFF)
+
+
+PX4_REFUSAL_BY_ID = {px4_event_id(name): (name, text) for name, text in PX4_MISSION_REFUSALS.items()}
+EVENT_LOG_LEVELS = ("emergency", "alert", "critical", "error", "warning", "notice", "info", "debug")
+
+
+@dataclass(frozen=True)
+class Px4Event:
+    """A decoded EVENT (410): id, sequence and the external log level."""
+
+    event_id: int
+    sequence: int
+    level: int
+
+    @property
+    def level_name(self) -> str:
+        """The log level's name."""
+        return EVENT_LOG_LEVELS[self.level] if self.level < len(EVENT_LOG_LEVELS) else f"level {self.level}"
+
+    def describe(self) -> str:
+        """A line naming the event, with PX4's text where this module knows it."""
+        known = PX4_REFUSAL_BY_ID.get(self.event_id)
+        if known:
+            return f"PX4 event {known[0]} ({self.level_name}): {known[1]}"
+        return f"PX4 event 0x{self.event_id:08x} ({self.level_name})"
+
+
+def decode_event(msg: Any) -> Px4Event | None:
+    """An EVENT message (id 410, unknown to pymavlink 2.4.50) decoded from its raw payload."""
+    if msg.get_msgId() != 410:
+        return None
+    payload = raw_payload(msg, 53)
+    event_id, _time_ms, sequence = struct.unpack_from("<IIH", payload, 0)
+    return Px4Event(event_id, sequence, payload[12] & 0x0F)

@@ -1,0 +1,485 @@
+"""Scenario files (TOML, SPEC.md §8): terrain, start, goal, threats, vehicle, space, planner, mission.
+
+`load_scenario(path)` validates every key and resolves the scenario into the planning frame once;
+optimizers, checkers, exporters and the validator all share the resulting `Scenario`.
+
+Every key, its default and its range is in `SCHEMA` below (the one place they are documented;
+`mission-planner scenario-keys` prints it).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mission_planner.errors import MissionPlannerError, ScenarioError
+
+G = 9.80665  # m/s²
+
+NUM = (int, float)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: its type, default (None = required or derived), range and meaning."""
+
+    types: tuple
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple | None = None
+
+
+# table → key → Key. "start"/"goal" take exactly one of alt_agl_m / alt_amsl_m.
+_POINT = {
+    "lat": Key(NUM, None, "latitude, degrees (WGS 84)", -90, 90),
+    "lon": Key(NUM, None, "longitude, degrees (WGS 84)", -180, 180),
+    "alt_agl_m": Key(NUM, None, "altitude above the DEM's ground, m (or give alt_amsl_m)", 0, 20000),
+    "alt_amsl_m": Key(NUM, None, "altitude above mean sea level, m (or give alt_agl_m)", -500, 20000),
+}
+SCHEMA: dict[str, dict[str, Key]] = {
+    "terrain": {
+        "dem": Key((str, list), None, "DEM path (relative to the scenario file), list of adjoining tiles, "
+                   "or a built-in name such as \"builtin:jacksboro\""),
+        "fill": Key((str,), "none", "nodata handling: none (a route needing a void is refused), nearest, "
+                    "interpolate", choices=("none", "nearest", "interpolate")),
+    },
+    "start": _POINT,
+    "goal": _POINT,
+    "threats": {
+        "lat": Key(NUM, None, "centre latitude, degrees", -90, 90),
+        "lon": Key(NUM, None, "centre longitude, degrees", -180, 180),
+        "alt_amsl_m": Key(NUM, None, "centre altitude AMSL, m", -500, 20000),
+        "radius_m": Key(NUM, None, "sphere radius, m", 1, 1e6),
+        "name": Key((str,), "", "label shown in reports and plots"),
+    },
+    "vehicle": {
+        "airspeed_ms": Key(NUM, 18.0, "cruise airspeed, m/s (ArduPlane AIRSPEED_CRUISE, PX4 FW_AIRSPD_TRIM)",
+                           3, 150),
+        "max_bank_deg": Key(NUM, 45.0, "bank limit, deg (ROLL_LIMIT_DEG, FW_R_LIM)", 5, 80),
+        "max_turn_deg": Key(NUM, 60.0, "largest heading change at a waypoint, deg (θ_max)", 1, 180),
+        "max_climb_deg": Key(NUM, 12.0, "steepest climb, deg (φ_max)", 0.5, 60),
+        "max_dive_deg": Key(NUM, 12.0, "steepest dive, deg (φ_min = -max_dive_deg)", 0.5, 60),
+        "min_clearance_m": Key(NUM, 40.0, "minimum height above the terrain along every leg, m (D_safe)",
+                               0, 5000),
+        "takeoff_pitch_deg": Key(NUM, 15.0, "NAV_TAKEOFF minimum pitch, deg", 0, 45),
+        "acceptance_radius_m": Key(NUM, None, "waypoint acceptance radius, m (default: the turn radius, "
+                                   "at least 10 m)", 0.5, 5000),
+    },
+    "space": {
+        "z_min_m": Key(NUM, None, "lowest AMSL altitude of the flight space, m (default: lowest ground)",
+                       -500, 20000),
+        "z_max_m": Key(NUM, None, "highest AMSL altitude, m (default: highest ground + 500 m)", -500, 30000),
+        "west": Key(NUM, None, "crop the DEM: western bound, degrees", -180, 180),
+        "east": Key(NUM, None, "crop the DEM: eastern bound, degrees", -180, 180),
+        "south": Key(NUM, None, "crop the DEM: southern bound, degrees", -90, 90),
+        "north": Key(NUM, None, "crop the DEM: northern bound, degrees", -90, 90),
+        "margin_m": Key(NUM, None, "keep waypoints this far inside the DEM edge, m (default: 2 DEM cells)",
+                        0, 1e5),
+    },
+    "planner": {
+        "algorithm": Key((str,), "dcastar-pso", "optimizer: dcastar-pso, pso, de, qpso, aiwpso, psopc, cso, "
+                         "ccpso2, dmspso, slpso"),
+        "waypoints": Key((int,), 20, "free waypoints between start and goal (Nw)", 1, 1000),
+        "particles": Key((int,), 100, "swarm size (m)", 4, 100000),
+        "iterations": Key((int,), 100, "iterations (t_max)", 1, 1000000),
+        "divisions": Key((int,), 6, "dividing points per segment (Nd)", 1, 100),
+        "seed": Key((int,), 1, "random seed (same seed, same route)", 0, 2**63 - 1),
+        "params": Key((dict,), None, "algorithm parameters (table), e.g. { w = 0.73, c1 = 1.5 }"),
+    },
+    "mission": {
+        "firmware": Key((str,), "ardupilot", "autopilot: ardupilot or px4", choices=("ardupilot", "px4")),
+        "ending": Key((str,), None, "mission ending: rtl, loiter or land (default: rtl on ArduPilot, land "
+                      "on PX4)", choices=("rtl", "loiter", "land")),
+        "altitude_frame": Key((str,), "amsl", "altitude frame of the waypoints: amsl, relative, terrain",
+                              choices=("amsl", "relative", "terrain")),
+    },
+}
+TOP_LEVEL = {"name": Key((str,), "", "scenario name"), "description": Key((str,), "", "free text")}
+REQUIRED_TABLES = ("terrain", "start", "goal")
+
+
+@dataclass
+class Vehicle:
+    """Fixed-wing limits (SPEC.md §6); defaults are a typical 2 m-span ArduPlane."""
+
+    airspeed_ms: float = 18.0
+    max_bank_deg: float = 45.0
+    max_turn_deg: float = 60.0
+    max_climb_deg: float = 12.0
+    max_dive_deg: float = 12.0
+    min_clearance_m: float = 40.0
+    takeoff_pitch_deg: float = 15.0
+    acceptance_radius_m: float | None = None
+
+    def __post_init__(self):
+        if self.acceptance_radius_m is None:
+            self.acceptance_radius_m = max(10.0, round(self.turn_radius_m, 1))
+
+    @property
+    def turn_radius_m(self) -> float:
+        """R = V² / (g·tan β)."""
+        return self.airspeed_ms ** 2 / (G * math.tan(math.radians(self.max_bank_deg)))
+
+    @property
+    def climb_rate_ms(self) -> float:
+        return self.airspeed_ms * math.sin(math.radians(self.max_climb_deg))
+
+    @property
+    def sink_rate_ms(self) -> float:
+        return self.airspeed_ms * math.sin(math.radians(self.max_dive_deg))
+
+
+@dataclass
+class Space:
+    """Flight space in the frame: x, y inside the DEM (minus a margin), z AMSL (SPEC.md (2))."""
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    z_min_m: float
+    z_max_m: float
+
+
+@dataclass
+class PlannerSettings:
+    algorithm: str = "dcastar-pso"
+    waypoints: int = 20
+    particles: int = 100
+    iterations: int = 100
+    divisions: int = 6
+    seed: int = 1
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class MissionSettings:
+    firmware: str = "ardupilot"
+    ending: str | None = None
+    altitude_frame: str = "amsl"
+
+
+@dataclass
+class Scenario:
+    """A scenario resolved into the planning frame (arrays are x, y, z AMSL in metres)."""
+
+    path: str
+    name: str
+    terrain: Any  # mission_planner.terrain.Terrain
+    start: np.ndarray
+    goal: np.ndarray
+    threats: np.ndarray  # (K, 4): x, y, z, r
+    threat_names: list[str]
+    vehicle: Vehicle
+    space: Space
+    planner: PlannerSettings
+    mission: MissionSettings
+
+    @property
+    def frame(self):
+        return self.terrain.frame
+
+    def to_geodetic(self, points) -> np.ndarray:
+        """Frame points (N, 3) → (N, 3) lat, lon, alt AMSL."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        lat, lon = self.frame.to_geodetic(p[:, 0], p[:, 1])
+        return np.column_stack([lat, lon, p[:, 2]])
+
+    def to_local(self, lla) -> np.ndarray:
+        """(N, 3) lat, lon, alt AMSL → frame points (N, 3)."""
+        q = np.atleast_2d(np.asarray(lla, dtype=float))
+        x, y = self.frame.to_local(q[:, 0], q[:, 1])
+        return np.column_stack([x, y, q[:, 2]])
+
+    @property
+    def start_lla(self) -> np.ndarray:
+        return self.to_geodetic(self.start)[0]
+
+    @property
+    def goal_lla(self) -> np.ndarray:
+        return self.to_geodetic(self.goal)[0]
+
+    @property
+    def threats_lla(self) -> np.ndarray:
+        """(K, 4): lat, lon, alt AMSL, radius."""
+        if len(self.threats) == 0:
+            return np.zeros((0, 4))
+        return np.column_stack([self.to_geodetic(self.threats[:, :3]), self.threats[:, 3]])
+
+    def with_planner(self, **overrides) -> Scenario:
+        """A copy whose [planner] settings have the given (non-None) overrides."""
+        import dataclasses
+
+        changes = {k: v for k, v in overrides.items() if v is not None}
+        return dataclasses.replace(self, planner=dataclasses.replace(self.planner, **changes))
+
+
+# --------------------------------------------------------------------------------------------------
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raise `ScenarioError` naming file, key and value."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}); a scenario is a TOML file") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return scenario_from_dict(data, path)
+
+
+def scenario_from_dict(data: dict, path: str | Path = "<scenario>") -> Scenario:
+    """Validate a parsed scenario table and resolve it into the planning frame."""
+    path = Path(path)
+    where = str(path)
+    try:
+        return _resolve(data, path)
+    except ScenarioError:
+        raise
+    except MissionPlannerError as exc:  # e.g. a DemError while opening the terrain
+        raise ScenarioError(f"{where}: {exc}") from None
+
+
+def _fail(path, table, key, value, problem) -> ScenarioError:
+    name = f"[{table}] {key}" if table else key
+    shown = repr(value)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return ScenarioError(f"{path}: {name} = {shown}: {problem}")
+
+
+def _suggest(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _check_table(path, table: str, values: Any, schema: dict[str, Key], label: str | None = None) -> dict:
+    """Unknown keys, types, ranges and choices of one table; returns the values with defaults."""
+    label = label or table
+    if not isinstance(values, dict):
+        raise _fail(path, "", label, values, "must be a table")
+    out = {}
+    for key, value in values.items():
+        if key not in schema:
+            raise ScenarioError(f"{path}: [{label}] unknown key {key!r}{_suggest(key, schema)}; "
+                                f"allowed: {', '.join(schema)}")
+        spec = schema[key]
+        ok = isinstance(value, spec.types) and not (isinstance(value, bool) and bool not in spec.types)
+        if not ok:
+            want = " or ".join({int: "integer", float: "number", str: "string", list: "list",
+                                dict: "table"}[t] for t in spec.types)
+            if spec.types == NUM:
+                want = "number"
+            raise _fail(path, label, key, value, f"must be a {want}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise _fail(path, label, key, value, "must be a finite number")
+        if spec.lo is not None and isinstance(value, NUM) and not (spec.lo <= value <= spec.hi):
+            raise _fail(path, label, key, value, f"out of range [{spec.lo:g}, {spec.hi:g}]")
+        if spec.choices is not None and value not in spec.choices:
+            raise _fail(path, label, key, value, f"must be one of {', '.join(spec.choices)}"
+                        + _suggest(str(value), spec.choices))
+        out[key] = value
+    return out
+
+
+def _resolve(data: dict, path: Path) -> Scenario:
+    from mission_planner.terrain import LocalFrame, Terrain, open_dem
+
+    for key in data:
+        if key not in SCHEMA and key not in TOP_LEVEL:
+            raise ScenarioError(f"{path}: unknown table {key!r}{_suggest(key, [*SCHEMA, *TOP_LEVEL])}; "
+                                f"allowed: {', '.join([*SCHEMA, *TOP_LEVEL])}")
+    top = _check_table(path, "", {k: v for k, v in data.items() if k in TOP_LEVEL}, TOP_LEVEL, "top level")
+    for table in REQUIRED_TABLES:
+        if table not in data:
+            raise ScenarioError(f"{path}: missing table [{table}] (required: "
+                                f"{', '.join('[' + t + ']' for t in REQUIRED_TABLES)})")
+    terrain_t = _check_table(path, "terrain", data["terrain"], SCHEMA["terrain"])
+    if "dem" not in terrain_t:
+        raise ScenarioError(f"{path}: [terrain] missing key 'dem' (a DEM path or \"builtin:jacksboro\")")
+    dem_value = terrain_t["dem"]
+    dem_list = dem_value if isinstance(dem_value, list) else [dem_value]
+    if not dem_list or not all(isinstance(d, str) and d for d in dem_list):
+        raise _fail(path, "terrain", "dem", dem_value, "must be a non-empty string or list of strings")
+    sources = [d if d.startswith("builtin:") else str(path.parent / d) for d in dem_list]
+    points = {}
+    for name in ("start", "goal"):
+        t = _check_table(path, name, data[name], SCHEMA[name])
+        for k in ("lat", "lon"):
+            if k not in t:
+                raise ScenarioError(f"{path}: [{name}] missing key {k!r}")
+        alts = [k for k in ("alt_agl_m", "alt_amsl_m") if k in t]
+        if len(alts) != 1:
+            raise ScenarioError(f"{path}: [{name}] needs exactly one of alt_agl_m / alt_amsl_m"
+                                + (f" (got both: {t['alt_agl_m']}, {t['alt_amsl_m']})" if len(alts) == 2 else ""))
+        points[name] = t
+    raw_threats = data.get("threats", [])
+    if not isinstance(raw_threats, list):
+        raise _fail(path, "", "threats", raw_threats, "must be an array of tables ([[threats]])")
+    threats = []
+    for i, th in enumerate(raw_threats):
+        t = _check_table(path, "threats", th, SCHEMA["threats"], f"threats #{i + 1}")
+        for k in ("lat", "lon", "alt_amsl_m", "radius_m"):
+            if k not in t:
+                raise ScenarioError(f"{path}: [threats #{i + 1}] missing key {k!r}")
+        threats.append(t)
+    vehicle_t = _check_table(path, "vehicle", data.get("vehicle", {}), SCHEMA["vehicle"])
+    space_t = _check_table(path, "space", data.get("space", {}), SCHEMA["space"])
+    planner_t = _check_table(path, "planner", data.get("planner", {}), SCHEMA["planner"])
+    mission_t = _check_table(path, "mission", data.get("mission", {}), SCHEMA["mission"])
+
+    from mission_planner.optimizers import REGISTRY
+
+    algo = planner_t.get("algorithm", "dcastar-pso")
+    if algo not in REGISTRY:
+        raise _fail(path, "planner", "algorithm", algo, f"unknown algorithm; choose one of "
+                    f"{', '.join(REGISTRY)}{_suggest(algo, REGISTRY)}")
+    if mission_t.get("firmware") == "px4" and mission_t.get("altitude_frame") == "terrain":
+        raise _fail(path, "mission", "altitude_frame", "terrain", "PX4 accepts no terrain frame; use amsl "
+                    "or relative")
+
+    # Terrain, cropped to [space] west/east/south/north when given.
+    fill = terrain_t.get("fill", "none")
+    dem = open_dem(sources if len(sources) > 1 else sources[0], fill=None if fill == "none" else fill)
+    west, south, east, north = dem.lonlat_bounds()
+    crop = {k: space_t[k] for k in ("west", "east", "south", "north") if k in space_t}
+    if crop:
+        if len(crop) != 4:
+            missing = [k for k in ("west", "east", "south", "north") if k not in crop]
+            raise ScenarioError(f"{path}: [space] cropping needs west, east, south and north; missing "
+                                f"{', '.join(missing)}")
+        if not (crop["west"] < crop["east"] and crop["south"] < crop["north"]):
+            raise _fail(path, "space", "west/east/south/north", list(crop.values()),
+                        "west must be < east and south < north")
+        if crop["west"] < west or crop["east"] > east or crop["south"] < south or crop["north"] > north:
+            raise _fail(path, "space", "west/east/south/north", list(crop.values()),
+                        f"outside the DEM ({west:.5f}..{east:.5f} E, {south:.5f}..{north:.5f} N)")
+        west, east, south, north = crop["west"], crop["east"], crop["south"], crop["north"]
+    frame = LocalFrame((south + north) / 2, (west + east) / 2)
+    terrain = Terrain.from_dem(dem, frame)
+    bx0, bx1, by0, by1 = terrain.bounds
+    if crop:
+        cx, cy = frame.to_local(np.array([crop["south"], crop["south"], crop["north"], crop["north"]]),
+                                np.array([crop["west"], crop["east"], crop["west"], crop["east"]]))
+        bx0, bx1 = max(bx0, max(cx[0], cx[2])), min(bx1, min(cx[1], cx[3]))
+        by0, by1 = max(by0, max(cy[0], cy[1])), min(by1, min(cy[2], cy[3]))
+    margin = space_t.get("margin_m", 2 * terrain.resolution_m)
+    space_xy = (bx0 + margin, bx1 - margin, by0 + margin, by1 - margin)
+    if space_xy[0] >= space_xy[1] or space_xy[2] >= space_xy[3]:
+        raise _fail(path, "space", "margin_m", margin, "leaves no flight space inside the DEM")
+
+    def inside_xy(x, y):
+        return space_xy[0] <= x <= space_xy[1] and space_xy[2] <= y <= space_xy[3]
+
+    resolved = {}
+    for name, t in points.items():
+        x, y = (float(v) for v in frame.to_local(t["lat"], t["lon"]))
+        if not inside_xy(x, y):
+            raise _fail(path, name, "lat/lon", [t["lat"], t["lon"]], "outside the flight space (the DEM "
+                        f"{dem.source} minus a {margin:.0f} m margin)")
+        ground = float(terrain.elevation(x, y, strict=False))
+        if not math.isfinite(ground):
+            raise _fail(path, name, "lat/lon", [t["lat"], t["lon"]], "the DEM has no data there (a void); "
+                        "set [terrain] fill = \"nearest\" to plan over voids")
+        if "alt_agl_m" in t:
+            z = ground + t["alt_agl_m"]
+        else:
+            z = float(t["alt_amsl_m"])
+            if z <= ground:
+                raise _fail(path, name, "alt_amsl_m", t["alt_amsl_m"], f"inside the terrain (ground is "
+                            f"{ground:.1f} m AMSL there)")
+        resolved[name] = np.array([x, y, z])
+
+    zmin_ground, zmax_ground = _ground_range(terrain, space_xy)
+    z_min = float(space_t.get("z_min_m", zmin_ground))
+    z_max = float(space_t.get("z_max_m", zmax_ground + 500.0))
+    if z_min >= z_max:
+        raise _fail(path, "space", "z_max_m", z_max, f"must be above z_min_m ({z_min:g})")
+    space = Space(*space_xy, z_min, z_max)
+    for name in ("start", "goal"):
+        z = resolved[name][2]
+        if not (z_min <= z <= z_max):
+            key = "alt_agl_m" if "alt_agl_m" in points[name] else "alt_amsl_m"
+            raise _fail(path, name, key, points[name][key], f"puts the point at {z:.1f} m AMSL, outside the "
+                        f"flight space [{z_min:.1f}, {z_max:.1f}] m ([space] z_min_m / z_max_m)")
+
+    tarr = np.zeros((len(threats), 4))
+    for i, t in enumerate(threats):
+        x, y = (float(v) for v in frame.to_local(t["lat"], t["lon"]))
+        if not bool(terrain.contains(x, y)[0]):
+            raise _fail(path, f"threats #{i + 1}", "lat/lon", [t["lat"], t["lon"]], f"outside the DEM "
+                        f"{dem.source}")
+        tarr[i] = (x, y, t["alt_amsl_m"], t["radius_m"])
+        for name in ("start", "goal"):
+            if np.linalg.norm(resolved[name] - tarr[i, :3]) <= tarr[i, 3]:
+                raise ScenarioError(f"{path}: [{name}] lies inside threat #{i + 1} "
+                                    f"{t.get('name') or ''}(radius {t['radius_m']:g} m)".replace("  ", " "))
+
+    vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
+    params = planner_t.pop("params", None) or {}
+    planner = PlannerSettings(**planner_t, params=dict(params))
+    _check_algorithm_params(path, planner)
+    mission = MissionSettings(**mission_t)
+    return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
+                    tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission)
+
+
+def _check_algorithm_params(path, planner: PlannerSettings) -> None:
+    from mission_planner.optimizers import REGISTRY
+
+    defaults = REGISTRY[planner.algorithm].defaults
+    for key, value in planner.params.items():
+        if key not in defaults:
+            raise ScenarioError(f"{path}: [planner.params] unknown parameter {key!r} for {planner.algorithm}"
+                                f"{_suggest(key, defaults)}; allowed: {', '.join(defaults) or 'none'}")
+        want = type(defaults[key])
+        if want is bool:
+            if not isinstance(value, bool):
+                raise _fail(path, "planner.params", key, value, "must be true or false")
+        elif want in (int, float):
+            if isinstance(value, bool) or not isinstance(value, NUM) or not math.isfinite(value):
+                raise _fail(path, "planner.params", key, value, "must be a finite number")
+        elif isinstance(defaults[key], (list, tuple)):
+            if not isinstance(value, list) or not all(isinstance(v, NUM) and not isinstance(v, bool)
+                                                      for v in value):
+                raise _fail(path, "planner.params", key, value, "must be a list of numbers")
+
+
+def _ground_range(terrain, space_xy) -> tuple[float, float]:
+    x0, x1, y0, y1 = space_xy
+    step = max(terrain.resolution_m, max(x1 - x0, y1 - y0) / 400)
+    _, _, z = terrain.grid(step, bounds=space_xy)
+    if not np.isfinite(z).any():
+        raise ScenarioError(f"{terrain.source}: no valid elevation inside the flight space")
+    return float(np.nanmin(z)), float(np.nanmax(z))
+
+
+def schema_text() -> str:
+    """Every scenario key with its default and meaning (for `--help` and the docs)."""
+    lines = []
+    for table, keys in SCHEMA.items():
+        head = "[[threats]]" if table == "threats" else f"[{table}]"
+        lines.append(head)
+        for key, spec in keys.items():
+            default = "required" if spec.default is None and table in REQUIRED_TABLES else (
+                "derived" if spec.default is None else repr(spec.default))
+            rng = f" [{spec.lo:g}..{spec.hi:g}]" if spec.lo is not None else ""
+            lines.append(f"  {key:<22} {default:<14} {spec.doc}{rng}")
+    return "\n".join(lines)
