@@ -18,3 +18,13 @@ def shared_dir() -> Path:
             pytest.fail(f"{SHARED} is missing (CI=true)")
         pytest.skip(f"{SHARED} is missing: the real-file fixtures live beside the checkout")
     return SHARED
+
+
+def require_shared(subpath: str) -> Path:
+    """The path ../shared/<subpath>; skips (or fails when CI=true) where it is missing."""
+    path = SHARED / subpath
+    if not path.exists():
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"../shared/{subpath} not found: {path} (CI=true)")
+        pytest.skip(f"../shared/{subpath} not found: {path}")
+    return path
