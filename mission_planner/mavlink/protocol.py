@@ -1,0 +1,266 @@
+"""The MAVLink mission protocol, GCS side: upload, download and clear one mission type.
+
+Every wait has a per-message timeout after which the last message is sent again, a retry limit,
+and the whole operation a deadline; a transfer that loses its final ACK is started again from
+MISSION_COUNT, never reported as done.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from mission_planner.errors import MavlinkError
+from mission_planner.mavlink.connection import MAV, Link
+from mission_planner.mavlink.wire import (
+    MISSION_TYPE_NAMES,
+    WireItem,
+    decode_event,
+    decode_message,
+    opaque_id,
+    result_name,
+)
+
+ACCEPTED = 0
+INVALID_SEQUENCE = 13
+OPERATION_CANCELLED = 15
+
+
+class TransferCancelled(MavlinkError):
+    """The user interrupted a transfer (Ctrl-C); the vehicle was told with MISSION_ACK CANCELLED."""
+
+    exit_code = 130
+
+
+@dataclass
+class Notices:
+    """What the vehicle said on the side: STATUSTEXT lines and PX4 events, with their arrival time."""
+
+    statustext: list[tuple[float, int, str]] = field(default_factory=list)
+    events: list[tuple[float, Any]] = field(default_factory=list)
+
+    def take(self, msg: Any) -> None:
+        """Record a STATUSTEXT or EVENT message; ignore anything else."""
+        kind = msg.get_type()
+        if kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+            self.statustext.append((time.monotonic(), int(msg.severity), text.rstrip("\0").strip()))
+        elif msg.get_msgId() == 410:
+            event = decode_event(msg)
+            if event is not None:
+                self.events.append((time.monotonic(), event))
+
+
+@dataclass
+class UploadOutcome:
+    """Result of one protocol upload: ACK code, opaque id, progress and retry counts."""
+
+    result: int
+    opaque_id: int
+    items_sent: int
+    retransmissions: int
+    restarts: int
+    ack_time: float
+
+
+class MissionClient:
+    """Runs the mission protocol over a Link with bounded per-message and total time."""
+
+    def __init__(self, link: Link, item_timeout_s: float = 0.5, retries: int = 5, restarts: int = 3,
+                 notices: Notices | None = None) -> None:
+        self.link = link
+        self.item_timeout_s = item_timeout_s
+        self.retries = retries
+        self.restarts = restarts
+        self.notices = notices if notices is not None else Notices()
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _mine(self, msg: Any, mission_type: int) -> bool:
+        """A mission message addressed to us (or broadcast) for this mission type."""
+        if getattr(msg, "target_system", 0) not in (0, self.link.conn.source_system):
+            return False
+        if getattr(msg, "target_component", 0) not in (0, self.link.conn.source_component):
+            return False
+        return getattr(msg, "mission_type", 0) == mission_type
+
+    def _next(self, deadline: float, wait_s: float) -> Any | None:
+        """The next message from the target (recording notices), or None after `wait_s`/deadline."""
+        left = min(wait_s, deadline - time.monotonic())
+        msg = self.link.recv(left)
+        if msg is not None:
+            self.notices.take(msg)
+        return msg
+
+    def _send_ack(self, result: int, mission_type: int) -> None:
+        self.link.conn.mav.mission_ack_send(self.link.target_system, self.link.target_component, result,
+                                            mission_type)
+
+    def _send_count(self, count: int, mission_type: int) -> None:
+        self.link.conn.mav.mission_count_send(self.link.target_system, self.link.target_component, count,
+                                              mission_type)
+
+    def _send_item(self, seq: int, item: WireItem, mission_type: int) -> None:
+        self.link.conn.mav.mission_item_int_send(
+            self.link.target_system, self.link.target_component, seq, item.frame, item.command,
+            1 if seq == 0 and mission_type == 0 else 0, item.autocontinue, item.param1, item.param2,
+            item.param3, item.param4, item.x, item.y, item.z, mission_type)
+
+    # -- upload ----------------------------------------------------------------------------------
+    def upload(self, items: list[WireItem], mission_type: int, timeout_s: float) -> UploadOutcome:
+        """Send `items` as `mission_type`; returns on MAV_MISSION_ACCEPTED, raises MavlinkError otherwise."""
+        what = MISSION_TYPE_NAMES[mission_type]
+        n = len(items)
+        deadline = time.monotonic() + timeout_s
+        best = 0  # most items the vehicle has had from us in any attempt
+        retransmissions = 0
+        last_reason = ""
+        for attempt in range(self.restarts + 1):
+            sent: set[int] = set()
+            self._send_count(n, mission_type)
+            resend = lambda: self._send_count(n, mission_type)  # noqa: E731 - the "last message"
+            last_activity = time.monotonic()
+            misses = 0
+            try:
+                while True:
+                    if time.monotonic() >= deadline:
+                        raise MavlinkError(
+                            f"{what} upload timed out after {timeout_s:g} s: sent {max(best, len(sent))} of {n} "
+                            f"items{last_reason}")
+                    msg = self._next(deadline, self.item_timeout_s)
+                    if msg is None or not self._is_upload_reply(msg, mission_type):
+                        if time.monotonic() - last_activity >= self.item_timeout_s:
+                            misses += 1
+                            if misses > self.retries:
+                                break  # start again from MISSION_COUNT
+                            retransmissions += 1
+                            resend()
+                            last_activity = time.monotonic()
+                        continue
+                    kind = msg.get_type()
+                    if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                        seq = msg.seq
+                        if seq >= n:
+                            continue  # a stale request from an earlier, longer transfer
+                        self._send_item(seq, items[seq], mission_type)
+                        sent.add(seq)
+                        best = max(best, len(sent))
+                        resend = (lambda s=seq: self._send_item(s, items[s], mission_type))  # noqa: E731
+                        last_activity = time.monotonic()
+                        misses = 0
+                        continue
+                    # MISSION_ACK
+                    code = msg.type
+                    if code == ACCEPTED:
+                        if len(sent) == n:
+                            return UploadOutcome(code, opaque_id(msg), n, retransmissions, attempt,
+                                                 time.monotonic())
+                        continue  # an ACK of some earlier transfer, not of this one
+                    if code == INVALID_SEQUENCE and len(sent) < n:
+                        continue  # ArduPilot's answer to a duplicated item; it keeps asking
+                    if code == OPERATION_CANCELLED:
+                        last_reason = f" (vehicle cancelled: {result_name(code)})"
+                        break  # the vehicle timed out on us; start again
+                    raise MavlinkError(f"{what} upload refused by the vehicle: {result_name(code)} "
+                                       f"after sending {len(sent)} of {n} items")
+            except KeyboardInterrupt:
+                self._send_ack(OPERATION_CANCELLED, mission_type)
+                raise TransferCancelled(f"{what} upload cancelled (Ctrl-C) after sending {len(sent)} of {n} "
+                                        "items; told the vehicle MAV_MISSION_OPERATION_CANCELLED") from None
+            if not last_reason:
+                last_reason = (f" (no reply for {self.item_timeout_s * (self.retries + 1):g} s after "
+                               f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
+        raise MavlinkError(f"{what} upload failed: sent {best} of {n} items, {self.restarts + 1} attempts"
+                           f"{last_reason}")
+
+    def _is_upload_reply(self, msg: Any, mission_type: int) -> bool:
+        return (msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+                and self._mine(msg, mission_type))
+
+    # -- download --------------------------------------------------------------------------------
+    def download(self, mission_type: int, timeout_s: float) -> tuple[list[WireItem], int]:
+        """Fetch all items of `mission_type` (MISSION_REQUEST_LIST); returns (items, opaque_id of COUNT)."""
+        what = MISSION_TYPE_NAMES[mission_type]
+        deadline = time.monotonic() + timeout_s
+        ts, tc = self.link.target_system, self.link.target_component
+        mav = self.link.conn.mav
+        count: int | None = None
+        plan_id = 0
+        received: dict[int, WireItem] = {}
+        resend = lambda: mav.mission_request_list_send(ts, tc, mission_type)  # noqa: E731
+        resend()
+        last_activity = time.monotonic()
+        misses = 0
+        try:
+            while True:
+                if count is not None and len(received) == count:
+                    self._send_ack(ACCEPTED, mission_type)
+                    return [received[i] for i in range(count)], plan_id
+                if time.monotonic() >= deadline:
+                    raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received "
+                                       f"{len(received)} of {count if count is not None else '?'} items")
+                msg = self._next(deadline, self.item_timeout_s)
+                kind = msg.get_type() if msg is not None else ""
+                if msg is not None and self._mine(msg, mission_type):
+                    if kind == "MISSION_COUNT" and count is None:
+                        count, plan_id = msg.count, opaque_id(msg)
+                        if count:
+                            resend = self._request_item_fn(0, mission_type)
+                            resend()
+                        last_activity, misses = time.monotonic(), 0
+                        continue
+                    if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and count is not None:
+                        seq = msg.seq
+                        if seq < count and seq not in received and seq == len(received):
+                            received[seq] = decode_message(msg)
+                            if len(received) < count:
+                                resend = self._request_item_fn(len(received), mission_type)
+                                resend()
+                            last_activity, misses = time.monotonic(), 0
+                        continue
+                    if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
+                        # (those two are late answers to an earlier upload's duplicates; ignore them)
+                        raise MavlinkError(f"{what} download refused by the vehicle: {result_name(msg.type)} "
+                                           f"after {len(received)} of {count if count is not None else '?'} items")
+                if time.monotonic() - last_activity >= self.item_timeout_s:
+                    misses += 1
+                    if misses > self.retries * (self.restarts + 1):
+                        raise MavlinkError(f"{what} download failed: no reply, received {len(received)} of "
+                                           f"{count if count is not None else '?'} items")
+                    resend()
+                    last_activity = time.monotonic()
+        except KeyboardInterrupt:
+            self._send_ack(OPERATION_CANCELLED, mission_type)
+            raise TransferCancelled(f"{what} download cancelled (Ctrl-C) after {len(received)} items") from None
+
+    def _request_item_fn(self, seq: int, mission_type: int):
+        ts, tc = self.link.target_system, self.link.target_component
+        return lambda: self.link.conn.mav.mission_request_int_send(ts, tc, seq, mission_type)
+
+    # -- clear -----------------------------------------------------------------------------------
+    def clear(self, mission_type: int, timeout_s: float) -> None:
+        """MISSION_CLEAR_ALL for `mission_type`, retried until the vehicle ACKs it."""
+        what = MISSION_TYPE_NAMES[mission_type]
+        deadline = time.monotonic() + timeout_s
+        mav = self.link.conn.mav
+        for _ in range(self.retries + 1):
+            mav.mission_clear_all_send(self.link.target_system, self.link.target_component, mission_type)
+            wait_until = time.monotonic() + self.item_timeout_s
+            while time.monotonic() < min(wait_until, deadline):
+                msg = self._next(deadline, wait_until - time.monotonic())
+                if msg is None or msg.get_type() != "MISSION_ACK" or not self._mine(msg, mission_type):
+                    continue
+                if msg.type == ACCEPTED:
+                    return
+                raise MavlinkError(f"{what} clear refused by the vehicle: {result_name(msg.type)}")
+            if time.monotonic() >= deadline:
+                break
+        raise MavlinkError(f"{what} clear: no MISSION_ACK from the vehicle")
+
+
+def mav_result_name(code: int) -> str:
+    """Name of a MAV_MISSION_RESULT (re-exported helper)."""
+    return result_name(code)
+
+
+__all__ = ["MAV", "MissionClient", "Notices", "TransferCancelled", "UploadOutcome", "mav_result_name"]

@@ -1,0 +1,256 @@
+"""upload / download / clear a Mission: the operations the CLI and other stages call."""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+
+from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.mavlink.connection import Link, load_signing_key, open_link
+from mission_planner.mavlink.protocol import MissionClient, Notices, TransferCancelled
+from mission_planner.mavlink.wire import (
+    MISSION_TYPE_NAMES,
+    PX4_REFUSAL_BY_ID,
+    WireItem,
+    ardupilot_checksum,
+    compare_items,
+    encode_item,
+    home_item,
+    wire_to_item,
+)
+from mission_planner.mission import (
+    MISSION_TYPE_FENCE,
+    MISSION_TYPE_MISSION,
+    MISSION_TYPE_RALLY,
+    Mission,
+)
+
+__all__ = ["DownloadResult", "TransferCancelled", "UploadResult", "clear", "download", "upload",
+           "wire_items"]
+
+MAV_SEVERITY_WARNING = 4
+_ABOUT_PLAN = re.compile(r"mission|waypoint|\bwp\b|fence|rally|flight plan|landing|takeoff", re.I)
+_REFUSAL = re.compile(r"reject|refus|denied|invalid|requir|unsupported|not supported|fail|error|violation|"
+                      r"breach|too (far|low|steep|short)", re.I)
+
+
+@dataclass
+class UploadResult:
+    """What an accepted (and, with verify, proven) upload did."""
+
+    url: str
+    autopilot: str
+    target: tuple[int, int]
+    counts: dict[str, int]
+    verified: bool
+    via: str
+    elapsed_s: float
+    retransmissions: int = 0
+    restarts: int = 0
+    opaque_ids: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """One line for the user."""
+        parts = ", ".join(f"{n} {kind} items" for kind, n in self.counts.items())
+        proof = "verified item by item" if self.verified else "not verified (--no-verify)"
+        extra = f", {self.retransmissions} retransmissions" if self.retransmissions else ""
+        extra += f", {self.restarts} restarts" if self.restarts else ""
+        return (f"uploaded {parts} to {self.autopilot} {self.target[0]}/{self.target[1]} on {self.url} in "
+                f"{self.elapsed_s:.1f} s via {self.via}: MAV_MISSION_ACCEPTED, {proof}{extra}")
+
+
+@dataclass
+class DownloadResult:
+    """A downloaded mission with where it came from."""
+
+    mission: Mission
+    url: str
+    autopilot: str
+    target: tuple[int, int]
+    counts: dict[str, int]
+
+
+def wire_items(mission: Mission, mission_type: int, ardupilot: bool) -> list[WireItem]:
+    """The items of one mission type as sent; ArduPilot's missions get the planned home as item 0."""
+    items = [encode_item(item) for item in mission.of_type(mission_type)]
+    if ardupilot and mission_type == MISSION_TYPE_MISSION:
+        items.insert(0, encode_item(home_item(mission.home)))
+    return items
+
+
+def _key(signing_key: bytes | str | None) -> bytes | None:
+    if signing_key is None or isinstance(signing_key, bytes):
+        if signing_key is not None and len(signing_key) != 32:
+            raise MissionPlannerError(f"signing key must be 32 bytes, got {len(signing_key)}")
+        return signing_key
+    return load_signing_key(signing_key)
+
+
+def refusals(notices: Notices, since: float) -> list[str]:
+    """Lines in which the vehicle refused the plan after accepting its transfer (STATUSTEXT, PX4 events)."""
+    found = []
+    for when, severity, text in notices.statustext:
+        if when < since or severity > MAV_SEVERITY_WARNING or text.startswith(("PreArm", "Arm:")):
+            continue
+        if _ABOUT_PLAN.search(text) and _REFUSAL.search(text):
+            found.append(f"STATUSTEXT: {text}")
+    for when, event in notices.events:
+        if when >= since and event.event_id in PX4_REFUSAL_BY_ID:
+            found.append(event.describe())
+    return found
+
+
+def _other_notes(notices: Notices, since: float) -> list[str]:
+    notes = []
+    for when, event in notices.events:
+        if when >= since and event.event_id not in PX4_REFUSAL_BY_ID and event.level <= 4:
+            notes.append(event.describe())
+    return notes
+
+
+def upload(mission: Mission, url: str, *, baud: int | None = None, target_system: int | None = None,
+           target_component: int | None = None, verify: bool = True, signing_key: bytes | str | None = None,
+           allow_unsigned: bool = False, via: str = "pymavlink", timeout_s: float = 120.0,
+           heartbeat_timeout_s: float = 10.0, item_timeout_s: float = 0.5, retries: int = 5,
+           refusal_wait_s: float = 1.0) -> UploadResult:
+    """Upload `mission` (items, and fence/rally where present) and, with `verify`, prove it arrived.
+
+    Raises MavlinkError (exit 1) unless the vehicle accepted every list, the download matches item by
+    item, any opaque_id checksum agrees, and no refusal was seen on STATUSTEXT / PX4 events.
+    """
+    if via == "mavsdk":
+        if signing_key is not None:
+            raise MissionPlannerError("--signing-key is not available with --via mavsdk (MAVSDK does not sign)")
+        from mission_planner.mavlink.via_mavsdk import upload_mavsdk
+
+        return upload_mavsdk(mission, url, baud=baud, target_system=target_system, verify=verify,
+                             timeout_s=timeout_s, heartbeat_timeout_s=heartbeat_timeout_s)
+    if via != "pymavlink":
+        raise MissionPlannerError(f"--via {via!r}: expected pymavlink or mavsdk")
+    key = _key(signing_key)
+    start = time.monotonic()
+    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
+    try:
+        return _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
+    finally:
+        link.close()
+
+
+def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout_s: float,
+               item_timeout_s: float, retries: int, refusal_wait_s: float) -> UploadResult:
+    notices = Notices()
+    client = MissionClient(link, item_timeout_s, retries, notices=notices)
+    deadline = start + timeout_s
+    types = [MISSION_TYPE_MISSION] + [t for t in (MISSION_TYPE_FENCE, MISSION_TYPE_RALLY) if mission.of_type(t)]
+    sent: dict[int, list[WireItem]] = {}
+    ack_ids: dict[int, int] = {}
+    retrans = restarts = 0
+    first_ack = None
+    for mtype in types:
+        items = wire_items(mission, mtype, link.is_ardupilot)
+        outcome = client.upload(items, mtype, max(0.1, deadline - time.monotonic()))
+        sent[mtype], ack_ids[mtype] = items, outcome.opaque_id
+        retrans += outcome.retransmissions
+        restarts += outcome.restarts
+        first_ack = first_ack or outcome.ack_time
+    notes: list[str] = []
+    if verify:
+        for mtype in types:
+            back, count_id = client.download(mtype, max(0.1, deadline - time.monotonic()))
+            what = MISSION_TYPE_NAMES[mtype]
+            problems = compare_items(sent[mtype], back, ardupilot=link.is_ardupilot, mission_type=mtype)
+            if problems:
+                shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
+                raise MavlinkError(f"{what} verify failed: the vehicle ACKed all {len(sent[mtype])} items but holds "
+                                   f"a different {what}: {shown}")
+            ack_id = ack_ids[mtype]
+            if ack_id and count_id and ack_id != count_id:
+                raise MavlinkError(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} differs from "
+                                   f"the downloaded plan's 0x{count_id:08x}")
+            if ack_id and link.is_ardupilot:
+                expected = ardupilot_checksum(back, mtype)
+                if expected != ack_id:
+                    raise MavlinkError(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} is not the "
+                                       f"checksum 0x{expected:08x} of the items downloaded")
+    # A vehicle may accept the transfer and refuse the plan a moment later (PX4 navigator, ArduPilot).
+    while time.monotonic() < (first_ack or 0) + refusal_wait_s:
+        client._next(time.monotonic() + 0.1, 0.1)
+    refused = refusals(notices, since=start)
+    if refused:
+        raise MavlinkError("the vehicle acknowledged the upload (MAV_MISSION_ACCEPTED) but refused the plan: "
+                           + "; ".join(refused))
+    notes.extend(_other_notes(notices, start))
+    counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}
+    return UploadResult(link.spec.url, link.firmware_name, (link.target_system, link.target_component), counts,
+                        verify, "pymavlink", time.monotonic() - start, retrans, restarts,
+                        {MISSION_TYPE_NAMES[t]: v for t, v in ack_ids.items() if v}, notes)
+
+
+def mission_from_download(lists: dict[int, list[WireItem]], ardupilot: bool, firmware: str) -> Mission:
+    """A Mission from downloaded lists; ArduPilot's item 0 becomes the home."""
+    items = [wire_to_item(w) for w in lists.get(MISSION_TYPE_MISSION, [])]
+    home = None
+    if ardupilot and items:
+        first = items.pop(0)
+        home = (first.x, first.y, first.z)
+    return Mission(items=items, home=home, firmware=firmware if firmware != "generic" else None,
+                   fence=[wire_to_item(w) for w in lists.get(MISSION_TYPE_FENCE, [])],
+                   rally=[wire_to_item(w) for w in lists.get(MISSION_TYPE_RALLY, [])])
+
+
+def download(url: str, *, baud: int | None = None, target_system: int | None = None,
+             target_component: int | None = None, signing_key: bytes | str | None = None,
+             allow_unsigned: bool = False, via: str = "pymavlink",
+             mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY),
+             timeout_s: float = 120.0, heartbeat_timeout_s: float = 10.0,
+             item_timeout_s: float = 0.5, retries: int = 5) -> DownloadResult:
+    """Download the mission (and fence, rally) held by the vehicle at `url`."""
+    if via == "mavsdk":
+        if signing_key is not None:
+            raise MissionPlannerError("--signing-key is not available with --via mavsdk (MAVSDK does not sign)")
+        from mission_planner.mavlink.via_mavsdk import download_mavsdk
+
+        return download_mavsdk(url, baud=baud, target_system=target_system, timeout_s=timeout_s,
+                               heartbeat_timeout_s=heartbeat_timeout_s)
+    start = time.monotonic()
+    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
+                     allow_unsigned)
+    try:
+        client = MissionClient(link, item_timeout_s, retries)
+        lists: dict[int, list[WireItem]] = {}
+        for mtype in mission_types:
+            left = max(0.1, start + timeout_s - time.monotonic())
+            try:
+                lists[mtype], _ = client.download(mtype, left)
+            except TransferCancelled:
+                raise
+            except MavlinkError as exc:
+                if mtype == MISSION_TYPE_MISSION or "refused" not in str(exc):
+                    raise
+                lists[mtype] = []  # the vehicle has no fence/rally support
+        mission = mission_from_download(lists, link.is_ardupilot, link.firmware_name)
+        counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in mission_types}
+        return DownloadResult(mission, link.spec.url, link.firmware_name,
+                              (link.target_system, link.target_component), counts)
+    finally:
+        link.close()
+
+
+def clear(url: str, *, baud: int | None = None, target_system: int | None = None,
+          target_component: int | None = None, signing_key: bytes | str | None = None,
+          allow_unsigned: bool = False,
+          mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION,), timeout_s: float = 30.0,
+          heartbeat_timeout_s: float = 10.0, item_timeout_s: float = 0.5, retries: int = 5) -> list[str]:
+    """MISSION_CLEAR_ALL for each of `mission_types`; returns the names cleared."""
+    start = time.monotonic()
+    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
+                     allow_unsigned)
+    try:
+        client = MissionClient(link, item_timeout_s, retries)
+        for mtype in mission_types:
+            client.clear(mtype, max(0.1, start + timeout_s - time.monotonic()))
+        return [MISSION_TYPE_NAMES[t] for t in mission_types]
+    finally:
+        link.close()
