@@ -1,0 +1,82 @@
+"""Mission files: QGroundControl .plan, QGC WPL 110 .waypoints, GeoJSON and KML; the mission builder.
+
+`read_mission` recognises a file by its content, `write_mission` picks the format from `fmt` or the
+suffix and writes atomically, `build_mission` turns a planned route into a fixed-wing mission.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from mission_planner.errors import MissionFileError
+from mission_planner.export.atomic import atomic_write_text
+from mission_planner.export.builder import build_mission
+from mission_planner.export.geojson import geojson_text
+from mission_planner.export.kml import kml_text
+from mission_planner.export.qgc_plan import parse_plan, plan_text
+from mission_planner.export.waypoints import HEADER as WPL_HEADER
+from mission_planner.export.waypoints import parse_waypoints, waypoints_text
+from mission_planner.mission import Mission
+
+FORMATS = ("plan", "waypoints", "geojson", "kml")
+SUFFIXES = {".plan": "plan", ".waypoints": "waypoints", ".txt": "waypoints", ".geojson": "geojson",
+            ".kml": "kml"}
+
+__all__ = ["FORMATS", "SUFFIXES", "build_mission", "format_for", "mission_text", "read_mission",
+           "write_mission"]
+
+
+def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
+    """The format name for `fmt` (checked) or, when None, for the path's suffix."""
+    if fmt is not None:
+        if fmt not in FORMATS:
+            raise MissionFileError(f"format {fmt!r}: expected one of {', '.join(FORMATS)}")
+        return fmt
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUFFIXES:
+        raise MissionFileError(f"{path}: cannot tell the format from the suffix {suffix!r}; use one of "
+                               f"{', '.join(SUFFIXES)} or name the format")
+    return SUFFIXES[suffix]
+
+
+def read_mission(path: str | os.PathLike) -> Mission:
+    """Read a .plan (QGC JSON) or QGC WPL 110 file, recognised by its content; MissionFileError if neither."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except IsADirectoryError:
+        raise MissionFileError(f"{path}: is a folder, not a mission file") from None
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start}); not a mission file") from None
+    head = text.lstrip()
+    if head.startswith("{"):
+        return parse_plan(text, str(path))
+    if head.startswith("QGC WPL"):
+        return parse_waypoints(text.lstrip(), str(path))
+    raise MissionFileError(f"{path}: neither a QGroundControl .plan (JSON) nor a {WPL_HEADER!r} file")
+
+
+def mission_text(mission: Mission, fmt: str, *, threats_lla: Any = None, name: str = "mission") -> str:
+    """The text of `mission` in format `fmt` (plan, waypoints, geojson, kml)."""
+    fmt = format_for("", fmt)
+    if fmt == "plan":
+        return plan_text(mission)
+    if fmt == "waypoints":
+        return waypoints_text(mission)
+    if fmt == "geojson":
+        return geojson_text(mission, threats_lla)
+    return kml_text(mission, threats_lla, name=name)
+
+
+def write_mission(mission: Mission, path: str | os.PathLike, fmt: str | None = None, *,
+                  threats_lla: Any = None) -> Path:
+    """Write `mission` atomically in `fmt` (or the format of the suffix); threats only for GeoJSON/KML."""
+    path = Path(path)
+    text = mission_text(mission, format_for(path, fmt), threats_lla=threats_lla, name=path.stem)
+    return atomic_write_text(path, text)

@@ -222,25 +222,16 @@ def plan_dict(mission: Mission) -> dict[str, Any]:
     home = mission.home
     item_pt = sorted((e for e in mission.passthrough if is_item_passthrough(e)), key=lambda e: e[0])
     kept = [e[1] for e in mission.passthrough if not is_item_passthrough(e)]
-    simple = iter(zip(mission.items, _jump_ids(mission.items), strict=True))
-    total = len(mission.items) + len(item_pt)
-    by_index = {}
-    for index, obj in item_pt:
-        by_index.setdefault(index, []).append(obj)
+    simple = list(zip(mission.items, _jump_ids(mission.items), strict=True))
     items_json: list[Any] = []
-    pos = 0
-    while len(items_json) < total:
-        if by_index.get(pos):
-            items_json.append(by_index[pos].pop(0))
-            pos += 1 if not by_index[pos] else 0
+    # Each ComplexItem goes back to its index in the QGC list; the simple items fill the rest in order.
+    while simple or item_pt:
+        if item_pt and (item_pt[0][0] <= len(items_json) or not simple):
+            items_json.append(item_pt.pop(0)[1])
             continue
-        nxt = next(simple, None)
-        if nxt is None:  # passthrough indices past the end: append them in order
-            items_json.extend(o for i in sorted(by_index) for o in by_index[i])
-            break
-        k = len(items_json)
-        items_json.append(_item_to_json(nxt[0], nxt[1], home, f"mission item {k} (command {nxt[0].command})"))
-        pos += 1
+        item, jump_id = simple.pop(0)
+        where = f"mission item {len(items_json)} (command {item.command})"
+        items_json.append(_item_to_json(item, jump_id, home, where))
     if home is None:
         home_json = [0, 0, 0]
     else:
