@@ -112,3 +112,38 @@ class Mission:
 def float_or_nan(value: float | None) -> float:
     """MAVLink float for a parameter (None → NaN)."""
     return math.nan if value is None else float(value)
+
+
+def position_items(mission: Mission) -> list[tuple[int, MissionItem]]:
+    """(index, item) of the mission items that are positions (takeoff, waypoints, loiters, land)."""
+    return [(i, it) for i, it in enumerate(mission.items) if it.is_position]
+
+
+def positions_amsl(mission: Mission, ground_at=None) -> list[tuple[int, float, float, float]]:
+    """(item index, lat, lon, alt AMSL) of every position item, frames converted to AMSL.
+
+    Frame 0/5 is AMSL; 3/6 is relative to the mission's home altitude; 10/11 is above the terrain,
+    which needs `ground_at(lat, lon) -> ground AMSL`. A takeoff or land with lat/lon 0/0 means "here":
+    it is placed at home. Raises ValueError when a frame cannot be converted.
+    """
+    out = []
+    home = mission.home
+    for i, it in position_items(mission):
+        lat, lon = it.x, it.y
+        if lat == 0.0 and lon == 0.0 and home is not None:
+            lat, lon = home[0], home[1]
+        frame = FRAME_FROM_INT.get(it.frame, it.frame)
+        if frame == FRAME_GLOBAL:
+            alt = it.z
+        elif frame == FRAME_GLOBAL_RELATIVE_ALT:
+            if home is None:
+                raise ValueError(f"item {i}: altitude relative to home, but the mission has no home")
+            alt = home[2] + it.z
+        elif frame == FRAME_GLOBAL_TERRAIN_ALT:
+            if ground_at is None:
+                raise ValueError(f"item {i}: altitude above terrain needs a DEM")
+            alt = float(ground_at(lat, lon)) + it.z
+        else:
+            raise ValueError(f"item {i}: frame {it.frame} is not a geographic altitude frame")
+        out.append((i, float(lat), float(lon), float(alt)))
+    return out
