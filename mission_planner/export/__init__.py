@@ -55,10 +55,10 @@ def read_mission(path: str | os.PathLike) -> Mission:
     except UnicodeDecodeError as exc:
         raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start}); not a mission file") from None
     head = text.lstrip()
-    if head.startswith("{"):
-        return parse_plan(text, str(path))
     if head.startswith("QGC WPL"):
-        return parse_waypoints(text.lstrip(), str(path))
+        return parse_waypoints(head, str(path))
+    if head.startswith(("{", "[")) or (head and path.suffix.lower() in (".plan", ".json")):
+        return parse_plan(text, str(path))
     raise MissionFileError(f"{path}: neither a QGroundControl .plan (JSON) nor a {WPL_HEADER!r} file")
 
 

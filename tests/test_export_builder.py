@@ -1,0 +1,191 @@
+"""build_mission: takeoff, route waypoints, endings, altitude frames and the notes, on a known terrain."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from mission_planner.errors import MissionFileError
+from mission_planner.export import build_mission, mission_text, read_mission, write_mission
+from mission_planner.mission import (
+    DO_LAND_START,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_GLOBAL_TERRAIN_ALT,
+    NAV_LAND,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+R_EARTH = 6371008.8
+
+
+class SlopeTerrain:
+    """Ground = 300 m + 2 m per km northwards, plus an optional Gaussian hill; vectorised."""
+
+    resolution_m = 25.0
+
+    def __init__(self, hill_m: float = 0.0, hill_at=(47.05, 8.55), hill_sigma_m: float = 400.0):
+        self.hill_m, self.hill_at, self.sigma = hill_m, hill_at, hill_sigma_m
+
+    def elevation_latlon(self, lat, lon):
+        lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+        north = np.radians(lat - 47.0) * R_EARTH
+        dn = np.radians(lat - self.hill_at[0]) * R_EARTH
+        de = np.radians(lon - self.hill_at[1]) * R_EARTH * math.cos(math.radians(47.0))
+        return 300.0 + 0.002 * north + self.hill_m * np.exp(-(dn**2 + de**2) / (2 * self.sigma**2))
+
+
+def stand_in(terrain=None) -> SimpleNamespace:
+    """The attributes of a Scenario that build_mission documents."""
+    vehicle = SimpleNamespace(airspeed_ms=18.0, turn_radius_m=33.0, takeoff_pitch_deg=12.0,
+                              acceptance_radius_m=35.0)
+    return SimpleNamespace(terrain=terrain or SlopeTerrain(), vehicle=vehicle,
+                           start_lla=np.array([47.0, 8.50, 380.0]), goal_lla=np.array([47.08, 8.60, 520.0]))
+
+
+ROUTE = np.array([[47.0, 8.50, 380.0], [47.03, 8.53, 450.0], [47.05, 8.55, 480.0], [47.08, 8.60, 520.0]])
+
+
+def ground(lat, lon) -> float:
+    return float(SlopeTerrain().elevation_latlon(lat, lon))
+
+
+def test_ardupilot_default_mission() -> None:
+    mission, notes = build_mission(stand_in(), ROUTE)
+    assert mission.firmware == "ardupilot" and mission.cruise_speed_ms == 18.0
+    assert mission.home == pytest.approx((47.0, 8.5, ground(47.0, 8.5)))
+    assert [i.command for i in mission.items] == [NAV_TAKEOFF, NAV_WAYPOINT, NAV_WAYPOINT, NAV_WAYPOINT,
+                                                  NAV_RETURN_TO_LAUNCH]
+    takeoff = mission.items[0]
+    assert takeoff.params == (12.0, 0.0, 0.0, None)
+    assert (takeoff.x, takeoff.y, takeoff.z, takeoff.frame) == (47.0, 8.5, 380.0, FRAME_GLOBAL)
+    for item, point in zip(mission.items[1:4], ROUTE[1:], strict=True):
+        assert item.params == (0.0, 35.0, 0.0, None) and item.frame == FRAME_GLOBAL
+        assert (item.x, item.y, item.z) == tuple(point)
+        assert item.extra["AMSLAltAboveTerrain"] == point[2]
+    assert not any("MIS_TKO_LAND_REQ" in n for n in notes)
+    assert any("item 0" in n for n in notes)  # ArduPilot's home-as-item-0 is said
+
+
+def test_relative_and_terrain_frames_convert_with_the_dem() -> None:
+    home_ground = ground(47.0, 8.5)
+    rel, _ = build_mission(stand_in(), ROUTE, altitude_frame="relative")
+    agl, notes = build_mission(stand_in(), ROUTE, altitude_frame="terrain")
+    for r, a, point in zip(rel.items[:4], agl.items[:4], ROUTE, strict=True):
+        assert r.frame == FRAME_GLOBAL_RELATIVE_ALT and a.frame == FRAME_GLOBAL_TERRAIN_ALT
+        assert r.z == pytest.approx(point[2] - home_ground, abs=1e-3)
+        assert a.z == pytest.approx(point[2] - ground(point[0], point[1]), abs=1e-3)
+        assert r.extra["AltitudeMode"] == 1 and a.extra["AltitudeMode"] == 4
+    # A linear slope: straight AGL flight is the planned AMSL line exactly.
+    assert any(re.search(r"by up to 0\.0 m", n) for n in notes)
+
+
+def test_terrain_note_measures_a_hill_between_waypoints() -> None:
+    hill = SlopeTerrain(hill_m=60.0, hill_at=(47.04, 8.54))  # mid-leg between route points 1 and 2
+    _, notes = build_mission(stand_in(hill), ROUTE, altitude_frame="terrain")
+    (note,) = [n for n in notes if n.startswith("terrain frame")]
+    worst = float(re.search(r"by up to ([0-9.]+) m", note).group(1))
+    assert 45.0 < worst <= 60.0 and "above plan" in note and "leg 1" in note
+
+
+def test_px4_lands_by_default_on_a_gentle_glide() -> None:
+    mission, notes = build_mission(stand_in(), ROUTE, firmware="px4")
+    assert [i.command for i in mission.items][-4:] == [NAV_WAYPOINT, DO_LAND_START, NAV_WAYPOINT, NAV_LAND]
+    goal = ROUTE[-1]
+    approach, land = mission.items[-2], mission.items[-1]
+    assert (land.x, land.y) == (goal[0], goal[1]) and land.z == pytest.approx(ground(goal[0], goal[1]), abs=1e-3)
+    assert land.params[3] is None and approach.z == goal[2]
+    east = math.radians(approach.y - goal[1]) * R_EARTH * math.cos(math.radians(goal[0]))
+    north = math.radians(approach.x - goal[0]) * R_EARTH
+    glide = math.degrees(math.atan2(approach.z - land.z, math.hypot(east, north)))
+    assert 4.0 <= glide <= 5.0
+    # Back along the last leg: the approach lies on the incoming side of the goal.
+    leg = ROUTE[-1] - ROUTE[-2]
+    leg_en = np.array([math.radians(leg[1]) * R_EARTH * math.cos(math.radians(goal[0])),
+                       math.radians(leg[0]) * R_EARTH])
+    cos = np.dot(leg_en, [east, north]) / (np.linalg.norm(leg_en) * math.hypot(east, north))
+    assert cos == pytest.approx(-1.0, abs=1e-6)
+    assert not any("MIS_TKO_LAND_REQ" in n for n in notes)
+    assert any("glide 4.5°" in n for n in notes)
+
+
+@pytest.mark.parametrize("ending", ["rtl", "loiter"])
+def test_px4_without_landing_names_the_parameter(ending: str) -> None:
+    mission, notes = build_mission(stand_in(), ROUTE, firmware="px4", ending=ending)
+    assert any("MIS_TKO_LAND_REQ" in n for n in notes)
+    assert mission.items[-1].command == {"rtl": NAV_RETURN_TO_LAUNCH, "loiter": NAV_LOITER_UNLIM}[ending]
+
+
+def test_loiter_at_the_goal() -> None:
+    mission, _ = build_mission(stand_in(), ROUTE, ending="loiter")
+    loiter = mission.items[-1]
+    assert (loiter.x, loiter.y, loiter.z) == tuple(ROUTE[-1]) and loiter.params[2] >= 33.0
+    assert loiter.params[3] == 0.0  # NaN only where ArduPilot allows it
+
+
+def test_px4_terrain_frame_is_a_clear_error() -> None:
+    with pytest.raises(MissionFileError, match="PX4 accepts no terrain frame"):
+        build_mission(stand_in(), ROUTE, firmware="px4", altitude_frame="terrain")
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"firmware": "inav"}, "firmware 'inav'"),
+    ({"ending": "crash"}, "ending 'crash'"),
+    ({"altitude_frame": "agl"}, "altitude frame 'agl'"),
+])
+def test_bad_choices(kwargs, message: str) -> None:
+    with pytest.raises(MissionFileError, match=message):
+        build_mission(stand_in(), ROUTE, **kwargs)
+
+
+def test_bad_routes() -> None:
+    with pytest.raises(MissionFileError, match="route must be"):
+        build_mission(stand_in(), ROUTE[:1])
+    low = ROUTE.copy()
+    low[2, 2] = 200.0
+    with pytest.raises(MissionFileError, match="route point 2 at 200.0 m AMSL is not above the ground"):
+        build_mission(stand_in(), low)
+
+
+@pytest.mark.parametrize("firmware,frame,ending", [("ardupilot", "terrain", "land"), ("px4", "relative", None)])
+def test_built_missions_write_and_read_back(tmp_path: Path, firmware: str, frame: str, ending) -> None:
+    mission, _ = build_mission(stand_in(), ROUTE, firmware=firmware, altitude_frame=frame, ending=ending)
+    plan = json.loads(mission_text(mission, "plan"))
+    assert plan["mission"]["firmwareType"] == {"ardupilot": 3, "px4": 12}[firmware]
+    for obj in plan["mission"]["items"]:
+        if "AltitudeMode" in obj:
+            assert isinstance(obj["Altitude"], (int, float)) and isinstance(obj["AMSLAltAboveTerrain"], (int, float))
+    for fmt in ("plan", "waypoints", "geojson", "kml"):
+        write_mission(mission, tmp_path / f"m.{fmt}", fmt)
+    back = read_mission(tmp_path / "m.plan")
+    assert back.items == mission.items and back.home == mission.home
+
+
+def test_with_the_real_jacksboro_scenario(tmp_path: Path) -> None:
+    scenario_mod = pytest.importorskip("mission_planner.scenario")
+    example = ROOT / "examples" / "jacksboro.toml"
+    if not example.exists():
+        pytest.skip("examples/jacksboro.toml is not there yet")
+    scenario = scenario_mod.load_scenario(example)
+    start, goal = scenario.start_lla, scenario.goal_lla
+    route = np.vstack([start, [36.56, -84.30, 1000.0], [36.54, -84.18, 900.0], goal])
+    mission, notes = build_mission(scenario, route, ending="land", altitude_frame="terrain")
+    home_ground = float(scenario.terrain.elevation_latlon(start[0], start[1]))
+    assert mission.home == pytest.approx((start[0], start[1], home_ground), abs=1e-3)
+    assert mission.items[0].z == pytest.approx(start[2] - home_ground, abs=1e-3)
+    assert mission.items[0].params[0] == scenario.vehicle.takeoff_pitch_deg
+    assert mission.items[1].params[1] == scenario.vehicle.acceptance_radius_m
+    assert any(n.startswith("terrain frame") for n in notes)
+    out = write_mission(mission, tmp_path / "jacksboro.plan")
+    assert read_mission(out).items == mission.items
+    write_mission(mission, tmp_path / "jacksboro.kml", threats_lla=scenario.threats_lla)
