@@ -64,6 +64,7 @@ class Problem:
         self.upper = np.tile([sp.x_max, sp.y_max, sp.z_max_m], (n, 1)).astype(np.float64)
         self.terrain = scenario.terrain
         self._targs = scenario.terrain.kernel_args
+        self._tgrid = threat_grid(self.threats)
 
     # --- routes -----------------------------------------------------------------------------------
     def full(self, routes: np.ndarray) -> np.ndarray:
@@ -86,9 +87,9 @@ class Problem:
         inside = np.empty((m, npts - 1))
         under = np.empty((m, npts - 1))
         slope = np.empty((m, npts - 1))
-        _segment_kernel(pts, self.threats, self.divisions, self.clearance_m, self.phi_min, self.phi_max,
-                        *self._targs, length, alt, inside, under, slope)
-        turn = turn_flags(pts, self.max_turn_rad)
+        turn = np.empty((m, max(npts - 2, 0)))
+        _segment_kernel(pts, self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
+                        self.phi_max, self.max_turn_rad, *self._targs, length, alt, inside, under, slope, turn)
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
@@ -137,15 +138,17 @@ class Problem:
         z = self._safe_z(xy[:, 0], xy[:, 1])
         return self.clip(np.column_stack([xy, z])[None])[0]
 
-    def initial_swarm(self, m: int, rng: np.random.Generator) -> np.ndarray:
+    def initial_swarm(self, m: int, rng: np.random.Generator, spread: float = 1.0) -> np.ndarray:
         """(36)–(37) for m particles (no A* particle): particle 0 is the straight line; the others
-        are evenly spread along S→T with uniform random cross-track offsets inside the flight space,
-        z = terrain + D_safe. Shape (m, Nw, 3)."""
+        are evenly spread along S→T with uniform random cross-track offsets inside the flight space
+        (the paper's "randomly within the bounds"; `spread` < 1 narrows the band around S→T to that
+        fraction), z = terrain + D_safe. Shape (m, Nw, 3)."""
         n = self.n_waypoints
         base = self.straight_route()
         along = self.goal[:2] - self.start[:2]
         normal = np.array([-along[1], along[0]]) / max(np.linalg.norm(along), 1e-9)
         lo, hi = self._cross_track_range(base[:, :2], normal)
+        lo, hi = lo * spread, hi * spread
         t = lo + rng.random((m - 1, n)) * (hi - lo)
         xy = base[None, :, :2] + t[..., None] * normal
         sp = self.scenario.space
@@ -264,18 +267,156 @@ def segment_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, m
     return u
 
 
+def threat_grid(threats: np.ndarray, max_cells: int = 65536) -> tuple:
+    """Threat spheres bucketed by their horizontal bounding boxes into a uniform grid, so that a segment
+    is tested only against the spheres near it: (x0, y0, 1/cell, nx, ny, cell_start (nx·ny+1,),
+    cell_items). A sphere appears in every cell its bounding box touches."""
+    k = len(threats)
+    if k == 0:
+        return 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    r = threats[:, 3]
+    x_lo, x_hi = threats[:, 0] - r, threats[:, 0] + r
+    y_lo, y_hi = threats[:, 1] - r, threats[:, 1] + r
+    x0, y0 = float(x_lo.min()), float(y_lo.min())
+    span_x, span_y = float(x_hi.max()) - x0, float(y_hi.max()) - y0
+    # About one mean radius per cell: a sphere covers ~3 × 3 cells, a planning leg a few.
+    cell = max(float(r.mean()), math.sqrt(span_x * span_y / max_cells), 1.0)
+    nx = int(span_x // cell) + 1
+    ny = int(span_y // cell) + 1
+    i_lo = np.clip(((x_lo - x0) // cell).astype(np.int64), 0, nx - 1)
+    i_hi = np.clip(((x_hi - x0) // cell).astype(np.int64), 0, nx - 1)
+    j_lo = np.clip(((y_lo - y0) // cell).astype(np.int64), 0, ny - 1)
+    j_hi = np.clip(((y_hi - y0) // cell).astype(np.int64), 0, ny - 1)
+    buckets: list[list[int]] = [[] for _ in range(nx * ny)]
+    for t in range(k):
+        for j in range(j_lo[t], j_hi[t] + 1):
+            for i in range(i_lo[t], i_hi[t] + 1):
+                buckets[j * nx + i].append(t)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    start[1:] = np.cumsum([len(b) for b in buckets])
+    items = np.array([t for b in buckets for t in b], dtype=np.int64)
+    return x0, y0, 1.0 / cell, nx, ny, start, items
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r):  # pragma: no cover - compiled
+    """Length of the segment a + t·d, t ∈ [0, 1] (|d|² = qa, |d| = seg) inside one sphere."""
+    fx, fy, fz = ax - cx, ay - cy, az - cz
+    qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+    qc = fx * fx + fy * fy + fz * fz - r * r
+    disc = qb * qb - 4.0 * qa * qc
+    if disc <= 0.0:
+        return 0.0
+    sq = math.sqrt(disc)
+    t1 = max((-qb - sq) / (2.0 * qa), 0.0)
+    t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+    return (t2 - t1) * seg if t2 > t1 else 0.0
+
+
 @njit(cache=True, nogil=True)
-def _segment_kernel(pts, threats, nd, clearance, phi_min, phi_max, cmap, rmap, mx0, my0, mstep, z,
-                    length, alt, inside, under, slope):  # pragma: no cover - compiled
+def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
+                    max_turn, cmap, rmap, mx0, my0, mstep, z,
+                    length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
+    """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
+    culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
+    (b_i), and the turn flag at every interior waypoint (a_i).
+
+    The terrain test runs in two passes per route (dividing points → DEM cell indices, then the
+    height gathers) so that the DEM reads, the slow part on a large raster, do not wait on each
+    other; the arithmetic is exactly `ground_at`'s."""
     m, npts, _ = pts.shape
+    nseg = npts - 1
+    n_threats = threats.shape[0]
+    stamp = np.full(n_threats, -1, dtype=np.int64)
+    ny_map, nx_map = cmap.shape
+    rows, cols = z.shape
+    zf = z.ravel()
+    tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
+    cos_turn = math.cos(max_turn)
+    turn_possible = max_turn < math.pi
+    ndiv = nseg * nd
+    pz_pts = np.empty(ndiv)
+    cell = np.empty(ndiv, dtype=np.int64)
+    fcs = np.empty(ndiv)
+    frs = np.empty(ndiv)
     for p in range(m):
-        for s in range(npts - 1):
+        for s in range(nseg):
             ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
             bx, by, bz = pts[p, s + 1, 0], pts[p, s + 1, 1], pts[p, s + 1, 2]
-            h = math.hypot(bx - ax, by - ay)
-            length[p, s] = math.sqrt(h * h + (bz - az) ** 2)
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            h = math.hypot(dx, dy)
+            length[p, s] = math.sqrt(h * h + dz ** 2)
             alt[p, s] = 0.5 * (az + bz)
-            inside[p, s] = segment_inside(ax, ay, az, bx, by, bz, threats)
-            under[p, s] = segment_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
-            phi = math.atan2(bz - az, h)
-            slope[p, s] = 1.0 if (phi < phi_min or phi > phi_max) else 0.0
+            # φ = atan2(Δz, h) outside [φ_min, φ_max], compared as Δz against h·tan φ (no atan2).
+            slope[p, s] = 1.0 if (dz < h * tan_min or dz > h * tan_max) else 0.0
+            if s < nseg - 1:  # heading change θ at point s + 1 (SPEC §3, C_turn): θ > θ_max ⇔ cos θ < cos θ_max
+                ex, ey = pts[p, s + 2, 0] - bx, pts[p, s + 2, 1] - by
+                dot = dx * ex + dy * ey
+                turn[p, s] = 1.0 if (turn_possible and dot < cos_turn * h * math.hypot(ex, ey)) else 0.0
+            # Threats: the spheres in the grid cells under the segment's bounding box.
+            total = 0.0
+            qa = dx * dx + dy * dy + dz * dz
+            if n_threats > 0 and qa > 0.0:
+                seg = math.sqrt(qa)
+                i0 = max(int(math.floor((min(ax, bx) - gx0) * ginv)), 0)
+                i1 = min(int(math.floor((max(ax, bx) - gx0) * ginv)), gnx - 1)
+                j0 = max(int(math.floor((min(ay, by) - gy0) * ginv)), 0)
+                j1 = min(int(math.floor((max(ay, by) - gy0) * ginv)), gny - 1)
+                if i0 <= i1 and j0 <= j1:
+                    if (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: test every sphere
+                        for k in range(n_threats):
+                            total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
+                                                    threats[k, 1], threats[k, 2], threats[k, 3])
+                    else:
+                        sid = p * nseg + s
+                        for j in range(j0, j1 + 1):
+                            for i in range(i0, i1 + 1):
+                                c = j * gnx + i
+                                for q in range(gstart[c], gstart[c + 1]):
+                                    k = gitems[q]
+                                    if stamp[k] != sid:
+                                        stamp[k] = sid
+                                        total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
+                                                                threats[k, 1], threats[k, 2], threats[k, 3])
+            inside[p, s] = total
+            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (ground_at's arithmetic).
+            for kk in range(1, nd + 1):
+                f = kk / nd
+                px, py = ax + f * (bx - ax), ay + f * (by - ay)
+                q = s * nd + kk - 1
+                pz_pts[q] = az + f * (bz - az)
+                cell[q] = -1
+                u = (px - mx0) / mstep
+                v = (py - my0) / mstep
+                if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
+                    continue
+                i = min(int(u), nx_map - 2)
+                j = min(int(v), ny_map - 2)
+                fu = u - i
+                fv = v - j
+                c = (cmap[j, i] * (1 - fu) + cmap[j, i + 1] * fu) * (1 - fv) + \
+                    (cmap[j + 1, i] * (1 - fu) + cmap[j + 1, i + 1] * fu) * fv
+                r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
+                    (rmap[j + 1, i] * (1 - fu) + rmap[j + 1, i + 1] * fu) * fv
+                if not (c >= 0.0 and c <= cols - 1 and r >= 0.0 and r <= rows - 1):
+                    continue
+                c0 = min(int(c), cols - 2)
+                r0 = min(int(r), rows - 2)
+                fcs[q] = c - c0
+                frs[q] = r - r0
+                cell[q] = r0 * cols + c0
+        # Terrain, pass 2: the height gathers; outside the DEM or nodata counts as under (C_collision).
+        for s in range(nseg):
+            u_count = 0.0
+            for q in range(s * nd, (s + 1) * nd):
+                w = cell[q]
+                if w < 0:
+                    u_count += 1.0
+                    continue
+                fc = fcs[q]
+                top = zf[w] + fc * (zf[w + 1] - zf[w])
+                bot = zf[w + cols] + fc * (zf[w + cols + 1] - zf[w + cols])
+                g = top + frs[q] * (bot - top)
+                if not (pz_pts[q] > g + clearance):
+                    u_count += 1.0
+            under[p, s] = u_count
