@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,7 @@ from mission_planner.export.qgc_plan import (
     describe_passthrough,
     is_item_passthrough,
 )
-from mission_planner.mission import Mission, MissionItem
+from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, Mission, MissionItem
 
 EARTH_RADIUS_M = 6371008.8
 CIRCLE_VERTICES = 72
@@ -41,11 +42,16 @@ def check_viewable(mission: Mission, fmt: str) -> None:
 
 
 def track(mission: Mission, fmt: str) -> list[tuple[int, MissionItem, float]]:
-    """(index, item, alt AMSL) of every positioned mission item, in order; unknown AMSL is an error."""
+    """(index, item, alt AMSL) of every positioned mission item, in order; unknown AMSL is an error.
+
+    A takeoff or land at lat/lon 0/0 means "here" to ArduPilot: it is drawn at home.
+    """
     out = []
     for k, item in enumerate(mission.items):
         if not item.is_position:
             continue
+        if item.x == 0.0 and item.y == 0.0 and item.command in (NAV_TAKEOFF, NAV_LAND) and mission.home:
+            item = replace(item, x=mission.home[0], y=mission.home[1])
         amsl = amsl_altitude(item, mission.home)
         if amsl is None or not (math.isfinite(item.x) and math.isfinite(item.y)):
             raise MissionFileError(f"mission item {k} (command {item.command}, frame {item.frame}): its AMSL "
