@@ -31,7 +31,8 @@ def distinct_indices(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
     """(m, k) indices: row i holds k distinct indices drawn uniformly from {0..m−1} \\ {i}."""
     keys = rng.random((m, m))
     np.fill_diagonal(keys, np.inf)
-    return np.argsort(keys, axis=1)[:, :k]
+    part = np.argpartition(keys, k - 1, axis=1)[:, :k]  # the k smallest keys, then in key order
+    return np.take_along_axis(part, np.argsort(np.take_along_axis(keys, part, axis=1), axis=1), axis=1)
 
 
 class DE:
