@@ -119,7 +119,8 @@ class Problem:
         feasible = (t["collision"] == 0) & (t["turn"] == 0) & (t["slope"] == 0) & (t["threat"] == 0)
         return total, feasible
 
-    def group_costs(self, routes: np.ndarray, n_groups: int, mt: SegmentMetrics | None = None) -> np.ndarray:
+    def group_costs(self, routes: np.ndarray, n_groups: int, mt: SegmentMetrics | None = None,
+                    threat_penalty: float = 0.0) -> np.ndarray:
         """F_g (21) of each of `n_groups` consecutive waypoint groups: (m, g).
 
         Group j's window runs from two waypoints before the group to two after it (clamped to S, T);
@@ -127,7 +128,7 @@ class Problem:
         """
         mt = mt or self.metrics(routes)
         return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_max, self.threat_norm,
-                                self.divisions)
+                                self.divisions, threat_penalty)
 
     # --- initialisation ---------------------------------------------------------------------------
     def straight_route(self) -> np.ndarray:
@@ -193,9 +194,10 @@ def turn_angles(pts: np.ndarray) -> np.ndarray:
 
 
 def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: float, z_max: float,
-                     threat_norm: float, divisions: int) -> np.ndarray:
+                     threat_norm: float, divisions: int, threat_penalty: float = 0.0) -> np.ndarray:
     """F_g (21) for g consecutive groups from segment metrics, with cumulative sums (no loops over
-    particles or groups' members)."""
+    particles or groups' members). `threat_penalty` is added where the window enters a threat (for
+    feasibility-first comparisons; 0 gives F_g itself)."""
     m, nw = mt.turn_bad.shape
     b = int(math.ceil(nw / n_groups))
     g = int(math.ceil(nw / b))
@@ -218,7 +220,7 @@ def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: 
     u = window_sum(mt.under, lo, hi)
     a = window_sum(mt.turn_bad, lo, hi - 1)
     bb = window_sum(mt.slope_bad, lo, hi)
-    return (length + alt + threat + np.where(u > 0, PE + u / divisions, 0.0)
+    return (length + alt + threat + np.where(threat > 0, threat_penalty, 0.0) + np.where(u > 0, PE + u / divisions, 0.0)
             + np.where(a > 0, PE + a / nturn, 0.0) + np.where(bb > 0, PE + bb / nseg, 0.0))
 
 

@@ -40,6 +40,15 @@ class Optimizer(Protocol):
             **params: Any) -> OptimizerResult: ...
 
 
+INFEASIBLE_RANK = 3.5  # Pe: an infeasible route ranks as if it carried one more penalty
+
+
+def rank(costs, feasible):
+    """The order optimizers compare routes by: F, plus Pe for an infeasible route (feasibility first
+    for any route whose F is below Pe + 1, i.e. every reasonable one)."""
+    return np.asarray(costs, dtype=float) + INFEASIBLE_RANK * ~np.asarray(feasible, dtype=bool)
+
+
 class Tracker:
     """Book-keeping every optimizer shares: gbest, history, Gc, evaluation count, wall time.
 
@@ -47,8 +56,10 @@ class Tracker:
     iteration; `result()` builds the `OptimizerResult`.
     """
 
-    def __init__(self, problem, algorithm: str, seed: int | None, params: dict[str, Any]):
+    def __init__(self, problem, algorithm: str, seed: int | None, params: dict[str, Any],
+                 feasibility_first: bool = True):
         self.problem = problem
+        self.feasibility_first = feasibility_first
         self.algorithm = algorithm
         self.seed = seed
         self.params = params
@@ -68,9 +79,20 @@ class Tracker:
         return costs, feasible
 
     def offer(self, routes: np.ndarray, costs: np.ndarray, feasible: np.ndarray) -> None:
-        """Take the best of already evaluated routes as gbest if it beats the current one."""
-        i = int(np.argmin(costs))
-        if costs[i] < self.best_cost:
+        """Take the best of already evaluated routes as gbest if it beats the current one.
+
+        "Best" is feasibility first, then F (`rank`): a feasible route is never given up for an
+        infeasible one of lower F. F itself is unchanged; J_threat carries no penalty constant in
+        the paper's F, so without this rule a route clipping a threat (F + 0.01) would displace a
+        feasible detour.
+        """
+        if self.feasibility_first:
+            ranks = rank(costs, feasible)
+            current = rank(self.best_cost, self.best_feasible)
+        else:
+            ranks, current = np.asarray(costs, dtype=float), self.best_cost
+        i = int(np.argmin(ranks))
+        if ranks[i] < current:
             self.best_cost = float(costs[i])
             self.best_route = routes[i].copy()
             self.best_feasible = bool(feasible[i])

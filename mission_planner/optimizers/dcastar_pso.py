@@ -10,6 +10,9 @@ SPEC.md §4–5. Choices where the paper is silent (kept here, in one place):
   from the j-th waypoints of the m − 1 particles (23)–(35) and competes for gbest.
 - After a group-wise pbest update the merged pbest's group costs are recomputed, since each group's
   window (two waypoints either side) reaches into its neighbours.
+- Comparisons (pbest, groups, gbest) are feasibility first (`base.rank`): a threat penetration,
+  which F (11) weighs without a penalty constant, counts as a violation like C_collision, C_turn and
+  C_slope do. F and the reported costs are unchanged. `feasibility_first=false` compares by F alone.
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
 """
@@ -22,13 +25,14 @@ import numpy as np
 from numba import njit
 
 from mission_planner.cost import PE, group_slices, segment_inside, segment_under
-from mission_planner.optimizers.base import OptimizerResult, Tracker
+from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 
 
 class DCAStarPSO:
     name = "dcastar-pso"
     defaults = {"w": 0.73, "c1": 1.5, "c2": 1.5, "dc": True, "astar": True, "vmax_frac": 0.1,
-                "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0}
+                "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0,
+                "init_spread": 1.0, "feasibility_first": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params) -> OptimizerResult:
@@ -38,10 +42,15 @@ class DCAStarPSO:
         gmin = max(1, min(int(p["groups_min"]), gmax))
         g = int(p["g0"]) or max(gmin, min(gmax, math.ceil(nw / 3)))
         use_dc, use_astar = bool(p["dc"]), bool(p["astar"])
-        tr = Tracker(problem, self.name, seed, p)
+        ff = bool(p["feasibility_first"])
+        tr = Tracker(problem, self.name, seed, p, feasibility_first=ff)
+        tp = INFEASIBLE_RANK if ff else 0.0
+
+        def rank_fn(f, feasible):
+            return rank(f, feasible) if ff else f
         m_swarm = particles - 1 if use_astar else particles
 
-        x = problem.initial_swarm(m_swarm, rng)
+        x = problem.initial_swarm(m_swarm, rng, spread=p["init_spread"])
         vmax = p["vmax_frac"] * (problem.upper - problem.lower)
         v = np.zeros_like(x)
         pbest = x.copy()
@@ -64,8 +73,8 @@ class DCAStarPSO:
                 f_x, feas_x = _totals(problem, mt_x)
                 tr.evaluations += m_swarm
                 if use_dc:
-                    gx = problem.group_costs(x, g, mt_x)
-                    gp = problem.group_costs(pbest, g, mt)
+                    gx = problem.group_costs(x, g, mt_x, threat_penalty=tp)
+                    gp = problem.group_costs(pbest, g, mt, threat_penalty=tp)
                     better = gx < gp  # (m, g): offspring's group replaces pbest's group
                     mask = np.zeros(x.shape[:2], dtype=bool)
                     for j, sl in enumerate(group_slices(nw, g)):
@@ -75,7 +84,7 @@ class DCAStarPSO:
                     f_pbest, feas = _totals(problem, mt)
                     tr.evaluations += m_swarm
                 else:
-                    better = f_x < f_pbest
+                    better = rank_fn(f_x, feas_x) < rank_fn(f_pbest, feas)
                     pbest[better] = x[better]
                     f_pbest = np.where(better, f_x, f_pbest)
                     feas = np.where(better, feas_x, feas)
@@ -84,7 +93,7 @@ class DCAStarPSO:
                     self._astar_step(problem, x, tr)
             if use_dc:
                 # gbest_DC (19)–(20): per group, the best group over all personal bests, concatenated.
-                gp = problem.group_costs(pbest, g, mt)
+                gp = problem.group_costs(pbest, g, mt, threat_penalty=tp)
                 best_rows = np.argmin(gp, axis=0)
                 dc_route = np.empty((nw, 3))
                 for j, sl in enumerate(group_slices(nw, g)):

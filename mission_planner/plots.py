@@ -1,0 +1,183 @@
+"""Pictures of routes over the terrain: hillshaded contour map and 3-D view (the paper's Figs. 6–10),
+an interactive 3-D HTML page, and convergence curves. matplotlib (Agg) only; no display needed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mission_planner.errors import MissionPlannerError
+
+ROUTE_COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
+                 "#bcbd22", "#7f7f7f"]
+
+
+def mission_route_lla(scenario, mission) -> np.ndarray:
+    """The flown positions of a mission as (N, 3) lat, lon, alt AMSL (home first when known)."""
+    from mission_planner.mission import positions_amsl
+
+    try:
+        pos = positions_amsl(mission, lambda la, lo: scenario.terrain.elevation_latlon(la, lo))
+    except ValueError as exc:
+        raise MissionPlannerError(f"mission: {exc}") from None
+    if not pos:
+        raise MissionPlannerError("mission: no position items to draw")
+    return np.array([p[1:] for p in pos])
+
+
+def _agg():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _terrain_grid(scenario, max_cells: int = 500):
+    sp = scenario.space
+    bounds = (sp.x_min, sp.x_max, sp.y_min, sp.y_max)
+    step = max(scenario.terrain.resolution_m, max(sp.x_max - sp.x_min, sp.y_max - sp.y_min) / max_cells)
+    return scenario.terrain.grid(step, bounds=bounds)
+
+
+def draw_map(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
+    """Hillshaded, contoured terrain (km axes) with threats, start, goal and routes (frame points)."""
+    from matplotlib.colors import LightSource
+    from matplotlib.patches import Circle
+
+    gx, gy, gz = grid or _terrain_grid(scenario)
+    extent = (gx[0] / 1e3, gx[-1] / 1e3, gy[0] / 1e3, gy[-1] / 1e3)
+    zf = np.where(np.isfinite(gz), gz, np.nanmin(gz))
+    dx = float(gx[1] - gx[0]) if len(gx) > 1 else 1.0
+    ls = LightSource(azdeg=315, altdeg=45)
+    import matplotlib.pyplot as plt
+
+    rgb = ls.shade(zf, cmap=plt.get_cmap("terrain"), vert_exag=1.0, dx=dx, dy=dx, blend_mode="soft")
+    ax.imshow(rgb, origin="lower", extent=extent, interpolation="bilinear")
+    levels = np.linspace(np.nanmin(gz), np.nanmax(gz), 12)
+    cs = ax.contour(gx / 1e3, gy / 1e3, zf, levels=levels, colors="k", linewidths=0.4, alpha=0.5)
+    ax.clabel(cs, fontsize=6, fmt="%.0f")
+    for x, y, _z, r in scenario.threats:
+        ax.add_patch(Circle((x / 1e3, y / 1e3), r / 1e3, fill=True, fc=(1, 0, 0, 0.18), ec="red", lw=0.8))
+    for k, (name, pts) in enumerate(routes.items()):
+        ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, "-o", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], ms=2.5,
+                lw=1.4, label=name)
+    ax.plot(*(scenario.start[:2] / 1e3), "k^", ms=9, label="start")
+    ax.plot(*(scenario.goal[:2] / 1e3), "k*", ms=11, label="goal")
+    ax.set_xlabel("x east (km)")
+    ax.set_ylabel("y north (km)")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="best")
+
+
+def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
+    """Terrain surface with the threat spheres and the routes."""
+    gx, gy, gz = grid or _terrain_grid(scenario, max_cells=120)
+    X, Y = np.meshgrid(gx / 1e3, gy / 1e3)
+    ax.plot_surface(X, Y, np.where(np.isfinite(gz), gz, np.nan), cmap="terrain", linewidth=0, antialiased=False,
+                    alpha=0.75, rstride=1, cstride=1)
+    u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:9j]
+    for x, y, z, r in scenario.threats:
+        ax.plot_wireframe(x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v), y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v),
+                          z + r * np.cos(v), color="red", linewidth=0.3, alpha=0.6)
+    for k, (name, pts) in enumerate(routes.items()):
+        ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, pts[:, 2], "-", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)],
+                lw=2, label=name)
+    ax.scatter(*(scenario.start[:2] / 1e3), scenario.start[2], color="k", marker="^", s=40)
+    ax.scatter(*(scenario.goal[:2] / 1e3), scenario.goal[2], color="k", marker="*", s=60)
+    ax.set_xlabel("x (km)")
+    ax.set_ylabel("y (km)")
+    ax.set_zlabel("alt AMSL (m)")
+    ax.set_zlim(scenario.space.z_min_m, scenario.space.z_max_m)
+    ax.view_init(elev=35, azim=-120)
+
+
+def _to_frame(scenario, routes_lla: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {name: scenario.to_local(lla) for name, lla in routes_lla.items()}
+
+
+def route_figure(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, title: str = "") -> Path:
+    """Map beside 3-D view of one or more routes ((N, 3) lat, lon, alt AMSL each) → image file."""
+    plt = _agg()
+    routes = _to_frame(scenario, routes_lla)
+    fig = plt.figure(figsize=(15, 6.5))
+    ax1 = fig.add_subplot(1, 2, 1)
+    draw_map(ax1, scenario, routes)
+    ax2 = fig.add_subplot(1, 2, 2, projection="3d")
+    draw_3d(ax2, scenario, routes)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, output)
+
+
+def convergence_figure(curves: dict[str, np.ndarray], output: str | Path, title: str = "",
+                       log: bool = True) -> Path:
+    """Mean gbest cost per iteration for each label (paper Figs. 6a, 9a, 10a, 11)."""
+    plt = _agg()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, (name, curve) in enumerate(curves.items()):
+        ax.plot(np.arange(len(curve)), curve, color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], lw=1.5, label=name)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("mean gbest F")
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, output)
+
+
+def _save(fig, output) -> Path:
+    import matplotlib.pyplot as plt
+
+    from mission_planner.export.atomic import atomic_write_bytes
+
+    output = Path(output)
+    import io
+
+    buf = io.BytesIO()
+    fmt = (output.suffix.lstrip(".") or "png").lower()
+    try:
+        fig.savefig(buf, format=fmt, dpi=130)
+    except ValueError as exc:
+        raise MissionPlannerError(f"{output}: cannot write a picture of type {fmt!r} ({exc})") from None
+    finally:
+        plt.close(fig)
+    atomic_write_bytes(output, buf.getvalue())
+    return output
+
+
+def route_html(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, title: str = "") -> Path:
+    """An interactive 3-D page (plotly, self-contained: opens offline) of terrain, threats and routes."""
+    try:
+        import plotly.graph_objects as go
+    except ImportError:
+        raise MissionPlannerError("--html needs plotly: pip install plotly") from None
+    from mission_planner.export.atomic import atomic_write_text
+
+    gx, gy, gz = _terrain_grid(scenario, max_cells=200)
+    data = [go.Surface(x=gx / 1e3, y=gy / 1e3, z=gz, colorscale="Earth", showscale=False, opacity=0.9,
+                       name="terrain")]
+    u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+    for k, (x, y, z, r) in enumerate(scenario.threats):
+        data.append(go.Surface(x=x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v),
+                               y=y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v), z=z + r * np.cos(v),
+                               colorscale=[[0, "red"], [1, "red"]], opacity=0.3, showscale=False,
+                               name=scenario.threat_names[k] or f"threat {k + 1}"))
+    for k, (name, pts) in enumerate(_to_frame(scenario, routes_lla).items()):
+        data.append(go.Scatter3d(x=pts[:, 0] / 1e3, y=pts[:, 1] / 1e3, z=pts[:, 2], mode="lines+markers",
+                                 line={"color": ROUTE_COLOURS[k % len(ROUTE_COLOURS)], "width": 6},
+                                 marker={"size": 3}, name=name))
+    fig = go.Figure(data=data)
+    fig.update_layout(title=title, scene={"xaxis_title": "x east (km)", "yaxis_title": "y north (km)",
+                                          "zaxis_title": "alt AMSL (m)", "aspectmode": "manual",
+                                          "aspectratio": {"x": 1, "y": (gy[-1] - gy[0]) / (gx[-1] - gx[0]),
+                                                          "z": 0.35}})
+    return atomic_write_text(output, fig.to_html(include_plotlyjs=True, full_html=True))
