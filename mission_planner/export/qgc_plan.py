@@ -128,6 +128,22 @@ def json_number(value: float | None, where: str) -> int | float | None:
     return value
 
 
+def real_number(value: float | None, where: str) -> int | float:
+    """Like `json_number`, but NaN/None are refused too (positions, radii, home)."""
+    number = json_number(value, where)
+    if number is None:
+        raise MissionFileError(f"{where}: {value} is not a real number")
+    return number
+
+
+def latlon_json(lat: float, lon: float, where: str) -> list[int | float]:
+    """[lat, lon] for a .plan geometry; refused unless real and within ±90/±180 degrees."""
+    pair = [real_number(lat, where), real_number(lon, where)]
+    if not (-90.0 <= pair[0] <= 90.0 and -180.0 <= pair[1] <= 180.0):
+        raise MissionFileError(f"{where}: latitude/longitude {pair} out of range")
+    return pair
+
+
 # ---------------------------------------------------------------------------------------------- writing
 def _frame_alt_mode(items: list[MissionItem]) -> int:
     modes = {ALT_MODE_OF_FRAME[i.frame] for i in items if specifies_altitude(i)}
@@ -183,14 +199,16 @@ def _fence_to_json(fence: list[MissionItem]) -> tuple[list, list]:
                 raise MissionFileError(f"{where}: polygon of {count} vertices is incomplete")
             polygons.append({
                 "inclusion": item.command == FENCE_POLYGON_INCLUSION,
-                "polygon": [[json_number(g.x, where), json_number(g.y, where)] for g in group],
+                "polygon": [latlon_json(g.x, g.y, where) for g in group],
                 "version": 1,
             })
             k += count
         elif item.command in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
+            if item.params[0] is None or not item.params[0] > 0:
+                raise MissionFileError(f"{where}: circle radius (param1) {item.params[0]} is not > 0")
             circles.append({
-                "circle": {"center": [json_number(item.x, where), json_number(item.y, where)],
-                           "radius": json_number(item.params[0], where)},
+                "circle": {"center": latlon_json(item.x, item.y, where),
+                           "radius": real_number(item.params[0], where)},
                 "inclusion": item.command == FENCE_CIRCLE_INCLUSION,
                 "version": 1,
             })
@@ -213,7 +231,7 @@ def _rally_to_json(rally: list[MissionItem], home) -> list:
             z = z - home[2]
         elif ALT_MODE_OF_FRAME.get(item.frame) != ALT_MODE_RELATIVE:
             raise MissionFileError(f"{where}: frame {item.frame}; .plan rally points are relative to home")
-        points.append([json_number(item.x, where), json_number(item.y, where), json_number(z, where)])
+        points.append([*latlon_json(item.x, item.y, where), real_number(z, where)])
     return points
 
 
@@ -235,9 +253,7 @@ def plan_dict(mission: Mission) -> dict[str, Any]:
     if home is None:
         home_json = [0, 0, 0]
     else:
-        home_json = [json_number(v, f"plannedHomePosition[{k}]") for k, v in enumerate(home)]
-        if any(v is None for v in home_json):
-            raise MissionFileError(f"plannedHomePosition {list(home)}: needs three real numbers")
+        home_json = [*latlon_json(home[0], home[1], "plannedHomePosition"), real_number(home[2], "plannedHomePosition")]
     firmware_type = {"ardupilot": AUTOPILOT_ARDUPILOT, "px4": AUTOPILOT_PX4}.get(mission.firmware or "",
                                                                                   MAV_AUTOPILOT_GENERIC)
     polygons, circles = _fence_to_json(mission.fence)
@@ -318,9 +334,14 @@ class _Reader:
     def number(self, value: Any, where: str, nullable: bool) -> float | None:
         if value is None and nullable:
             return None
-        if not _is_number(value) or not math.isfinite(float(value)):
-            raise self.fail(where, f"is {value!r}, expected a {'number or null' if nullable else 'number'}")
-        return float(value)
+        try:
+            number = float(value) if _is_number(value) else math.nan
+        except OverflowError:  # an integer beyond any double
+            number = math.inf
+        if not math.isfinite(number):
+            shown = repr(value) if len(repr(value)) < 40 else repr(value)[:37] + "..."
+            raise self.fail(where, f"is {shown}, expected a {'number or null' if nullable else 'number'}")
+        return number
 
     def array(self, obj: dict, key: str, where: str, required: bool = True) -> list:
         if key not in obj:
