@@ -1,0 +1,150 @@
+"""`mission-planner check` and `profile`: a mission file judged against a scenario's terrain and vehicle."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from mission_planner.errors import MissionFileError
+
+
+def read_mission_file(path: str):
+    """A .plan or QGC WPL 110 file as a `Mission` (the export package's reader, by content)."""
+    try:
+        from mission_planner.export import read_mission
+    except ImportError:  # the export package is incomplete: read the two formats directly
+        read_mission = None
+    if read_mission is not None:
+        return read_mission(path)
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise MissionFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{p}: not UTF-8 text (byte {exc.start}); not a mission file") from None
+    if text.lstrip().startswith("QGC WPL"):
+        from mission_planner.export.waypoints import parse_waypoints
+
+        return parse_waypoints(text.lstrip(), str(p))
+    from mission_planner.export.qgc_plan import parse_plan
+
+    return parse_plan(text, str(p))
+
+
+def _load(scenario_path: str, mission_path: str):
+    from mission_planner.checks import check_mission
+    from mission_planner.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    mission = read_mission_file(mission_path)
+    return scenario, check_mission(scenario, mission)
+
+
+def violation_line(v) -> str:
+    """One line per violation: kind, waypoint/leg index, value, limit, then the sentence."""
+    from mission_planner.checks import UNITS
+
+    unit = UNITS[v.kind]
+    element = "wp" if v.element == "waypoint" else "leg"
+    return (f"{v.kind:<10} {element} {v.index:<4} value {v.value:10.1f} {unit:<3}  limit {v.limit:8.1f} {unit:<3}  "
+            f"{v.message}")
+
+
+@click.command("check")
+@click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
+@click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
+def check(scenario_file: str, mission_file: str, as_json: bool) -> None:
+    """Check a mission (.plan or .waypoints) against the scenario's terrain, threats and fixed-wing limits.
+
+    One line per violation (kind, waypoint or leg, value, limit), then a summary. Exit status 0 when
+    the route is feasible, 1 when it breaks a limit, 2 on bad input.
+    """
+    _, report = _load(scenario_file, mission_file)
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=2, allow_nan=False))
+    else:
+        for v in report.violations:
+            click.echo(violation_line(v))
+        for line in report.summary_lines():
+            click.echo(line)
+    sys.exit(0 if report.feasible else 1)
+
+
+@click.command("profile")
+@click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
+@click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", default="profile.png", show_default=True, type=click.Path(dir_okay=False),
+              help="Image to write (.png, .svg, .pdf).")
+def profile(scenario_file: str, mission_file: str, output: str) -> None:
+    """Draw the terrain profile along a mission: ground, flight altitude, clearance floor, violations."""
+    scenario, report = _load(scenario_file, mission_file)
+    out = draw_profile(report, scenario.vehicle.min_clearance_m, output, title=Path(mission_file).name)
+    click.echo(f"wrote {out} ({'feasible' if report.feasible else f'{len(report.violations)} violation(s)'})")
+
+
+def draw_profile(report, min_clearance_m: float, output: str | Path, title: str = "") -> Path:
+    """Distance vs altitude: ground filled, flight altitude, ground + min_clearance, waypoints, violations."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    prof = report.profile
+    if prof is None:
+        raise MissionFileError("no leg of the mission lies over the DEM: nothing to draw")
+    output = Path(output)
+    if output.suffix.lower() not in (".png", ".svg", ".pdf", ".jpg", ".jpeg"):
+        raise MissionFileError(f"{output}: choose a .png, .svg, .pdf or .jpg output")
+    km = prof.distance_m / 1000
+    fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
+    ground = np.where(np.isfinite(prof.ground_m), prof.ground_m, np.nan)
+    base = np.nanmin(ground) - 50 if np.isfinite(ground).any() else 0.0
+    ax.fill_between(km, base, ground, color="#b8a07a", alpha=0.9, label="ground", linewidth=0)
+    ax.plot(km, ground + min_clearance_m, color="#7a5c2e", ls="--", lw=1,
+            label=f"clearance floor (ground + {min_clearance_m:g} m)")
+    ax.plot(km, prof.altitude_m, color="#1f5fbf", lw=1.8, label="flight altitude")
+    low = prof.altitude_m < ground + min_clearance_m
+    terminal = {t["leg"] for t in report.terminal}
+    low &= ~np.isin(prof.leg, list(terminal))
+    if low.any():
+        ax.fill_between(km, prof.altitude_m, ground + min_clearance_m, where=low, color="red", alpha=0.5,
+                        label="below the clearance floor")
+    bad_legs = {v.index for v in report.violations if v.element == "leg" and v.kind in ("climb", "dive", "threat")}
+    for leg in sorted(bad_legs):
+        sel = prof.leg == leg
+        ax.plot(km[sel], prof.altitude_m[sel], color="red", lw=3, alpha=0.7)
+    wp_km = prof.waypoint_distance_m / 1000
+    wp_alt = np.interp(prof.waypoint_distance_m, prof.distance_m, prof.altitude_m)
+    ax.plot(wp_km, wp_alt, "o", color="#1f5fbf", ms=4, label="waypoints")
+    bad_wps = sorted({v.index for v in report.violations if v.element == "waypoint" and v.index < len(wp_km)})
+    if bad_wps:
+        ax.plot(wp_km[bad_wps], wp_alt[bad_wps], "X", color="red", ms=9, label="turn / waypoint violation")
+    for v in report.violations:
+        if v.element == "leg" and v.kind in ("climb", "dive", "threat", "clearance"):
+            s = 0.5 * (wp_km[v.index - 1] + wp_km[v.index]) if v.index < len(wp_km) else wp_km[-1]
+            ax.annotate(v.kind, (s, np.interp(s * 1000, prof.distance_m, prof.altitude_m)), color="red",
+                        fontsize=8, xytext=(0, 8), textcoords="offset points", ha="center")
+    ax.set_xlabel("distance along the route (km)")
+    ax.set_ylabel("altitude AMSL (m)")
+    verdict = "feasible" if report.feasible else f"{len(report.violations)} violation(s)"
+    ax.set_title(f"{title} — {verdict}; min clearance {report.min_clearance_m:.0f} m".strip(" —"))
+    ax.set_xlim(km[0], km[-1])
+    ax.set_ylim(bottom=base)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    try:
+        fig.savefig(output, dpi=120)
+    except OSError as exc:
+        raise MissionFileError(f"{output}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return output
+
+
+COMMANDS = [check, profile]

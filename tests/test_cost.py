@@ -1,0 +1,294 @@
+"""The cost model (SPEC.md §3–4) pinned on hand-computed routes over a real (synthetic, flat) GeoTIFF.
+
+The raster is written with rasterio into tmp_path: 200 × 200 cells of 30 m in UTM 33N (EPSG:32633),
+ground 100 m AMSL, so every expected value below can be worked out by hand.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from mission_planner.cost import PE, TERMS, Problem, group_slices
+
+GROUND_M = 100.0
+Z_MIN, Z_MAX = 0.0, 1000.0
+
+
+def write_geotiff(path, z: np.ndarray, cell_m: float = 30.0) -> str:
+    """A real GeoTIFF (UTM 33N) with heights `z`."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+
+    with rasterio.open(path, "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1,
+                       dtype="float32", crs="EPSG:32633", transform=from_origin(500000, 5000000, cell_m, cell_m),
+                       nodata=-9999) as ds:
+        ds.write(z.astype(np.float32), 1)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def flat_dem(tmp_path_factory) -> str:
+    return write_geotiff(tmp_path_factory.mktemp("dem") / "flat.tif", np.full((200, 200), GROUND_M))
+
+
+def make_scenario(dem: str, threats=(), start_alt=300.0, goal_alt=300.0, **vehicle):
+    """Start near the SW corner, goal near the NE corner of the flat DEM; flight space z 0..1000 m."""
+    from mission_planner.scenario import scenario_from_dict
+    from mission_planner.terrain import open_dem
+
+    west, south, east, north = open_dem(dem).lonlat_bounds()
+    data = {
+        "terrain": {"dem": dem},
+        "start": {"lat": south + 0.01, "lon": west + 0.01, "alt_amsl_m": start_alt},
+        "goal": {"lat": north - 0.01, "lon": east - 0.01, "alt_amsl_m": goal_alt},
+        "space": {"z_min_m": Z_MIN, "z_max_m": Z_MAX},
+        "vehicle": vehicle,
+        "threats": [dict(t) for t in threats],
+    }
+    return scenario_from_dict(data, "test.toml")
+
+
+@pytest.fixture(scope="module")
+def flat(flat_dem):
+    return make_scenario(flat_dem)
+
+
+def straight(problem: Problem, z: float | None = None) -> np.ndarray:
+    """Nw waypoints evenly spaced on S→T (z interpolated, or fixed)."""
+    n = problem.n_waypoints
+    f = np.arange(1, n + 1)[:, None] / (n + 1)
+    pts = problem.start + f * (problem.goal - problem.start)
+    if z is not None:
+        pts[:, 2] = z
+    return pts
+
+
+def test_straight_line_over_flat_ground(flat) -> None:
+    p = Problem(flat, 4, 5)
+    t = p.terms(straight(p)[None])
+    assert t["length"][0] == pytest.approx(1.0)  # (7)
+    assert t["altitude"][0] == pytest.approx(0.3)  # (9): every segment at 300 m in [0, 1000]
+    for name in ("threat", "collision", "turn", "slope"):
+        assert t[name][0] == 0.0
+    F, feasible = p.evaluate(straight(p)[None])
+    assert F[0] == pytest.approx(1.3) and feasible[0]
+
+
+def test_altitude_is_the_mean_of_segment_means(flat) -> None:
+    p = Problem(flat, 3, 5)
+    route = straight(p)
+    route[:, 2] = [400.0, 500.0, 200.0]  # segments: (300+400)/2, 450, 350, 250 → mean 350 m
+    t = p.terms(route[None])
+    assert t["altitude"][0] == pytest.approx(0.35)
+
+
+def test_length_of_a_detour(flat) -> None:
+    p = Problem(flat, 1, 5)
+    s, g = p.start, p.goal
+    corner = np.array([g[0], s[1], 300.0])  # S → (T.x, S.y) → T: the two legs of a right triangle
+    t = p.terms(corner[None, None])
+    assert t["length"][0] == pytest.approx((abs(g[0] - s[0]) + abs(g[1] - s[1])) / np.linalg.norm(g - s))
+
+
+def test_segment_through_a_sphere_centre(flat_dem, flat) -> None:
+    lat, lon, _ = flat.to_geodetic(0.5 * (flat.start + flat.goal))[0]
+    far = flat.to_geodetic([flat.start[0] + 1500, flat.goal[1] - 300, 800])[0]
+    sc = make_scenario(flat_dem, threats=[{"lat": lat, "lon": lon, "alt_amsl_m": 300, "radius_m": 400},
+                                          {"lat": far[0], "lon": far[1], "alt_amsl_m": 800, "radius_m": 100}])
+    p = Problem(sc, 1, 5)
+    mid = 0.5 * (p.start + p.goal)
+    # W1 off the line so that only segment 2 (W1 → T) passes through the first centre.
+    w1 = p.start + 0.25 * (p.goal - p.start)
+    route = np.array([w1])
+    mt = p.metrics(route[None])
+    assert mt.inside[0, 0] == pytest.approx(0.0, abs=1e-9)
+    assert mt.inside[0, 1] == pytest.approx(800.0, rel=1e-9)  # L_inside = 2r
+    assert p.terms(route[None])["threat"][0] == pytest.approx(800.0 / (800 + 200))  # (11): / Σ 2 r_k
+    assert np.linalg.norm(p.threats[0, :3] - mid) < 1.0
+
+
+def test_threat_term_is_clipped_to_one(flat_dem, flat) -> None:
+    lat, lon, _ = flat.to_geodetic(0.5 * (flat.start + flat.goal))[0]
+    sc = make_scenario(flat_dem, threats=[{"lat": lat, "lon": lon, "alt_amsl_m": 300, "radius_m": 300}])
+    p = Problem(sc, 3, 5)
+    # Zig-zag through the sphere three times: 3 · 2r inside, J_threat = min(3, 1) = 1.
+    c = p.threats[0, :3]
+    route = np.array([c + [-1000, -1000, 0], c + [1000, 1000, 0], c + [-1000, -1000, 0]])
+    mt = p.metrics(route[None])
+    assert mt.inside[0].sum() > 600
+    assert p.terms(route[None])["threat"][0] == 1.0
+
+
+def right_angle_route(p: Problem) -> np.ndarray:
+    """S → midpoint → corner (T.x, S.y) → midpoint → T at 300 m: one 90° turn, at W2."""
+    s, g = p.start, p.goal
+    corner = np.array([g[0], s[1], 300.0])
+    return np.array([0.5 * (s + corner), corner, 0.5 * (corner + g)])
+
+
+def test_one_turn_over_the_limit(flat) -> None:
+    p = Problem(flat, 3, 5)
+    t = p.terms(right_angle_route(p)[None])
+    assert t["turn"][0] == pytest.approx(PE + 1 / 3)  # (14)–(15): Pe + 1/Nw
+    assert t["slope"][0] == 0.0 and t["collision"][0] == 0.0
+
+
+def test_turn_limit_is_exclusive(flat_dem) -> None:
+    sc = make_scenario(flat_dem, max_turn_deg=90.5)
+    p = Problem(sc, 3, 5)
+    assert p.terms(right_angle_route(p)[None])["turn"][0] == 0.0
+
+
+def test_one_slope_violation(flat_dem) -> None:
+    sc = make_scenario(flat_dem, start_alt=300.0, goal_alt=800.0)
+    p = Problem(sc, 3, 5)
+    route = straight(p, z=800.0)  # S → W1 climbs 500 m over a quarter of ~5.8 km: ~19° > 12°
+    t = p.terms(route[None])
+    assert t["slope"][0] == pytest.approx(PE + 1 / 4)  # (16)–(17): Pe + 1/(Nw+1)
+    assert t["turn"][0] == 0.0
+
+
+def test_collision_counts_dividing_points(flat_dem, flat) -> None:
+    p = Problem(flat, 3, 5)
+    route = straight(p)
+    route[0, 2] = 40.0  # W1 below the 100 m ground
+    mt = p.metrics(route[None])
+    # S(300) → W1(40): z = 300 − 260 f, f = 0.2..1 → 92 and 40 are at or below 100 m: 2 points.
+    # W1(40) → W2(300): z = 40 + 260 f → only f = 0.2 (92 m): 1 point.
+    assert mt.under[0].tolist() == [2.0, 1.0, 0.0, 0.0]
+    assert p.terms(route[None])["collision"][0] == pytest.approx(PE + 3 / 5)  # (13): Pe + Σ u_i / Nd
+    assert not p.evaluate(route[None])[1][0]
+    # Lifting the collision surface by a clearance counts the points within it too.
+    lifted = Problem(flat, 3, 5, clearance_m=100.0)  # surface at 200 m: the 196 m and 144 m points count
+    assert lifted.metrics(route[None]).under[0].tolist() == [4.0, 3.0, 0.0, 0.0]
+
+
+def test_route_outside_the_dem_counts_as_collision(flat) -> None:
+    p = Problem(flat, 1, 4)
+    route = np.array([[p.start[0] - 1e5, p.start[1], 300.0]])
+    assert p.metrics(route[None]).under[0].sum() > 0
+
+
+def test_matches_the_terrain_model(flat) -> None:
+    """The compiled collision test agrees with Terrain.elevation at the dividing points."""
+    p = Problem(flat, 6, 5)
+    rng = np.random.default_rng(4)
+    swarm = rng.uniform(p.lower, p.upper, (20, 6, 3))
+    swarm[..., 2] = rng.uniform(60, 140, (20, 6))
+    pts = p.full(swarm)
+    f = np.arange(1, 6) / 5
+    d = pts[:, :-1, None, :] + f[None, None, :, None] * (pts[:, 1:, None, :] - pts[:, :-1, None, :])
+    ground = flat.terrain.elevation(d[..., 0], d[..., 1])
+    expect = (d[..., 2] <= ground).sum(axis=-1)
+    assert np.array_equal(p.metrics(swarm).under, expect)
+
+
+# --- properties ----------------------------------------------------------------------------------
+def swarm_strategy(n_particles: int, nw: int):
+    unit = arrays(np.float64, (n_particles, nw, 3), elements=st.floats(0.0, 1.0, allow_nan=False))
+    return unit
+
+
+def scale(p: Problem, unit: np.ndarray) -> np.ndarray:
+    return p.lower + unit * (p.upper - p.lower)
+
+
+@pytest.fixture(scope="module")
+def threat_problem(flat_dem, flat) -> Problem:
+    lat, lon, _ = flat.to_geodetic(0.5 * (flat.start + flat.goal))[0]
+    lat2, lon2, _ = flat.to_geodetic(flat.start + [800, 1500, 0])[0]
+    sc = make_scenario(flat_dem, threats=[{"lat": lat, "lon": lon, "alt_amsl_m": 400, "radius_m": 700},
+                                          {"lat": lat2, "lon": lon2, "alt_amsl_m": 200, "radius_m": 500}])
+    return Problem(sc, 5, 4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(unit=swarm_strategy(6, 5))
+def test_cost_is_at_least_one(threat_problem, unit) -> None:
+    F, _ = threat_problem.evaluate(scale(threat_problem, unit))
+    assert np.all(F >= 1.0 - 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(unit=swarm_strategy(6, 5), perm=st.permutations(range(6)))
+def test_permuting_particles_permutes_costs(threat_problem, unit, perm) -> None:
+    swarm = scale(threat_problem, unit)
+    F, feas = threat_problem.evaluate(swarm)
+    Fp, feasp = threat_problem.evaluate(swarm[list(perm)])
+    assert np.array_equal(Fp, F[list(perm)]) and np.array_equal(feasp, feas[list(perm)])
+
+
+@settings(max_examples=40, deadline=None)
+@given(unit=swarm_strategy(6, 5))
+def test_threat_term_in_unit_interval(threat_problem, unit) -> None:
+    t = threat_problem.terms(scale(threat_problem, unit))
+    assert np.all((t["threat"] >= 0) & (t["threat"] <= 1))
+    assert set(t) == set(TERMS)
+
+
+# --- group costs (SPEC §4, (21)) -------------------------------------------------------------------
+@settings(max_examples=25, deadline=None)
+@given(unit=swarm_strategy(4, 7))
+def test_one_group_is_the_full_cost(threat_problem, unit) -> None:
+    p = Problem(threat_problem.scenario, 7, 4)
+    swarm = scale(p, unit)
+    F, _ = p.evaluate(swarm)
+    assert np.allclose(p.group_costs(swarm, 1)[:, 0], F, rtol=1e-12, atol=1e-12)
+
+
+def window_cost(p: Problem, route: np.ndarray, lo: int, hi: int) -> float:
+    """§3 evaluated on route points lo..hi (0 = S, Nw+1 = T) with the whole route's |T − S|."""
+    full = p.full(route[None])[0]
+    sub = Problem(p.scenario, hi - lo - 1, p.divisions)
+    sub.start, sub.goal = full[lo].copy(), full[hi].copy()
+    sub.direct_m = p.direct_m
+    t = sub.terms(full[lo + 1:hi][None])
+    return float(sum(t[k][0] for k in TERMS))
+
+
+@pytest.mark.parametrize("n_groups", [1, 2, 3, 4, 7])
+def test_group_costs_are_windowed_costs(threat_problem, n_groups) -> None:
+    p = Problem(threat_problem.scenario, 7, 4)
+    rng = np.random.default_rng(n_groups)
+    swarm = p.lower + rng.random((3, 7, 3)) * (p.upper - p.lower)
+    swarm[0] = right_angle_like(p)
+    gc = p.group_costs(swarm, n_groups)
+    slices = group_slices(7, n_groups)
+    assert gc.shape == (3, len(slices))
+    for j, sl in enumerate(slices):
+        first, last = sl.start + 1, sl.stop  # 1-based waypoint indices of the group
+        lo, hi = max(first - 2, 0), min(last + 2, 8)
+        for m in range(3):
+            assert gc[m, j] == pytest.approx(window_cost(p, swarm[m], lo, hi), rel=1e-9)
+
+
+def right_angle_like(p: Problem) -> np.ndarray:
+    """Seven waypoints at 300 m with one 90° turn at W4."""
+    s, g = p.start, p.goal
+    corner = np.array([g[0], s[1], 300.0])
+    a = [s + (corner - s) * f for f in (0.25, 0.5, 0.75)]
+    b = [corner + (g - corner) * f for f in (0.25, 0.5, 0.75)]
+    route = np.array([*a, corner, *b])
+    route[:, 2] = 300.0
+    return route
+
+
+def test_a_violation_raises_only_the_groups_that_see_it(flat) -> None:
+    p = Problem(flat, 7, 5)
+    route = right_angle_like(p)  # the turn is at W4
+    smooth = straight(p)
+    gc = p.group_costs(np.stack([route, smooth]), 7)  # one waypoint per group: windows W(k-2)..W(k+2)
+    penalised = gc[0] > PE
+    # Turn points inside group k's window are W(k-1)..W(k+1): W4 is seen by groups 3, 4, 5.
+    assert penalised.tolist() == [False, False, True, True, True, False, False]
+    assert not (gc[1] > PE).any()
+    # Each penalised window has three turn points: Pe + 1/3 on top of its length and altitude terms.
+    for k in (2, 3, 4):
+        assert gc[0, k] == pytest.approx(window_cost(p, route, max(k + 1 - 2, 0), min(k + 1 + 2, 8)))
+    assert math.isclose(p.group_costs(route[None], 1)[0, 0], p.evaluate(route[None])[0][0])
