@@ -243,3 +243,20 @@ def test_missing_and_binary_files(tmp_path: Path) -> None:
         read_mission(tmp_path / "bin.plan")
     with pytest.raises(MissionFileError, match="is a folder"):
         read_mission(tmp_path)
+
+
+def test_passthrough_items_go_back_to_their_index_and_unknown_keys_survive() -> None:
+    mission = small_mission()
+    mission.items = mission.items[:2]
+    first = {"type": "ComplexItem", "complexItemType": "fwLandingPattern", "version": 2}
+    last = {"type": "ComplexItem", "complexItemType": "CorridorScan", "version": 3}
+    mission.passthrough = [(9, last), (0, first),
+                           (-1, {"section": "geoFence", "key": "breachReturn", "value": [47.0, 8.0, 100]})]
+    plan = plan_dict(mission)
+    items = plan["mission"]["items"]
+    assert [o.get("complexItemType") or o["command"] for o in items] == ["fwLandingPattern", 22, 16, "CorridorScan"]
+    assert plan["geoFence"]["breachReturn"] == [47.0, 8.0, 100]
+    back = parse_plan(json.dumps(plan))
+    assert [e for e in back.passthrough if e[0] >= 0] == [(0, first), (3, last)]
+    assert mission.passthrough[2] in back.passthrough
+    assert plan_dict(back) == plan
