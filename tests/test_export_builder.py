@@ -171,21 +171,43 @@ def test_built_missions_write_and_read_back(tmp_path: Path, firmware: str, frame
     assert back.items == mission.items and back.home == mission.home
 
 
-def test_with_the_real_jacksboro_scenario(tmp_path: Path) -> None:
-    scenario_mod = pytest.importorskip("mission_planner.scenario")
-    example = ROOT / "examples" / "jacksboro.toml"
-    if not example.exists():
-        pytest.skip("examples/jacksboro.toml is not there yet")
-    scenario = scenario_mod.load_scenario(example)
-    start, goal = scenario.start_lla, scenario.goal_lla
-    route = np.vstack([start, [36.56, -84.30, 1000.0], [36.54, -84.18, 900.0], goal])
-    mission, notes = build_mission(scenario, route, ending="land", altitude_frame="terrain")
+@pytest.fixture(scope="module")
+def jacksboro():
+    from mission_planner.scenario import load_scenario
+
+    return load_scenario(ROOT / "examples" / "jacksboro.toml")
+
+
+def _jacksboro_route(scenario) -> np.ndarray:
+    return np.vstack([scenario.start_lla, [36.56, -84.30, 1000.0], [36.54, -84.18, 900.0], scenario.goal_lla])
+
+
+def test_with_the_real_jacksboro_scenario(jacksboro, tmp_path: Path) -> None:
+    scenario = jacksboro
+    start = scenario.start_lla
+    mission, notes = build_mission(scenario, _jacksboro_route(scenario), ending="land", altitude_frame="terrain")
     home_ground = float(scenario.terrain.elevation_latlon(start[0], start[1]))
     assert mission.home == pytest.approx((start[0], start[1], home_ground), abs=1e-3)
     assert mission.items[0].z == pytest.approx(start[2] - home_ground, abs=1e-3)
     assert mission.items[0].params[0] == scenario.vehicle.takeoff_pitch_deg
     assert mission.items[1].params[1] == scenario.vehicle.acceptance_radius_m
+    for item in mission.items:
+        if item.frame == FRAME_GLOBAL_TERRAIN_ALT:
+            ground_here = float(scenario.terrain.elevation_latlon(item.x, item.y))
+            assert item.z == pytest.approx(item.extra["AMSLAltAboveTerrain"] - ground_here, abs=2e-3)
     assert any(n.startswith("terrain frame") for n in notes)
     out = write_mission(mission, tmp_path / "jacksboro.plan")
     assert read_mission(out).items == mission.items
-    write_mission(mission, tmp_path / "jacksboro.kml", threats_lla=scenario.threats_lla)
+    kml = write_mission(mission, tmp_path / "jacksboro.kml", threats_lla=scenario.threats_lla)
+    assert kml.read_text().count("threat ") == len(scenario.threats_lla)
+
+
+def test_px4_landing_on_the_real_dem(jacksboro) -> None:
+    mission, notes = build_mission(jacksboro, _jacksboro_route(jacksboro), firmware="px4")
+    approach, land = mission.items[-2], mission.items[-1]
+    ground_goal = float(jacksboro.terrain.elevation_latlon(land.x, land.y))
+    assert land.command == NAV_LAND and land.z == pytest.approx(ground_goal, abs=1e-3)
+    east = math.radians(approach.y - land.y) * R_EARTH * math.cos(math.radians(land.x))
+    north = math.radians(approach.x - land.x) * R_EARTH
+    assert math.degrees(math.atan2(approach.z - land.z, math.hypot(east, north))) <= 5.0
+    assert any(n.startswith("glide: lowest terrain clearance") for n in notes)

@@ -44,8 +44,6 @@ def test_export_defaults_the_output_name(tmp_path: Path) -> None:
 
 def test_export_threats_from_a_scenario(tmp_path: Path) -> None:
     example = ROOT / "examples" / "jacksboro.toml"
-    if not example.exists():
-        pytest.skip("examples/jacksboro.toml is not there yet")
     plan = write_mission(small_mission(), tmp_path / "m.plan")
     result = _run(str(plan), "-o", str(tmp_path / "m.geojson"), "--scenario", str(example))
     assert result.exit_code == 0, result.output
