@@ -1,6 +1,7 @@
 """Property tests: mutated copies of the real fixtures read correctly or fail with MissionFileError.
 
 Never another exception; and whatever reads also writes back (or refuses with MissionFileError).
+The `shared_dir` fixture skips these (fails them when CI=true) where ../shared is missing.
 """
 
 from __future__ import annotations
@@ -9,7 +10,6 @@ import copy
 import json
 import math
 import os
-from pathlib import Path
 
 import pytest
 from conftest import SHARED
@@ -35,13 +35,6 @@ json_values = st.recursive(
 )
 special_values = st.sampled_from([None, True, 0, -1, 2, 7, 1.5, 1e400, -1e308, 10**30, "", "SimpleItem",
                                   "ComplexItem", [], {}, [0, 0], [0, 0, 0], [None] * 7])
-
-
-def _need(paths: list[Path]) -> None:
-    if not paths:
-        from conftest import require_shared
-
-        require_shared("fixtures")
 
 
 def _paths(node, prefix=()):
@@ -106,8 +99,7 @@ def _writes_or_refuses(mission: Mission) -> None:
 
 @SETTINGS
 @given(mutated_plan())
-def test_mutated_plans(case) -> None:
-    _need(PLANS)
+def test_mutated_plans(shared_dir, case) -> None:
     name, root = case
     try:
         mission = parse_plan(json.dumps(root), name)
@@ -135,8 +127,7 @@ def mutated_text(draw, paths):
 
 @SETTINGS
 @given(st.data())
-def test_mutated_text_of_every_fixture(data) -> None:
-    _need(PLANS + WAYPOINTS)
+def test_mutated_text_of_every_fixture(shared_dir, data) -> None:
     name, text = data.draw(mutated_text(PLANS + WAYPOINTS))
     parse = parse_waypoints if name.endswith(".txt") else parse_plan
     try:
@@ -150,8 +141,7 @@ def test_mutated_text_of_every_fixture(data) -> None:
 
 @SETTINGS
 @given(st.data())
-def test_mutated_waypoint_fields(data) -> None:
-    _need(WAYPOINTS)
+def test_mutated_waypoint_fields(shared_dir, data) -> None:
     path = data.draw(st.sampled_from(WAYPOINTS))
     lines = path.read_text().splitlines()
     row = data.draw(st.integers(1, len(lines) - 1))
@@ -173,8 +163,7 @@ def test_mutated_waypoint_fields(data) -> None:
 
 
 @pytest.mark.parametrize("value", [10**400, -(10**400)])
-def test_huge_integers_are_a_clear_error(value: int) -> None:
-    _need(PLANS)
+def test_huge_integers_are_a_clear_error(shared_dir, value: int) -> None:
     root = json.loads(PLANS[0].read_text())
     root["mission"]["items"][0]["params"][4] = value
     with pytest.raises(MissionFileError, match=r"params\[4\]: is"):
