@@ -54,7 +54,9 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--allow-infeasible", is_flag=True,
               help="Write the mission even when the fixed-wing checker finds violations (exit 1 still).")
 @click.option("--paper-collision", is_flag=True,
-              help="Use the paper's collision surface (the ground itself) instead of ground + min_clearance_m.")
+              help="Test only Nd dividing points per segment against the ground itself, as the paper does "
+                   "(default: dividing points at DEM resolution against ground + 1.25 x min_clearance_m, so "
+                   "that the route passes the checker).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, progress):
@@ -85,8 +87,17 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     firmware = firmware or ms.firmware
     altitude_frame = altitude_frame or ms.altitude_frame
     ending = ending or ms.ending
-    clearance = 0.0 if paper_collision else scenario.vehicle.min_clearance_m
-    problem = Problem(scenario, clearance_m=clearance)
+    # The paper tests Nd dividing points per segment against the ground itself. A mission must keep
+    # min_clearance_m at DEM resolution along every leg (the checker), so by default `plan` tests
+    # enough dividing points for a leg 1.5 times the mean leg at DEM resolution, against the ground
+    # plus 1.25 × min_clearance_m (the margin absorbs what falls between the points and turn arcs).
+    if paper_collision:
+        clearance, divisions_used = 0.0, pl.divisions
+    else:
+        clearance = 1.25 * scenario.vehicle.min_clearance_m
+        mean_leg = float(math.dist(scenario.start, scenario.goal)) / (pl.waypoints + 1)
+        divisions_used = max(pl.divisions, min(200, math.ceil(1.5 * mean_leg / scenario.terrain.resolution_m)))
+    problem = Problem(scenario, divisions=divisions_used, clearance_m=clearance)
 
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
@@ -112,24 +123,34 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     points = problem.full(result.route[None])[0]
     route_lla = scenario.to_geodetic(points)
     check = check_route(scenario, points)
-    mission, notes = build_mission(scenario, route_lla, firmware=firmware, ending=ending,
-                                   altitude_frame=altitude_frame)
+    from mission_planner.errors import MissionFileError
+
+    try:
+        mission, notes = build_mission(scenario, route_lla, firmware=firmware, ending=ending,
+                                       altitude_frame=altitude_frame)
+    except MissionFileError as exc:
+        if check.feasible:
+            raise
+        # An infeasible route the builder cannot turn into a mission (a waypoint under the ground).
+        mission, notes = None, [f"no mission can be built from this route: {exc}"]
     report = {
         "scenario": str(scenario_path), "algorithm": result.algorithm, "seed": pl.seed,
         "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
-        "divisions": pl.divisions, "params": result.params,
+        "divisions": pl.divisions, "collision_divisions": divisions_used, "collision_clearance_m": clearance,
+        "params": result.params,
         "cost": {"total": result.cost, **result.terms}, "feasible": bool(check.feasible),
         "cost_feasible": result.feasible, "violations": [v.to_dict() for v in check.violations],
-        "check": check.summary(), "gc": result.gc, "history": result.history,
+        "check": check.to_dict(), "gc": result.gc, "history": result.history,
         "runtime_s": result.runtime_s, "evaluations": result.evaluations,
         "waypoints": [{"lat": float(a), "lon": float(b), "alt_amsl_m": float(c)} for a, b, c in route_lla],
         "mission": {"file": str(output), "format": fmt, "firmware": firmware, "ending": ending or "default",
-                    "altitude_frame": altitude_frame, "items": len(mission.items), "notes": notes},
+                    "altitude_frame": altitude_frame, "items": len(mission.items) if mission else 0,
+                    "notes": notes},
     }
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
     written = False
-    if check.feasible or allow_infeasible:
+    if mission is not None and (check.feasible or allow_infeasible):
         write_mission(mission, output, fmt, threats_lla=scenario.threats_lla)
         written = True
     report["mission"]["written"] = written
@@ -150,7 +171,7 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
         return
     click.echo(f"checked: {len(check.violations)} violation(s):", err=True)
     for v in check.violations:
-        click.echo(f"  {v.describe()}", err=True)
+        click.echo(f"  {v.kind} {v.element} {v.index}: {v.message}", err=True)
     if written:
         click.echo(f"wrote {output} anyway (--allow-infeasible)", err=True)
     else:

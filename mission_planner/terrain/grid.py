@@ -44,7 +44,7 @@ class Terrain:
         from_native = frame.transformer_to(dem.crs)
         exy = {}
         for name, (c, r) in edges.items():
-            nx, ny = dem.transform * (c + 0.5, r + 0.5)
+            nx, ny = dem.transform @ (c + 0.5, r + 0.5)
             fx, fy = from_native.transform(nx, ny, direction="INVERSE")
             exy[name] = (np.asarray(fx), np.asarray(fy))
         allx = np.concatenate([v[0] for v in exy.values()])
@@ -64,7 +64,7 @@ class Terrain:
         gy = self._my0 + step * np.arange(ny_map)
         GX, GY = np.meshgrid(gx, gy)  # [j, i] = (y index, x index)
         NX, NY = to_native.transform(GX.ravel(), GY.ravel())
-        pc, pr = inv * (np.asarray(NX), np.asarray(NY))
+        pc, pr = inv @ (np.asarray(NX), np.asarray(NY))
         # Pixel-centre index: integer values are posts.
         self._cmap = (np.asarray(pc) - 0.5).reshape(GX.shape)
         self._rmap = (np.asarray(pr) - 0.5).reshape(GX.shape)

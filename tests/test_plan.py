@@ -1,0 +1,153 @@
+"""DCA*PSO and `mission-planner plan` / `show` end to end on the built-in Jacksboro DEM."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mission_planner.cli import main
+from mission_planner.cost import Problem
+from mission_planner.optimizers import REGISTRY, run_optimizer
+from mission_planner.optimizers.dcastar_pso import astar_route
+from mission_planner.scenario import load_scenario
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+JACKSBORO = EXAMPLES / "jacksboro.toml"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(JACKSBORO)
+
+
+@pytest.fixture(scope="module")
+def problem(scenario):
+    return Problem(scenario, n_waypoints=8)
+
+
+def test_same_seed_same_route_other_seed_other_route(problem):
+    a = run_optimizer("dcastar-pso", problem, seed=3, iterations=30, particles=40)
+    b = run_optimizer("dcastar-pso", problem, seed=3, iterations=30, particles=40)
+    c = run_optimizer("dcastar-pso", problem, seed=4, iterations=30, particles=40)
+    assert np.array_equal(a.route, b.route) and a.history == b.history
+    assert not np.array_equal(a.route, c.route)
+
+
+def test_result_is_consistent(problem):
+    r = run_optimizer("dcastar-pso", problem, seed=1, iterations=40, particles=50)
+    assert len(r.history) == 41
+    f, feas = problem.evaluate(r.route[None])
+    assert r.cost == pytest.approx(f[0])
+    assert r.feasible == bool(feas[0])
+    assert r.cost == pytest.approx(r.history[-1])
+    assert np.all(r.route >= problem.lower - 1e-9) and np.all(r.route <= problem.upper + 1e-9)
+    if r.gc is not None:
+        assert r.feasible
+    # Initial best is improved on: the straight line over this terrain collides.
+    assert r.history[-1] < r.history[0]
+
+
+def test_mechanisms_can_be_switched_off(problem):
+    full = run_optimizer("dcastar-pso", problem, seed=2, iterations=20, particles=30)
+    no_dc = run_optimizer("dcastar-pso", problem, seed=2, iterations=20, particles=30, dc=False)
+    no_astar = run_optimizer("dcastar-pso", problem, seed=2, iterations=20, particles=30, astar=False)
+    # Each switch changes the search (different evaluation budgets and routes).
+    assert no_dc.evaluations < full.evaluations
+    assert no_astar.evaluations < full.evaluations
+    assert not np.array_equal(full.route, no_dc.route)
+    assert not np.array_equal(full.route, no_astar.route)
+
+
+def test_feasible_rate_on_jacksboro(problem):
+    """A success-rate bound, not an exact path (OMPL style): most seeds reach a feasible route."""
+    results = [run_optimizer("dcastar-pso", problem, seed=s, iterations=60, particles=60) for s in range(6)]
+    assert sum(r.feasible for r in results) >= 4
+    assert min(r.cost for r in results) < 1.6
+
+
+def test_astar_particle_takes_layers_from_the_swarm(problem):
+    rng = np.random.default_rng(0)
+    swarm = problem.initial_swarm(20, rng)
+    route = astar_route(problem, swarm)
+    for j in range(problem.n_waypoints):
+        assert any(np.array_equal(route[j], swarm[c, j]) for c in range(20))
+
+
+def test_registry_has_the_paper_algorithms():
+    assert {"dcastar-pso", "pso", "de", "qpso", "aiwpso", "psopc", "cso", "ccpso2", "dmspso", "slpso"} <= set(REGISTRY)
+
+
+def _plan(tmp_path, *args):
+    out = tmp_path / "route.plan"
+    report = tmp_path / "report.json"
+    res = CliRunner().invoke(main, ["plan", str(JACKSBORO), "-o", str(out), "--report", str(report), *args])
+    return res, out, report
+
+
+def test_plan_writes_checked_mission_and_report(tmp_path):
+    res, out, report = _plan(tmp_path, "--iterations", "60", "--seed", "1")
+    assert res.exit_code == 0, res.output
+    plan = json.loads(out.read_text())
+    assert plan["fileType"] == "Plan" and plan["mission"]["firmwareType"] == 3
+    rep = json.loads(report.read_text())
+    for key in ("algorithm", "seed", "cost", "feasible", "violations", "gc", "history", "runtime_s", "evaluations",
+                "waypoints"):
+        assert key in rep
+    assert set(rep["cost"]) == {"total", "length", "altitude", "threat", "collision", "turn", "slope"}
+    assert rep["feasible"] is True and rep["violations"] == []
+    assert len(rep["history"]) == 61
+    assert len(rep["waypoints"]) == 12 + 2  # S, Nw waypoints, T
+    sc = load_scenario(JACKSBORO)
+    assert rep["waypoints"][0]["lat"] == pytest.approx(sc.start_lla[0], abs=1e-9)
+    assert rep["waypoints"][-1]["alt_amsl_m"] == pytest.approx(sc.goal_lla[2], abs=1e-6)
+
+
+def test_plan_flags_override_scenario(tmp_path):
+    res, out, report = _plan(tmp_path, "--iterations", "5", "--particles", "20", "--waypoints", "4", "--seed", "7",
+                             "--algorithm", "pso", "--allow-infeasible")
+    assert res.exit_code in (0, 1), res.output
+    rep = json.loads(report.read_text())
+    assert rep["algorithm"] == "pso" and rep["seed"] == 7 and rep["waypoint_count"] == 4
+    assert len(rep["history"]) == 6 and len(rep["waypoints"]) == 6
+
+
+def test_infeasible_route_is_not_written_without_allow(tmp_path):
+    # Two iterations of a tiny swarm cannot clear the ridges: the checker refuses the route.
+    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
+                             "astar=false")
+    assert res.exit_code == 1
+    assert "violation" in res.output
+    assert not out.exists()
+    assert json.loads(report.read_text())["feasible"] is False
+    res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
+                          "astar=false", "--allow-infeasible")
+    assert res2.exit_code == 1 and out2.exists()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--algorithm", "nope"], "nope"),
+    (["--param", "bogus=1"], "bogus"),
+    (["--param", "w"], "KEY=VALUE"),
+])
+def test_plan_bad_flags_exit_2(tmp_path, args, needle):
+    res, out, _ = _plan(tmp_path, *args)
+    assert res.exit_code == 2
+    assert needle in res.output
+    assert not out.exists()
+
+
+def test_show_draws_png_and_html(tmp_path):
+    res, out, _ = _plan(tmp_path, "--iterations", "40")
+    assert res.exit_code == 0, res.output
+    png = tmp_path / "route.png"
+    r = CliRunner().invoke(main, ["show", str(JACKSBORO), str(out), "-o", str(png)])
+    assert r.exit_code == 0, r.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    html = tmp_path / "route.html"
+    r = CliRunner().invoke(main, ["show", str(JACKSBORO), str(out), "-o", str(html), "--html"])
+    assert r.exit_code == 0, r.output
+    assert "plotly" in html.read_text()[:200000]
