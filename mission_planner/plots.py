@@ -181,3 +181,59 @@ def route_html(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, 
                                           "aspectratio": {"x": 1, "y": (gy[-1] - gy[0]) / (gx[-1] - gx[0]),
                                                           "z": 0.35}})
     return atomic_write_text(output, fig.to_html(include_plotlyjs=True, full_html=True))
+
+
+def save_figure(fig, output: str | Path, dpi: int = 130) -> Path:
+    """Write a matplotlib figure atomically at `dpi` (the bench keeps its PNGs small) and close it."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from mission_planner.export.atomic import atomic_write_bytes
+
+    output = Path(output)
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format=(output.suffix.lstrip(".") or "png").lower(), dpi=dpi)
+    except ValueError as exc:
+        raise MissionPlannerError(f"{output}: cannot write this picture ({exc})") from None
+    finally:
+        plt.close(fig)
+    atomic_write_bytes(output, buf.getvalue())
+    return output
+
+
+def routes_views_figure(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, title: str = "",
+                        dpi: int = 90) -> Path:
+    """Contour map and 3-D view with threat spheres of several routes (paper Figs. 6b–c, 9b–c) → image."""
+    plt = _agg()
+    routes = _to_frame(scenario, routes_lla)
+    fig = plt.figure(figsize=(14, 6.2))
+    ax1 = fig.add_subplot(1, 2, 1)
+    draw_map(ax1, scenario, routes, grid=_terrain_grid(scenario, max_cells=300))
+    # Draw in the order added (surface, spheres, routes) so the routes stay visible above the terrain.
+    ax2 = fig.add_subplot(1, 2, 2, projection="3d", computed_zorder=False)
+    draw_3d(ax2, scenario, routes)
+    ax2.legend(fontsize=7, loc="upper left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, output, dpi=dpi)
+
+
+def mean_convergence_figure(curves: dict[str, np.ndarray], output: str | Path, title: str = "",
+                            dpi: int = 110) -> Path:
+    """Mean gbest F per iteration (log scale) for each label, small enough for the docs (Figs. 6a, 9a, 10a, 11)."""
+    plt = _agg()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, (name, curve) in enumerate(curves.items()):
+        ax.plot(np.arange(len(curve)), curve, color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], lw=1.5, label=name)
+    ax.set_xlabel("iteration (0 = initial swarm)")
+    ax.set_ylabel("mean gbest F over runs")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return save_figure(fig, output, dpi=dpi)
