@@ -236,7 +236,7 @@ def _rally_to_json(rally: list[MissionItem], home) -> list:
 
 
 def plan_dict(mission: Mission) -> dict[str, Any]:
-    """The .plan JSON object of a mission (what `write_plan` serialises)."""
+    """The .plan JSON object of a mission (what `plan_text` serialises)."""
     home = mission.home
     item_pt = sorted((e for e in mission.passthrough if is_item_passthrough(e)), key=lambda e: e[0])
     kept = [e[1] for e in mission.passthrough if not is_item_passthrough(e)]
