@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import require_shared
 from test_export_plan import small_mission
 
 from mission_planner.cli import main
@@ -58,6 +59,8 @@ def test_export_threats_from_a_scenario(tmp_path: Path) -> None:
     (lambda d: write_mission(small_mission(), d / "m.plan"), ["-o", "OUT.docx"], "cannot tell the format"),
     (lambda d: write_mission(small_mission(), d / "m.plan"), [], "give --to FORMAT"),
     (lambda d: write_mission(small_mission(), d / "m.plan"), ["--to", "plan"], "would overwrite the input"),
+    (lambda d: require_shared("fixtures/plans/mavsdk__qgroundcontrol_sample_with_survey.plan"),
+     ["-o", "OUT.kml"], "with_survey.plan → "),
 ])
 def test_export_user_errors_exit_2(tmp_path: Path, make, args, message: str) -> None:
     source = make(tmp_path)

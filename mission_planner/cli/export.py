@@ -39,7 +39,12 @@ def export(source: Path, fmt: str | None, output: Path | None, scenario: Path | 
 
         threats = load_scenario(scenario).threats_lla
     mission = read_mission(source)
-    write_mission(mission, output, fmt, threats_lla=threats)
+    try:
+        write_mission(mission, output, fmt, threats_lla=threats)
+    except MissionFileError as exc:
+        message = str(exc)
+        raise MissionFileError(message if message.startswith(str(output)) else f"{source} → {output}: {message}") \
+            from None
     extra = f", {len(mission.fence)} fence, {len(mission.rally)} rally" if mission.fence or mission.rally else ""
     click.echo(f"wrote {output} ({fmt}: {len(mission.items)} mission items{extra})")
 
