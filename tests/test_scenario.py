@@ -257,3 +257,15 @@ def test_mutated_files_exit_2_with_a_message(tmp_path, hill_dem, box, mutation) 
     assert isinstance(r.exception, SystemExit), (mutation, r.exception)
     assert r.output.startswith(f"error: {path}"), (mutation, r.output)
     assert "Traceback" not in r.output
+
+
+def test_docs_scenario_md_is_up_to_date() -> None:
+    """docs/scenario.md is generated from SCHEMA; regenerate with `python docs/gen_scenario_md.py`."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("gen_scenario_md", root / "docs" / "gen_scenario_md.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert (root / "docs" / "scenario.md").read_text() == module.render()
