@@ -3,8 +3,8 @@
 `load_scenario(path)` validates every key and resolves the scenario into the planning frame once;
 optimizers, checkers, exporters and the validator all share the resulting `Scenario`.
 
-Every key, its default and its range is in `SCHEMA` below (the one place they are documented;
-`mission-planner scenario-keys` prints it).
+Every key, its default and its range is in `SCHEMA` below, the one place they are documented
+(`docs/scenario.md` is generated from it).
 """
 
 from __future__ import annotations
