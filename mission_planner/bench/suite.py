@@ -352,6 +352,8 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: str | os.PathLike[str], jobs: i
         raise MissionPlannerError(f"--executor {executor!r}: choose local or dask")
     if jobs < 1:
         raise MissionPlannerError(f"--jobs must be at least 1 (got {jobs})")
+    if executor == "dask" and not scheduler:
+        raise MissionPlannerError("--executor dask needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)")
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise MissionPlannerError("duplicate runs in the suite")
@@ -381,7 +383,7 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: str | os.PathLike[str], jobs: i
                 futures = [client.submit(run_one, s, examples, pure=False)
                            for s in todo]
                 try:
-                    for fut in as_completed(futures):
+                    for fut in as_completed(futures, loop=client.loop):
                         finish(fut.result())
                 finally:
                     client.cancel([f for f in futures if not f.done()])

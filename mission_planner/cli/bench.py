@@ -64,6 +64,8 @@ def bench(suite, runs, jobs, out_dir, executor, scheduler, docs_path, report, pr
     jobs = jobs if jobs is not None else (os.cpu_count() or 1)
     if executor == "local" and scheduler:
         raise MissionPlannerError("--scheduler is only used with --executor dask")
+    if executor == "dask" and not scheduler:
+        raise MissionPlannerError("--executor dask needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)")
     out = Path(out_dir) if out_dir else Path("bench-out") / suite
     specs = suite_runs(suite, runs, max_iterations=max_iterations)
     if not specs:
