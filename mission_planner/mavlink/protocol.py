@@ -68,9 +68,12 @@ class MissionClient:
     """Runs the mission protocol over a Link with bounded per-message and total time."""
 
     def __init__(self, link: Link, item_timeout_s: float = 0.5, retries: int = 5, restarts: int = 3,
-                 notices: Notices | None = None) -> None:
+                 notices: Notices | None = None, item_resend_s: float = 1.0) -> None:
         self.link = link
         self.item_timeout_s = item_timeout_s
+        # Items are resent more slowly than COUNT or requests: the vehicle re-requests a lost item
+        # itself (MAVSDK after 0.5 s, ArduPilot 1 s), and a duplicate item restarts MAVSDK's timer.
+        self.item_resend_s = max(item_resend_s, item_timeout_s)
         self.retries = retries
         self.restarts = restarts
         self.notices = notices if notices is not None else Notices()
@@ -129,9 +132,10 @@ class MissionClient:
                             f"items{last_reason}")
                     msg = self._next(deadline, self.item_timeout_s)
                     if msg is None or not self._is_upload_reply(msg, mission_type):
-                        if time.monotonic() - last_activity >= self.item_timeout_s:
+                        wait = self.item_resend_s if sent else self.item_timeout_s
+                        if time.monotonic() - last_activity >= wait:
                             misses += 1
-                            if misses > self.retries:
+                            if misses > (self.retries if not sent else max(2, self.retries // 2)):
                                 break  # start again from MISSION_COUNT
                             retransmissions += 1
                             resend()
@@ -168,7 +172,7 @@ class MissionClient:
                 raise TransferCancelled(f"{what} upload cancelled (Ctrl-C) after sending {len(sent)} of {n} "
                                         "items; told the vehicle MAV_MISSION_OPERATION_CANCELLED") from None
             if not last_reason:
-                last_reason = (f" (no reply for {self.item_timeout_s * (self.retries + 1):g} s after "
+                last_reason = (" (the vehicle stopped answering after "
                                f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
         raise MavlinkError(f"{what} upload failed: sent {best} of {n} items, {self.restarts + 1} attempts"
                            f"{last_reason}")
@@ -179,9 +183,32 @@ class MissionClient:
 
     # -- download --------------------------------------------------------------------------------
     def download(self, mission_type: int, timeout_s: float) -> tuple[list[WireItem], int]:
-        """Fetch all items of `mission_type` (MISSION_REQUEST_LIST); returns (items, opaque_id of COUNT)."""
+        """Fetch all items of `mission_type` (MISSION_REQUEST_LIST); returns (items, opaque_id of COUNT).
+
+        A vehicle that gives up on us mid-way (MAVSDK does after 5 sends of one item) is asked again
+        from MISSION_REQUEST_LIST, up to `restarts` times.
+        """
         what = MISSION_TYPE_NAMES[mission_type]
         deadline = time.monotonic() + timeout_s
+        best = 0
+        for _attempt in range(self.restarts + 1):
+            try:
+                items, plan_id, got, count = self._download_once(mission_type, deadline)
+            except KeyboardInterrupt:
+                self._send_ack(OPERATION_CANCELLED, mission_type)
+                raise TransferCancelled(f"{what} download cancelled (Ctrl-C)") from None
+            if items is not None:
+                return items, plan_id
+            best = max(best, got)
+            if time.monotonic() >= deadline:
+                raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received {best} of "
+                                   f"{count if count is not None else '?'} items")
+        raise MavlinkError(f"{what} download failed: no reply, received {best} of "
+                           f"{count if count is not None else '?'} items in {self.restarts + 1} attempts")
+
+    def _download_once(self, mission_type: int, deadline: float):
+        """One MISSION_REQUEST_LIST pass: (items, opaque_id, received, count); items None if it stalled."""
+        what = MISSION_TYPE_NAMES[mission_type]
         ts, tc = self.link.target_system, self.link.target_component
         mav = self.link.conn.mav
         count: int | None = None
@@ -191,47 +218,40 @@ class MissionClient:
         resend()
         last_activity = time.monotonic()
         misses = 0
-        try:
-            while True:
-                if count is not None and len(received) == count:
-                    self._send_ack(ACCEPTED, mission_type)
-                    return [received[i] for i in range(count)], plan_id
-                if time.monotonic() >= deadline:
-                    raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received "
-                                       f"{len(received)} of {count if count is not None else '?'} items")
-                msg = self._next(deadline, self.item_timeout_s)
-                kind = msg.get_type() if msg is not None else ""
-                if msg is not None and self._mine(msg, mission_type):
-                    if kind == "MISSION_COUNT" and count is None:
-                        count, plan_id = msg.count, opaque_id(msg)
-                        if count:
-                            resend = self._request_item_fn(0, mission_type)
+        while True:
+            if count is not None and len(received) == count:
+                self._send_ack(ACCEPTED, mission_type)
+                return [received[i] for i in range(count)], plan_id, count, count
+            if time.monotonic() >= deadline:
+                return None, plan_id, len(received), count
+            msg = self._next(deadline, self.item_timeout_s)
+            kind = msg.get_type() if msg is not None else ""
+            if msg is not None and self._mine(msg, mission_type):
+                if kind == "MISSION_COUNT" and count is None:
+                    count, plan_id = msg.count, opaque_id(msg)
+                    if count:
+                        resend = self._request_item_fn(0, mission_type)
+                        resend()
+                    last_activity, misses = time.monotonic(), 0
+                    continue
+                if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and count is not None:
+                    if msg.seq < count and msg.seq == len(received):
+                        received[msg.seq] = decode_message(msg)
+                        if len(received) < count:
+                            resend = self._request_item_fn(len(received), mission_type)
                             resend()
                         last_activity, misses = time.monotonic(), 0
                         continue
-                    if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and count is not None:
-                        seq = msg.seq
-                        if seq < count and seq not in received and seq == len(received):
-                            received[seq] = decode_message(msg)
-                            if len(received) < count:
-                                resend = self._request_item_fn(len(received), mission_type)
-                                resend()
-                            last_activity, misses = time.monotonic(), 0
-                        continue
-                    if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
-                        # (those two are late answers to an earlier upload's duplicates; ignore them)
-                        raise MavlinkError(f"{what} download refused by the vehicle: {result_name(msg.type)} "
-                                           f"after {len(received)} of {count if count is not None else '?'} items")
-                if time.monotonic() - last_activity >= self.item_timeout_s:
-                    misses += 1
-                    if misses > self.retries * (self.restarts + 1):
-                        raise MavlinkError(f"{what} download failed: no reply, received {len(received)} of "
-                                           f"{count if count is not None else '?'} items")
-                    resend()
-                    last_activity = time.monotonic()
-        except KeyboardInterrupt:
-            self._send_ack(OPERATION_CANCELLED, mission_type)
-            raise TransferCancelled(f"{what} download cancelled (Ctrl-C) after {len(received)} items") from None
+                if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
+                    # (those two can be late answers to an earlier upload's duplicates: ignored)
+                    raise MavlinkError(f"{what} download refused by the vehicle: {result_name(msg.type)} "
+                                       f"after {len(received)} of {count if count is not None else '?'} items")
+            if time.monotonic() - last_activity >= self.item_timeout_s:
+                misses += 1
+                if misses > self.retries:
+                    return None, plan_id, len(received), count
+                resend()
+                last_activity = time.monotonic()
 
     def _request_item_fn(self, seq: int, mission_type: int):
         ts, tc = self.link.target_system, self.link.target_component

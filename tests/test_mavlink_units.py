@@ -1,0 +1,160 @@
+"""MAVLink pieces without a peer: connection strings, keys, item encoding, verify rules, checksum."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import pytest
+from conftest import require_shared
+
+from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.mavlink import compare_items, load_signing_key, parse_url
+from mission_planner.mavlink.wire import (
+    ardupilot_checksum,
+    decode_message,
+    encode_item,
+    px4_event_id,
+    wire_to_item,
+)
+from mission_planner.mission import MissionItem
+
+
+@pytest.mark.parametrize("url, scheme, host, port", [
+    ("udpin:0.0.0.0:14550", "udpin", "0.0.0.0", 14550),
+    ("udpout:127.0.0.1:14551", "udpout", "127.0.0.1", 14551),
+    ("tcp:127.0.0.1:5760", "tcp", "127.0.0.1", 5760),
+])
+def test_network_urls(url, scheme, host, port):
+    spec = parse_url(url)
+    assert (spec.scheme, spec.host, spec.port) == (scheme, host, port)
+    assert spec.pymavlink_device == url
+
+
+def test_mavsdk_urls():
+    assert parse_url("tcp:127.0.0.1:5760").mavsdk_url == "tcpout://127.0.0.1:5760"
+    assert parse_url("udpin:0.0.0.0:14550").mavsdk_url == "udpin://0.0.0.0:14550"
+    assert parse_url("/dev/ttyACM0", 115200).mavsdk_url == "serial:///dev/ttyACM0:115200"
+
+
+def test_serial_url_and_baud():
+    spec = parse_url("/dev/ttyACM0", 921600)
+    assert (spec.scheme, spec.device, spec.baud) == ("serial", "/dev/ttyACM0", 921600)
+    assert parse_url("/dev/ttyUSB0").baud == 57600
+
+
+@pytest.mark.parametrize("bad", ["", "udpin:14550", "tcp:host:99999", "http://x", "udpout:host:port", "bogus"])
+def test_bad_urls_are_user_errors_exit_2(bad):
+    with pytest.raises(MissionPlannerError) as info:
+        parse_url(bad)
+    assert not isinstance(info.value, MavlinkError)
+    assert info.value.exit_code == 2
+
+
+def test_baud_on_network_link_is_rejected():
+    with pytest.raises(MissionPlannerError, match="serial"):
+        parse_url("tcp:127.0.0.1:5760", 57600)
+
+
+def test_signing_key_hex_and_files(tmp_path):
+    hexkey = "00112233445566778899aabbccddeeff" * 2
+    assert load_signing_key(hexkey) == bytes.fromhex(hexkey)
+    (tmp_path / "k.txt").write_text(hexkey.upper() + "\n")
+    assert load_signing_key(str(tmp_path / "k.txt")) == bytes.fromhex(hexkey)
+    (tmp_path / "k.bin").write_bytes(bytes(range(32)))
+    assert load_signing_key(str(tmp_path / "k.bin")) == bytes(range(32))
+    (tmp_path / "short").write_text("abcd")
+    with pytest.raises(MissionPlannerError, match="64 hex"):
+        load_signing_key(str(tmp_path / "short"))
+    with pytest.raises(MissionPlannerError):
+        load_signing_key("zz" * 32)
+
+
+def test_encode_decode_round_trip():
+    item = MissionItem(16, 6, (0.0, 25.0, 0.0, None), -35.3632610, 149.1652300, 100.0)
+    wire = encode_item(item)
+    assert (wire.x, wire.y) == (-353632610, 1491652300)
+    assert math.isnan(wire.param4)
+    back = wire_to_item(wire)
+    assert back.params[3] is None and back.x == pytest.approx(item.x, abs=1e-9) and back.frame == 6
+
+
+def _items():
+    home = MissionItem(16, 5, (0, 0, 0, 0), -35.363261, 149.16523, 584.0)
+    return [encode_item(i) for i in [
+        home,
+        MissionItem(22, 6, (15.0, 0, 0, 0), 0, 0, 50.0),
+        MissionItem(16, 6, (0, 0, 0, 0), -35.3570197, 149.1642903, 100.0),
+        MissionItem(16, 11, (0, 0, 0, 0), -35.3570197, 149.1708991, 80.0),
+        MissionItem(20, 6, (0, 0, 0, 0), 0, 0, 0.0),
+    ]]
+
+
+def test_ardupilot_quirks_are_normalised_and_nothing_else():
+    from dataclasses import replace
+
+    sent = _items()
+    back = [replace(sent[0], frame=0, z=584.09, y=sent[0].y - 1),  # home replaced by the vehicle's
+            replace(sent[1], frame=3), replace(sent[2], frame=3), replace(sent[3], frame=10),
+            replace(sent[4], frame=0)]
+    assert compare_items(sent, back, ardupilot=True) == []
+    # the same rewrites are differences for a vehicle that is not ArduPilot
+    assert len(compare_items(sent, back, ardupilot=False)) >= 5
+    # anything else is a difference, even on ArduPilot
+    assert compare_items(sent, [*back[:2], replace(back[2], z=101.0), *back[3:]], ardupilot=True) == [
+        "item 2: z is 101.0, sent 100.0"]
+    assert any("frame" in p for p in compare_items(sent, [*back[:2], replace(back[2], frame=0), *back[3:]],
+                                                   ardupilot=True))
+    assert compare_items(sent, back[:-1], ardupilot=True)[0].startswith("vehicle holds 4 items, 5 were sent")
+    # fence/rally item 0 is an item like any other
+    assert compare_items(sent, back, ardupilot=True, mission_type=1)
+
+
+def _crc_table_impl(data: bytes, crc: int = 0) -> int:
+    """ArduPilot's crc_crc32 written out from its definition (reflected 0xEDB88320, no xors)."""
+    table = []
+    for n in range(256):
+        c = n
+        for _ in range(8):
+            c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
+        table.append(c)
+    for b in data:
+        crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8)
+    return crc
+
+
+def test_ardupilot_checksum_matches_its_crc_definition():
+    import struct
+
+    items = _items()
+    data = b"".join(struct.pack("<BHBffffiif", w.frame, w.command, w.autocontinue, w.param1, w.param2, w.param3,
+                                w.param4, w.x, w.y, w.z) for w in items[1:])
+    assert ardupilot_checksum(items) == _crc_table_impl(data)
+    assert ardupilot_checksum(items) != ardupilot_checksum(items[:-1])
+    assert ardupilot_checksum(items[:1]) == 0xFFFFFFFF  # only home: 0 is sent as UINT32_MAX
+
+
+def test_px4_event_id_is_fnv1a_with_autopilot_component():
+    # FNV-1a of "" is the offset basis; the autopilot component sits in the top byte.
+    assert px4_event_id("") == (1 << 24) | (0x811C9DC5 & 0xFFFFFF)
+    assert px4_event_id("navigator_mis_land_missing") >> 24 == 1
+
+
+def test_real_arduplane_download_verifies_against_its_upload():
+    """ArduPlane 4.8 SITL's own upload and download, read from its tlog: they agree under the rules."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    tlog = require_shared("sitl/arduplane-cmac-box/flight.tlog")
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    sent, back = {}, {}
+    while True:
+        msg = log.recv_match(type="MISSION_ITEM_INT")
+        if msg is None:
+            break
+        (sent if msg.get_srcSystem() == 255 else back).setdefault(msg.seq, decode_message(msg))
+    sent_list = [sent[i] for i in sorted(sent)]
+    back_list = [back[i] for i in sorted(back)]
+    assert len(sent_list) == len(back_list) == 6
+    assert compare_items(sent_list, back_list, ardupilot=True) == []
+    assert compare_items(sent_list, back_list, ardupilot=False)  # the quirks are real
