@@ -228,6 +228,34 @@ def ranksum_table(tests: Sequence[RankSum]) -> list[str]:
                                f"{t.statistic:.3f}", _p(t.p_value), t.verdict] for t in tests))
 
 
+VIOLATIONS = ("collision", "turn", "slope", "threat")
+
+
+def violations(rows: Iterable[dict[str, Any]]) -> list[tuple[tuple, int, dict[str, int]]]:
+    """Per configuration with infeasible runs: (config, infeasible runs, {term: runs with that term > 0,
+    "threat only": runs whose one violation is J_threat > 0})."""
+    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if not r["feasible"]:
+            groups[_config(r)].append(r)
+    out = []
+    for cfg in sorted(groups, key=_sort_key):
+        rs = groups[cfg]
+        counts = {t: sum(r[t] > 0 for r in rs) for t in VIOLATIONS}
+        counts["threat only"] = sum(r["threat"] > 0 and not any(r[t] > 0 for t in VIOLATIONS[:3]) for r in rs)
+        out.append((cfg, len(rs), counts))
+    return out
+
+
+def violations_table(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Markdown: why the infeasible runs are infeasible (runs with each violated condition)."""
+    header = ["Table", "Case", "Method", "Nw", "infeasible runs", "collision", "turn", "slope", "threat (J_threat > 0)",
+              "threat only"]
+    return _md_table(header, ([cfg[1], cfg[2], NAMES.get(cfg[3], cfg[3]), str(cfg[4]), str(n)]
+                              + [str(c[t]) for t in VIOLATIONS + ("threat only",)]
+                              for cfg, n, c in violations(rows)))
+
+
 def tables_markdown(rows: Sequence[dict[str, Any]], title: str = "Benchmark tables") -> str:
     """tables.md: one section per paper table (per suite), then the Wilcoxon rank-sum tests."""
     summaries = summarize(rows)
@@ -248,6 +276,9 @@ def tables_markdown(rows: Sequence[dict[str, Any]], title: str = "Benchmark tabl
                   f"{ALPHA}, else 'no difference'.", ""]
     else:
         lines += ["(no case with DCA*PSO and a baseline)", ""]
+    lines += ["## Infeasible runs: which conditions they violate", ""]
+    lines += (violations_table(rows) if any(not r["feasible"] for r in rows) else ["(every run was feasible)"])
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -377,7 +408,7 @@ def side_by_side(summaries: Sequence[Summary]) -> list[str]:
     return lines
 
 
-def reading(summaries: Sequence[Summary], tests: Sequence[RankSum]) -> list[str]:
+def reading(summaries: Sequence[Summary], tests: Sequence[RankSum], rows: Sequence[dict[str, Any]] = ()) -> list[str]:
     """The part of the reading that follows from the numbers (regenerated with them)."""
     out: list[str] = []
     for case in ("I", "II", "III"):
@@ -391,6 +422,13 @@ def reading(summaries: Sequence[Summary], tests: Sequence[RankSum]) -> list[str]
                    f"{_rng([s.fr for s in sel], 0)} % (paper {_rng([p[5] for p in paper], 0)} %); lowest FR at "
                    f"Nw = {worst.nw}. Gc mean {_rng([s.gc_mean for s in sel], 1)} (paper "
                    f"{_rng([p[4] for p in paper], 0)}).")
+    viol = violations(rows)
+    n_inf = sum(n for _, n, _ in viol)
+    if n_inf:
+        only = sum(c["threat only"] for _, _, c in viol)
+        pe = sum(n - c["threat only"] for _, n, c in viol)
+        out.append(f"- Of the {n_inf} infeasible runs, {only} violate only the threat condition (their F carries no "
+                   f"penalty constant) and {pe} have a collision, turn or slope penalty.")
     for table, case in (("3", "IV"), ("3", "V"), ("5", "III")):
         sel = [s for s in summaries if s.table == table and s.case == case]
         if len(sel) < 2:
@@ -416,6 +454,31 @@ def reading(summaries: Sequence[Summary], tests: Sequence[RankSum]) -> list[str]
                      + " (paper: DCA*PSO only).")
         out.append(text)
     return out
+
+
+PAPER_FIGURES = {("1", "I"): "6", ("3", "IV"): "9", ("3", "V"): "10", ("5", "III"): "11"}
+_FIG_RE = re.compile(r"^(?P<suite>.+)_table(?P<table>\w+)_case(?P<case>[IVX]+)_(?P<kind>convergence|routes)$")
+
+
+def _figure_order(path: Path) -> tuple:
+    m = _FIG_RE.match(path.stem)
+    if not m:
+        return ("~", path.stem)
+    return (m["suite"],) + _case_key("", m["table"], m["case"])[1:] + (m["kind"] != "convergence",)
+
+
+def _figure_caption(stem: str) -> str:
+    m = _FIG_RE.match(stem)
+    if not m:
+        return stem
+    what = "mean convergence" if m["kind"] == "convergence" else "best routes, contour map and 3-D view"
+    fig = PAPER_FIGURES.get((m["table"], m["case"]))
+    ref = ""
+    if fig == "11":  # the paper shows only convergence curves for Table 5
+        ref = " (cf. paper Fig. 11)" if m["kind"] == "convergence" else ""
+    elif fig:
+        ref = f" (cf. paper Fig. {fig}a)" if m["kind"] == "convergence" else f" (cf. paper Figs. {fig}b–c)"
+    return f"Table {m['table']}, case {m['case']}: {what}{ref}"
 
 
 def _fit_for_docs(src: Path, dst: Path, max_bytes: int = DOC_FIGURE_MAX_BYTES) -> Path:
@@ -471,7 +534,7 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
 
     suites = sorted({r["suite"] for r in rows})
     cpu_s = sum(r["runtime_s"] for r in rows)
-    sessions = sweep.get("sessions", [])
+    sessions = [x for x in sweep.get("sessions", []) if x.get("done")]  # a rerun that found all done adds none
     last = sessions[-1] if sessions else {}
     lines = ["# Benchmarks: the paper's Tables 1, 3 and 5 on real terrain", "",
              "<!-- Generated by `mission_planner.bench.report.write_docs` (`mission-planner bench ... --docs "
@@ -498,17 +561,26 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
             lines += [f"## {TABLE_TITLES.get(table, 'Table ' + table)}", ""] + summary_table(sel) + [""]
     lines += ["## Wilcoxon rank-sum: DCA*PSO vs each baseline", ""]
     lines += (ranksum_table(tests) if tests else ["(none)"]) + [""]
+    lines += ["## Infeasible runs: which conditions they violate", "",
+              "A run is feasible when its best route has no collision, turn or slope penalty and J_threat = 0 "
+              "(SPEC §3). Collision, turn and slope add the penalty constant Pe to F; entering a threat sphere "
+              "only adds J_threat, so a run can end with a low F and still be infeasible.", ""]
+    lines += (violations_table(rows) if any(not r["feasible"] for r in rows) else ["(every run was feasible)"])
+    lines.append("")
     lines += ["## Side by side with the paper (C. Huang 2021)", "",
               "Each cell: ours \\| paper. The paper's terrain and threat layouts are not published; ours are the "
               "`examples/paper_case_*.toml` scenarios on real DEMs with the paper's threat counts and map scale.",
               ""]
     lines += side_by_side(summaries)
-    lines += ["## Figures", ""]
-    for p in copied:
+    lines += ["## Figures", "",
+              "Mean gbest F over the 30 runs per iteration (log scale), and the best run's route of each "
+              "configuration (lowest F, feasible runs first) on the contour map and in 3-D with the threat "
+              "spheres.", ""]
+    for p in sorted(copied, key=_figure_order):
         rel = p.relative_to(docs_path.parent).as_posix()
-        lines += [f"![{p.stem}]({rel})", ""]
+        lines += [f"### {_figure_caption(p.stem)}", "", f"![{p.stem}]({rel})", ""]
     lines += ["## Reading", "", "### From the numbers (generated)", ""]
-    lines += reading(summaries, tests) + [""]
+    lines += reading(summaries, tests, rows) + [""]
     lines += ["### Why the numbers differ from the paper's (generated, fixed text)", "",
               "- Terrain and threats: the paper's maps are not published. Ours are real DEMs (Big Tujunga, "
               "White Mountains, São Tomé) with threat layouts drawn at random to the paper's counts and scale, so "
@@ -516,6 +588,10 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
               "range, are not expected to match; orderings between algorithms are the comparable part.",
               "- Iterations for Table 5 are 100 (as Table 1 for case III; the paper's Fig. 11 runs to 100).",
               "- Gc here counts the initial swarm as iteration 0.",
+              "- The paper's Table 5 DCA*PSO row repeats its Table 1 case III Nw = 100 row; ours is its own run "
+              "with Table 4's m = 200 and Nd = 5. With Nd = 5 the collision term samples each segment at fewer "
+              "points than the baselines' Nd = 6, so Table 5's F values are not strictly on one scale.",
+              "- Seeds: run k uses seed k (NumPy PCG64); the paper's seeds are unknown.",
               "- Work per iteration differs between algorithms (see the evaluations column: CCPSO2 evaluates "
               "every sub-component's candidates), as in the paper, which compares at equal iterations.",
               "- Parameters where the paper is silent (velocity clamps, initialisation, the dynamic group "
