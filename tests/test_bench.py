@@ -129,6 +129,15 @@ def test_statistics_and_tables_from_known_rows(tmp_path):
     assert (f"| 3 | IV | 7 | PSO | 4 / 4 | 2.5000 | 5.5000 | {ref.statistic:.3f} | {ref.pvalue:.3f} | "
             "no difference |") in md
     assert md.index("Table 1") < md.index("Table 3") < md.index("Wilcoxon")
+    # Infeasible runs by violated condition (every term of the hand-made rows is 0.1 > 0).
+    assert "| 3 | IV | DCA*PSO | 7 | 1 | 1 | 1 | 1 | 1 | 0 |" in md
+    assert "| 3 | IV | PSO | 7 | 3 | 3 | 3 | 3 | 3 | 0 |" in md
+    # The docs page puts ours beside the paper's Table 3 numbers.
+    page = rep.write_docs(tmp_path, tmp_path / "docs" / "benchmarks.md").read_text()
+    assert "| IV | DCA*PSO | 1.0000 \\| 1.7237 | 4.0000 \\| 1.8879 |" in page
+    assert "| IV | PSO | 4.0000 \\| 1.8511 | 5.5000 \\| 5.3384 |" in page
+    assert ("| I | 5 | 1.5000 \\| 1.4851 | 1.5000 \\| 1.6951 | — \\| 0.5470 | 0 \\| 1 | 0 \\| 6 | "
+            "100.00 \\| 96.67 |") in page
 
 
 def test_ranksum_verdicts():

@@ -43,7 +43,8 @@ def _progress_reporter(total: int, skipped: int, bar: bool):
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output directory (default bench-out/SUITE); an existing one is resumed.")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
-              help="local: a process pool; dask: an existing Dask cluster (--scheduler).")
+              help="local: a process pool; dask: an existing Dask cluster (--scheduler) whose workers see this "
+                   "checkout (examples/ and ../shared/dems) at the same path.")
 @click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786.")
 @click.option("--docs", "docs_path", type=click.Path(dir_okay=False), default=None,
               help="Also write this Markdown page (e.g. docs/benchmarks.md) with the figures beside it.")
