@@ -4,6 +4,7 @@ from known rows, the CLI on the quick suite, and the Dask executor against the l
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -215,6 +216,9 @@ def test_quick_suite_report_and_docs(quick_out):
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figs == sorted(f"quick_table{t}_case{c}_{kind}.png" for t, c in (("1", "I"), ("3", "IV"), ("5", "III"))
                           for kind in ("convergence", "routes"))
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert sweep["sessions"][0]["done"] == 12 and "commit" in sweep["sessions"][0]
+    assert sweep["wall_s"] == pytest.approx(sweep["sessions"][0]["wall_s"])
     page = docs.read_text()
     assert "Wall time of the sweep" in page and "Side by side with the paper" in page
     assert rep.HUMAN_BEGIN in page and rep.HUMAN_END in page

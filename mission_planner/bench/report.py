@@ -499,6 +499,14 @@ def _fit_for_docs(src: Path, dst: Path, max_bytes: int = DOC_FIGURE_MAX_BYTES) -
         scale *= 0.8
 
 
+def _code_text(session: dict[str, Any]) -> str:
+    text = f"commit {session.get('commit') or '?'}"
+    changed = session.get("uncommitted") or []
+    if changed:
+        text += " with uncommitted changes to " + ", ".join(f"`{c}`" for c in changed)
+    return text
+
+
 def _human_section(existing: str) -> str:
     m = re.search(re.escape(HUMAN_BEGIN) + r"\n(.*?)" + re.escape(HUMAN_END), existing, flags=re.S)
     if m:
@@ -549,7 +557,7 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
              f"- Wall time of the sweep: **{sweep.get('wall_s', float('nan')):.0f} s** "
              f"({sweep.get('wall_s', float('nan')) / 60:.1f} min) with {last.get('workers', '?')} "
              f"{last.get('executor', 'local')} worker(s) on {sweep.get('cpus', '?')} CPU(s) "
-             f"({sweep.get('machine', '')}, Python {sweep.get('python', '?')}, commit {sweep.get('commit', '?')}); "
+             f"({sweep.get('machine', '')}, Python {sweep.get('python', '?')}, {_code_text(last)}); "
              f"summed run time {cpu_s:.0f} s; {len(sessions)} session(s), finished {last.get('finished_at', '?')}.",
              "- Timing is noisy: other engineers' work was running on the same two cores during the sweep, so "
              "runtimes and the wall time are upper bounds for an idle machine, and the per-algorithm runtimes "

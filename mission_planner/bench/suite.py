@@ -411,8 +411,10 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: str | os.PathLike[str], jobs: i
                       executor=executor, workers=workers)
 
 
-def record_sweep(out_dir: str | os.PathLike[str], stats: SweepStats, suite: str, runs: int) -> dict[str, Any]:
-    """Add this call's wall time to out_dir/sweep.json (a resumed sweep adds up its sessions)."""
+def record_sweep(out_dir: str | os.PathLike[str], stats: SweepStats, suite: str, runs: int,
+                 code: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Add this call's wall time and code state (`code_state()` taken when it started) to out_dir/sweep.json
+    (a resumed sweep adds up its sessions)."""
     import platform
 
     path = Path(out_dir) / SWEEP_JSON
@@ -424,21 +426,28 @@ def record_sweep(out_dir: str | os.PathLike[str], stats: SweepStats, suite: str,
             info = {}
     from mission_planner.optimizers import REGISTRY
 
-    session = {**asdict(stats), "suite": suite, "runs": runs, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+    code = code if code is not None else code_state()
+    session = {**asdict(stats), "suite": suite, "runs": runs, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+               "commit": code["commit"], "uncommitted": code["uncommitted"]}
     info.setdefault("sessions", []).append(session)
     info.update(suite=suite, machine=f"{platform.machine()} {platform.processor() or ''}".strip(),
                 cpus=os.cpu_count(), python=platform.python_version(), algorithms=list(REGISTRY),
-                commit=_git_commit(), wall_s=sum(s["wall_s"] for s in info["sessions"] if s["done"]))
+                wall_s=sum(s["wall_s"] for s in info["sessions"] if s["done"]))
     path.write_text(json.dumps(info, indent=2) + "\n")
     return info
 
 
-def _git_commit() -> str:
+def code_state() -> dict[str, Any]:
+    """The checkout's HEAD commit and the package files with uncommitted changes (the code a sweep ran)."""
     import subprocess
 
+    root = Path(__file__).resolve().parents[2]
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parents[2],
-                             capture_output=True, text=True, timeout=5)
-        return out.stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        status = subprocess.run(["git", "status", "--porcelain", "--", "mission_planner"], cwd=root,
+                                capture_output=True, text=True, timeout=10).stdout
     except (OSError, subprocess.SubprocessError):
-        return ""
+        return {"commit": "", "uncommitted": []}
+    changed = sorted(line[3:] for line in status.splitlines() if line[:2].strip() and not line.endswith("/"))
+    return {"commit": head, "uncommitted": changed}

@@ -78,6 +78,9 @@ def bench(suite, runs, jobs, out_dir, executor, scheduler, docs_path, report, pr
     todo = len(specs) - skipped
     click.echo(f"bench: suite {suite}, {len(specs)} runs ({skipped} already in {out / 'results.csv'}), "
                f"{executor} executor{'' if executor == 'dask' else f', {jobs} job(s)'}", err=True)
+    from mission_planner.bench.suite import code_state
+
+    code = code_state()  # the code the workers import now, before other edits to the checkout
     bar = sys.stderr.isatty() if progress is None else progress
     callback, ctx = _progress_reporter(todo, skipped, bar)
     try:
@@ -85,7 +88,7 @@ def bench(suite, runs, jobs, out_dir, executor, scheduler, docs_path, report, pr
     finally:
         if ctx is not None:
             ctx.__exit__(None, None, None)
-    info = record_sweep(out, stats, suite, runs)
+    info = record_sweep(out, stats, suite, runs, code)
     click.echo(f"bench: {stats.done} run(s) in {stats.wall_s:.1f} s (sweep total {info['wall_s']:.1f} s); "
                f"results in {out / 'results.csv'}", err=True)
     keys = [s.key for s in specs]
