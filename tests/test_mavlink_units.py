@@ -106,8 +106,11 @@ def test_ardupilot_quirks_are_normalised_and_nothing_else():
     assert any("frame" in p for p in compare_items(sent, [*back[:2], replace(back[2], frame=0), *back[3:]],
                                                    ardupilot=True))
     assert compare_items(sent, back[:-1], ardupilot=True)[0].startswith("vehicle holds 4 items, 5 were sent")
-    # fence/rally item 0 is an item like any other
+    # fence/rally item 0 is an item like any other; ArduPilot returns their autocontinue as 0
     assert compare_items(sent, back, ardupilot=True, mission_type=1)
+    fence = sent[2:4]
+    assert compare_items(fence, [replace(f, autocontinue=0) for f in fence], ardupilot=True, mission_type=1) == []
+    assert compare_items(fence, [replace(f, autocontinue=0) for f in fence], ardupilot=False, mission_type=1)
 
 
 def _crc_table_impl(data: bytes, crc: int = 0) -> int:

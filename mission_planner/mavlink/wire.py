@@ -129,7 +129,8 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
     """Differences between what was sent and what came back, one line each (empty = identical).
 
     With `ardupilot`, exactly ArduPilot's rewrites are allowed: INT frames returned as float frames
-    (6→3, 5→0, 11→10), RTL returned with frame 0, and mission item 0 replaced by the vehicle's home.
+    (6→3, 5→0, 11→10), RTL returned with frame 0, mission item 0 replaced by the vehicle's home, and
+    fence/rally points returned with autocontinue 0.
     """
     problems: list[str] = []
     if len(sent) != len(received):
@@ -138,6 +139,9 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
         if ardupilot and mission_type == MISSION_TYPE_MISSION and seq == 0:
             continue  # the vehicle's own home
         expected = ardupilot_returned(a) if ardupilot else a
+        if ardupilot and mission_type != MISSION_TYPE_MISSION:
+            # ArduPilot stores no autocontinue for fence/rally points and returns 0 (seen on ArduPlane 4.8 SITL)
+            expected = replace(expected, autocontinue=0)
         for name, want in expected.fields().items():
             got = getattr(b, name)
             if not _same(want, got):

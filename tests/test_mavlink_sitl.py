@@ -1,0 +1,138 @@
+"""Upload / verify / download against ArduPlane and PX4 SITL, where a SITL binary is installed.
+
+ArduPilot: `arduplane` from $ARDUPILOT_SITL or PATH (optional $ARDUPILOT_DEFAULTS, a .parm file).
+PX4: $PX4_SITL, a command that starts PX4 SITL (its GCS link sends to UDP 14550).
+Each SITL runs inside a private network namespace (`unshare -n`, loopback up) together with the
+client, so nothing listens on or leaves the machine's real interfaces.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _netns_ok() -> str | None:
+    if not shutil.which("unshare") or not shutil.which("ip"):
+        return "unshare/ip not installed"
+    probe = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up"], capture_output=True)
+    return None if probe.returncode == 0 else f"cannot create a network namespace: {probe.stderr.decode().strip()}"
+
+
+def _arduplane() -> str | None:
+    return os.environ.get("ARDUPILOT_SITL") or shutil.which("arduplane")
+
+
+def _run_in_netns(start_sitl: str, client: str, tmp_path: Path, timeout_s: float = 240) -> str:
+    """Start SITL and then the client script inside one fresh network namespace; returns client output."""
+    script = tmp_path / "client.py"
+    script.write_text(textwrap.dedent(client))
+    shell = (f"ip link set lo up && cd {shlex.quote(str(tmp_path))} && ({start_sitl}) > sitl.log 2>&1 & "
+             f"SITL=$!; {shlex.quote(sys.executable)} {shlex.quote(str(script))}; RC=$?; kill $SITL; wait $SITL; "
+             "exit $RC")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    done = subprocess.run(["unshare", "-n", "sh", "-c", shell], capture_output=True, text=True, timeout=timeout_s,
+                          env=env)
+    log = (tmp_path / "sitl.log").read_text(errors="replace")[-2000:] if (tmp_path / "sitl.log").exists() else ""
+    assert done.returncode == 0, f"client failed:\n{done.stdout}\n{done.stderr}\nSITL log tail:\n{log}"
+    return done.stdout
+
+
+ARDUPILOT_CLIENT = """
+    from mission_planner.mavlink import download, upload
+    from mission_planner.mavlink.connection import open_link
+    from mission_planner.mavlink.wire import encode_item
+    from mission_planner.mission import Mission, MissionItem
+
+    home = (-35.363261, 149.165230, 584.0)
+    items = [MissionItem(22, 6, (15.0, 0, 0, 0), 0, 0, 50.0)]
+    items += [MissionItem(16, 6, (0, 0, 0, 0), -35.357 + 1e-3 * i, 149.1643, 100.0 + i) for i in range(40)]
+    items += [MissionItem(20, 6, (0, 0, 0, 0), 0, 0, 0.0)]
+    fence = [MissionItem(5001, 5, (4.0, 0, 0, 0), lat, lon, 0.0)
+             for lat, lon in ((-35.35, 149.15), (-35.35, 149.18), (-35.38, 149.18), (-35.38, 149.15))]
+    mission = Mission(items=items, home=home, firmware="ardupilot", fence=fence)
+    url = "tcp:127.0.0.1:5760"
+    # ArduPilot answers NO_SPACE until it has booted: wait for a 3-D GPS fix first.
+    import time
+    link = open_link(url, heartbeat_timeout_s=90)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        gps = link.conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=1)
+        if gps is not None and gps.fix_type >= 3:
+            break
+    link.close()
+    result = upload(mission, url, heartbeat_timeout_s=90, timeout_s=120)
+    assert result.autopilot == "ardupilot" and result.verified, result
+    print(result.summary())
+    back = download(url, heartbeat_timeout_s=30).mission
+    assert back.home is not None and len(back.items) == len(items) and len(back.fence) == 4
+    for a, b in zip(back.items, items):
+        assert a.command == b.command and encode_item(a).z == encode_item(b).z
+    # signing: give the vehicle a key on the unsigned first port, then upload signed on 5762
+    key = bytes(range(1, 33))
+    link = open_link(url, heartbeat_timeout_s=30)
+    link.conn.mav.setup_signing_send(link.target_system, link.target_component, list(key), 0)
+    time.sleep(1.0)  # let it arrive before the TCP link closes
+    link.close()
+    signed = upload(mission, "tcp:127.0.0.1:5762", signing_key=key, heartbeat_timeout_s=30)
+    assert signed.verified
+    print(signed.summary())
+    print("ARDUPILOT-SITL-OK")
+"""
+
+
+@pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
+                                                  "arduplane on PATH")
+def test_arduplane_sitl_upload_verify_download_signing(tmp_path):
+    reason = _netns_ok()
+    if reason:
+        pytest.skip(reason)
+    binary = shlex.quote(str(_arduplane()))
+    defaults = os.environ.get("ARDUPILOT_DEFAULTS")
+    extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
+    start = f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
+    out = _run_in_netns(start, ARDUPILOT_CLIENT, tmp_path)
+    assert "ARDUPILOT-SITL-OK" in out
+
+
+PX4_CLIENT = """
+    from mission_planner.errors import MavlinkError
+    from mission_planner.mavlink import download, upload
+    from mission_planner.mission import Mission, MissionItem
+
+    url = "udpin:127.0.0.1:14550"
+    items = [MissionItem(22, 3, (15.0, 0, 0, None), 47.3977, 8.5456, 40.0)]
+    items += [MissionItem(16, 3, (0, 0, 0, None), 47.3977 + 1e-3 * i, 8.5456, 100.0) for i in range(1, 6)]
+    landing = [MissionItem(189, 2, (0, 0, 0, 0), 0, 0, 0.0),
+               MissionItem(21, 3, (0, 0, 0, None), 47.3977, 8.5456, 0.0)]
+    try:
+        result = upload(Mission(items=items + landing, firmware="px4"), url, heartbeat_timeout_s=90)
+        assert result.autopilot == "px4" and result.verified
+        print(result.summary())
+    except MavlinkError as exc:  # a navigator refusal must be reported, never a silent success
+        assert "refused the plan" in str(exc), exc
+        print("refused:", exc)
+    back = download(url, heartbeat_timeout_s=30).mission
+    assert len(back.items) == len(items) + len(landing)
+    print("PX4-SITL-OK")
+"""
+
+
+@pytest.mark.skipif(not os.environ.get("PX4_SITL"), reason="PX4 SITL not installed: set PX4_SITL to a command "
+                                                           "that starts it")
+def test_px4_sitl_upload_verify_download(tmp_path):
+    reason = _netns_ok()
+    if reason:
+        pytest.skip(reason)
+    out = _run_in_netns(os.environ["PX4_SITL"], PX4_CLIENT, tmp_path)
+    assert "PX4-SITL-OK" in out
