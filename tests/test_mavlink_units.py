@@ -108,9 +108,10 @@ def test_ardupilot_quirks_are_normalised_and_nothing_else():
     assert compare_items(sent, back[:-1], ardupilot=True)[0].startswith("vehicle holds 4 items, 5 were sent")
     # fence/rally item 0 is an item like any other; ArduPilot returns their autocontinue as 0
     assert compare_items(sent, back, ardupilot=True, mission_type=1)
-    fence = sent[2:4]
-    assert compare_items(fence, [replace(f, autocontinue=0) for f in fence], ardupilot=True, mission_type=1) == []
-    assert compare_items(fence, [replace(f, autocontinue=0) for f in fence], ardupilot=False, mission_type=1)
+    fence = sent[2:4]  # frames 6 and 11, as ArduPilot returns them: 3 and 10, autocontinue 0
+    fence_back = [replace(f, autocontinue=0, frame={6: 3, 11: 10}[f.frame]) for f in fence]
+    assert compare_items(fence, fence_back, ardupilot=True, mission_type=1) == []
+    assert compare_items(fence, fence_back, ardupilot=False, mission_type=1)
 
 
 def _crc_table_impl(data: bytes, crc: int = 0) -> int:
