@@ -1,0 +1,708 @@
+"""Fly a mission in SITL (or on a vehicle already running): upload and verify, arm, AUTO, follow, log.
+
+`fly(scenario, mission, sitl="arduplane" | "px4" | None, url=None, ...)`:
+
+1. With `sitl`: start it at the scenario's start (`runner`), with the vehicle's parameters (`params`),
+   and follow it on its main MAVLink port while the upload goes over a second one. With `url`: upload
+   over `url` first (through `mission_planner.mavlink.upload`, which verifies item by item), then
+   follow on `url`.
+2. Every message both ways goes into `flight.tlog` (pymavlink's tlog: 8-byte big-endian UNIX µs + frame).
+3. ArduPilot: TERRAIN_REQUESTs are answered from the scenario's DEM all along (`terrain_server`); a
+   mission with terrain-frame (10/11) items is not put in AUTO until TERRAIN_REPORT says nothing is
+   pending and TERRAIN_CHECK finds terrain under every such item.
+4. Arm, retried within a bound, every new pre-arm STATUSTEXT shown. ArduPlane: armed in its start
+   mode, SIM_SPEEDUP raised, then AUTO (custom mode 10). PX4: AUTO.MISSION first (DO_SET_MODE base 1,
+   main 4, sub 4), then arm; its speed factor is fixed at start.
+5. MISSION_ITEM_REACHED drives a progress bar; the flight ends when the last item that reports (the
+   trailing RTL / LOITER_UNLIM never does) is reached, when the vehicle disarms, or at the timeout.
+6. A SITL is then force-disarmed (closing its DataFlash / ULog), stopped, and its `.BIN` / `.ulg`
+   copied into the output folder with `flight.json` (what happened, when).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import struct
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink's mavutil is first imported
+
+from pymavlink import mavutil  # noqa: E402
+
+import mission_planner.mavlink as mp_mavlink  # noqa: E402
+from mission_planner.errors import MavlinkError, MissionPlannerError  # noqa: E402
+from mission_planner.mission import (  # noqa: E402
+    FRAME_GLOBAL_TERRAIN_ALT,
+    FRAME_GLOBAL_TERRAIN_ALT_INT,
+    NAV_LAND,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    Mission,
+)
+from mission_planner.sitl.params import derive_params  # noqa: E402
+from mission_planner.sitl.runner import SitlProcess, home_for, require_binary  # noqa: E402
+from mission_planner.sitl.terrain_server import TerrainServer  # noqa: E402
+
+MAV = mavutil.mavlink
+GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
+ARDUPLANE_AUTO = 10
+PX4_AUTO_MISSION = (4 << 16) | (4 << 24)  # custom_mode: main mode AUTO (4) in bits 16-23, sub MISSION (4) above
+FORCE_DISARM = 21196
+NEVER_REACHED = {NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM}
+PLANE_MODES = {0: "MANUAL", 2: "STABILIZE", 5: "FBWA", 10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED",
+               26: "AUTOLAND"}
+
+
+@dataclass
+class FlightReport:
+    """What `fly` did; written as flight.json in the output folder."""
+
+    url: str
+    autopilot: str
+    sitl: str | None
+    home: dict | None
+    items: int
+    final_seq: int
+    reached: list[dict] = field(default_factory=list)  # {seq, boot_s, wall_s}
+    completed: bool = False
+    ended_by: str = ""
+    prearm: list[str] = field(default_factory=list)
+    statustext: list[str] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+    terrain: str | None = None
+    upload: str = ""
+    files: dict = field(default_factory=dict)
+    timings_s: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def write(self, path: Path) -> Path:
+        path.write_text(json.dumps(asdict(self), indent=2, default=str) + "\n")
+        return path
+
+
+# --- the link -------------------------------------------------------------------------------------
+@dataclass
+class VehicleState:
+    """What the vehicle last said, kept by the link's reader thread."""
+
+    base_mode: int = 0
+    custom_mode: int = -1
+    system_status: int = 0
+    boot_s: float = 0.0
+    acks: dict[int, tuple[float, int]] = field(default_factory=dict)
+    params: dict[str, tuple[float, float]] = field(default_factory=dict)
+    reached: dict[int, tuple[float, float]] = field(default_factory=dict)  # seq → (wall, boot s), first report
+    current: int = -1
+    statustext: list[tuple[float, int, str]] = field(default_factory=list)
+    position: tuple[float, float, float, float] | None = None  # lat, lon, alt AMSL, alt relative
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class VehicleLink:
+    """A pymavlink link to one autopilot, read by a thread that keeps `state`, logs a tlog of both
+    directions, sends the GCS heartbeat and serves terrain."""
+
+    def __init__(self, url: str, tlog: Path, terrain: TerrainServer | None = None):
+        self.url = url
+        self.tlog_path = tlog
+        self.terrain = terrain
+        self.state = VehicleState()
+        self.lock = threading.Lock()
+        self.conn = None
+        self.target = (0, 0)
+        self.autopilot = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._logfile = None
+        self.error: str | None = None
+
+    # opening ---------------------------------------------------------------------------------------
+    def open(self, timeout_s: float = 30.0) -> VehicleLink:
+        deadline = time.monotonic() + timeout_s
+        spec = mp_mavlink.parse_url(self.url)
+        last = ""
+        while True:
+            try:
+                self.conn = mavutil.mavlink_connection(spec.pymavlink_device, baud=spec.baud,
+                                                       source_system=GCS_SYSTEM_ID,
+                                                       source_component=GCS_COMPONENT_ID, autoreconnect=False,
+                                                       retries=0)
+                break
+            except (OSError, ConnectionError) as exc:
+                last = str(exc)
+                if time.monotonic() > deadline:
+                    raise MavlinkError(f"{self.url}: cannot open link: {last}") from None
+                time.sleep(0.5)
+        self._logfile = open(self.tlog_path, "wb")
+        self.conn.logfile = self._logfile  # pymavlink logs every message received, with its timestamp
+        self.conn.mav.set_send_callback(self._log_sent)
+        last_hb = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() - last_hb > 1.0:
+                last_hb = time.monotonic()
+                self._heartbeat()
+            try:
+                msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            except (OSError, ConnectionError) as exc:
+                raise MavlinkError(f"{self.url}: link failed while waiting for HEARTBEAT: {exc}") from None
+            if msg is None or msg.type == MAV.MAV_TYPE_GCS or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
+                continue
+            self.target = (msg.get_srcSystem(), msg.get_srcComponent())
+            self.autopilot = msg.autopilot
+            self._thread = threading.Thread(target=self._run, name="mavlink-reader", daemon=True)
+            self._thread.start()
+            return self
+        self.close()
+        raise MavlinkError(f"{self.url}: no autopilot HEARTBEAT within {timeout_s:g} s")
+
+    @property
+    def is_ardupilot(self) -> bool:
+        return self.autopilot == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    @property
+    def name(self) -> str:
+        return "ardupilot" if self.is_ardupilot else "px4" if self.autopilot == MAV.MAV_AUTOPILOT_PX4 else "generic"
+
+    def _log_sent(self, msg, *_args, **_kw) -> None:
+        f = self._logfile
+        if f is not None and not f.closed:
+            f.write(struct.pack(">Q", int(time.time() * 1.0e6)) + msg.get_msgbuf())
+
+    def _heartbeat(self) -> None:
+        self.send("heartbeat_send", MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    # the reader ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        last_hb = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - last_hb >= 1.0:
+                last_hb = now
+                try:
+                    self._heartbeat()
+                except (OSError, ConnectionError) as exc:
+                    self.error = f"link failed: {exc}"
+                    return
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            except (OSError, ConnectionError) as exc:
+                self.error = f"link failed: {exc}"
+                return
+            except Exception:  # noqa: BLE001  a frame pymavlink cannot parse must not end the flight
+                continue
+            if msg is None or msg.get_type() == "BAD_DATA" or msg.get_srcSystem() != self.target[0]:
+                continue
+            self._observe(msg)
+
+    def _observe(self, msg) -> None:
+        kind = msg.get_type()
+        s = self.state
+        now = time.monotonic()
+        boot = getattr(msg, "time_boot_ms", None)
+        if boot is not None:
+            s.boot_s = boot / 1000.0
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == self.target[1]:
+            s.base_mode, s.custom_mode, s.system_status = msg.base_mode, msg.custom_mode, msg.system_status
+        elif kind == "COMMAND_ACK":
+            s.acks[msg.command] = (now, msg.result)
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id.decode() if isinstance(msg.param_id, bytes) else msg.param_id
+            s.params[name.rstrip("\x00")] = (float(msg.param_value), now)
+        elif kind == "MISSION_ITEM_REACHED":
+            s.reached.setdefault(int(msg.seq), (now, s.boot_s))
+        elif kind == "MISSION_CURRENT":
+            s.current = int(msg.seq)
+        elif kind == "STATUSTEXT":
+            s.statustext.append((now, int(msg.severity), str(msg.text)))
+        elif kind == "GLOBAL_POSITION_INT":
+            s.position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3)
+        elif kind in ("TERRAIN_REQUEST", "TERRAIN_REPORT") and self.terrain is not None:
+            with self.lock:
+                self.terrain.handle(msg, self.conn.mav)
+
+    # sending ---------------------------------------------------------------------------------------
+    def send(self, method: str, *args) -> None:
+        with self.lock:
+            getattr(self.conn.mav, method)(*args)
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 3.0, tries: int = 3) -> int | None:
+        """COMMAND_LONG, resent up to `tries` times; the MAV_RESULT of its COMMAND_ACK, or None."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(tries):
+            sent = time.monotonic()
+            self.send("command_long_send", self.target[0], self.target[1], cmd, attempt, *p)
+            while time.monotonic() - sent < timeout_s:
+                ack = self.state.acks.get(cmd)
+                if ack and ack[0] >= sent:
+                    return ack[1]
+                self.check()
+                time.sleep(0.05)
+        return None
+
+    def get_param(self, name: str, timeout_s: float = 3.0) -> float | None:
+        for _ in range(3):
+            sent = time.monotonic()
+            self.send("param_request_read_send", self.target[0], self.target[1], name.encode(), -1)
+            while time.monotonic() - sent < timeout_s / 3:
+                got = self.state.params.get(name)
+                if got and got[1] >= sent:
+                    return got[0]
+                time.sleep(0.05)
+        return None
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
+        """PARAM_SET and the value the vehicle echoes (None if it does not)."""
+        ptype = MAV.MAV_PARAM_TYPE_REAL32
+        for _ in range(3):
+            sent = time.monotonic()
+            self.send("param_set_send", self.target[0], self.target[1], name.encode(), float(value), ptype)
+            while time.monotonic() - sent < timeout_s / 3:
+                got = self.state.params.get(name)
+                if got and got[1] >= sent:
+                    return got[0]
+                time.sleep(0.05)
+        return None
+
+    def check(self) -> None:
+        if self.error:
+            raise MavlinkError(f"{self.url}: {self.error}")
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except OSError:
+                pass
+        if self._logfile is not None:
+            self._logfile.close()
+            self._logfile = None
+
+
+# --- helpers --------------------------------------------------------------------------------------
+def seq_offset(ardupilot: bool) -> int:
+    """ArduPilot numbers the planned items from 1 (seq 0 is home); PX4 from 0."""
+    return 1 if ardupilot else 0
+
+
+def final_item_index(mission: Mission) -> int:
+    """Index of the last item the vehicle will report reached (a trailing RTL or LOITER_UNLIM never is)."""
+    idx = len(mission.items) - 1
+    while idx > 0 and mission.items[idx].command in NEVER_REACHED:
+        idx -= 1
+    return idx
+
+
+def terrain_items(mission: Mission) -> list[tuple[float, float]]:
+    """(lat, lon) of the items flown above the terrain (frame 10/11)."""
+    return [(it.x, it.y) for it in mission.items
+            if it.frame in (FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT) and it.is_position
+            and not (it.x == 0 and it.y == 0)]
+
+
+class _Progress:
+    """A click progress bar on a terminal, one line per reached item otherwise."""
+
+    def __init__(self, total: int, show: bool, echo: Callable[[str], None]):
+        self.total, self.done, self.echo, self.bar = total, 0, echo, None
+        if show:
+            import click
+
+            self.bar = click.progressbar(length=total, label="mission", file=sys.stderr, show_pos=True,
+                                         item_show_func=lambda s: s)
+            self.bar.__enter__()
+
+    def step(self, text: str, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n - self.done, text)
+        else:
+            self.echo(f"  {text} ({n}/{self.total})")
+        self.done = n
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+# --- the flight -----------------------------------------------------------------------------------
+def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None = None, out_dir: Path,
+        timeout_s: float = 900.0, speedup: float = 10.0, arm_timeout_s: float = 120.0,
+        terrain_timeout_s: float = 90.0, progress: bool = False,
+        echo: Callable[[str], None] = print) -> FlightReport:
+    """Fly `mission` in a SITL started here (`sitl`) or on the vehicle at `url`; see the module docstring."""
+    if (sitl is None) == (url is None):
+        raise MissionPlannerError("fly: give exactly one of --sitl and --connect")
+    if not mission.items:
+        raise MissionPlannerError("the mission has no items to fly")
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MissionPlannerError(f"--out {out_dir}: cannot create the folder: {exc.strerror or exc}") from None
+    if sitl is None:
+        return _fly_attached(scenario, mission, url, out_dir, timeout_s, progress, echo)
+    want = "ardupilot" if sitl == "arduplane" else "px4"
+    if mission.firmware and mission.firmware != want:
+        raise MissionPlannerError(f"the mission was built for {mission.firmware}; --sitl {sitl} needs one built for "
+                                  f"{want} (mission-planner plan --firmware {want})")
+    binary = require_binary(sitl)
+    home = home_for(scenario, mission)
+    params = derive_params(scenario.vehicle, sitl)
+    for note in params.notes:
+        echo(f"note: {note}")
+    params.write(out_dir / ("vehicle.parm" if sitl == "arduplane" else "vehicle.params"))
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix=f"mission-planner-{sitl}-") as work:
+        proc = SitlProcess(sitl, binary, home, Path(work), params, speedup=speedup if sitl == "px4" else 1.0)
+        report = FlightReport(proc.main_url, want, sitl, asdict(home), len(mission.items), 0,
+                              params=dict(params.values))
+        link = None
+        try:
+            echo(f"starting {sitl} SITL ({binary}) at {home.lat:.6f}, {home.lon:.6f}, {home.alt:.1f} m AMSL, "
+                 f"heading {home.heading:.0f}°")
+            proc.start()
+            terrain = TerrainServer(scenario.terrain) if sitl == "arduplane" else None
+            link = VehicleLink(proc.main_url, out_dir / "flight.tlog", terrain).open(timeout_s=60.0)
+            report.files["tlog"] = str(out_dir / "flight.tlog")
+            report.timings_s["heartbeat"] = round(time.monotonic() - started, 1)
+            _request_streams(link)
+            _apply_params(link, params.values, report, echo)
+            _wait_standby(link, 60.0)
+            t0 = time.monotonic()
+            result = _upload_retrying(mission, proc.second_url, echo)
+            report.upload = result.summary()
+            report.notes.extend(result.notes)
+            echo(report.upload)
+            report.timings_s["upload"] = round(time.monotonic() - t0, 1)
+            _follow(link, mission, report, proc, speedup, timeout_s, arm_timeout_s, terrain_timeout_s, progress,
+                    echo, started)
+        finally:
+            try:
+                if link is not None:
+                    _end_sitl_flight(link, report, sitl)
+            finally:
+                if link is not None:
+                    link.close()
+                console_tail = proc.console_tail()
+                proc.stop()
+                _collect_logs(proc, out_dir, report, console_tail)
+                report.timings_s["total"] = round(time.monotonic() - started, 1)
+                report.write(out_dir / "flight.json")
+    return report
+
+
+def _fly_attached(scenario, mission, url, out_dir, timeout_s, progress, echo) -> FlightReport:
+    started = time.monotonic()
+    result = mp_mavlink.upload(mission, url)
+    echo(result.summary())
+    terrain = TerrainServer(scenario.terrain) if result.autopilot == "ardupilot" else None
+    report = FlightReport(url, result.autopilot, None, None, len(mission.items), 0, upload=result.summary(),
+                          notes=list(result.notes))
+    link = VehicleLink(url, out_dir / "flight.tlog", terrain).open()
+    report.files["tlog"] = str(out_dir / "flight.tlog")
+    try:
+        _follow(link, mission, report, None, 1.0, timeout_s, 120.0, 90.0, progress, echo, started)
+        if link.state.armed:
+            report.notes.append("the vehicle was left armed and flying (attached with --connect, not disarmed)")
+    finally:
+        link.close()
+        report.timings_s["total"] = round(time.monotonic() - started, 1)
+        report.write(out_dir / "flight.json")
+    return report
+
+
+def _wait_standby(link: VehicleLink, timeout_s: float) -> None:
+    """Until the autopilot's HEARTBEAT leaves BOOT/CALIBRATING (ArduPlane refuses a mission before that)."""
+    deadline = time.monotonic() + timeout_s
+    while link.state.system_status < MAV.MAV_STATE_STANDBY and time.monotonic() < deadline:
+        link.check()
+        time.sleep(0.1)
+
+
+@dataclass
+class _Verified:
+    """An upload the vehicle accepted whose strict verify was replaced by `ardupilot_storage_verify`."""
+
+    url: str
+    count: int
+    strict: str
+
+    @property
+    def notes(self) -> list[str]:
+        return [f"strict verify: {self.strict}"]
+
+    def summary(self) -> str:
+        return (f"uploaded {self.count} mission items to ardupilot on {self.url}: MAV_MISSION_ACCEPTED, verified "
+                "item by item within ArduPilot's storage precision")
+
+
+def ardupilot_storage_verify(mission: Mission, url: str) -> list[str]:
+    """Download the mission from `url` and compare it with `mission` allowing what ArduPilot's storage does to
+    an item besides what `mavlink.compare_items` allows: altitude kept in whole centimetres, and param4 (yaw)
+    of commands that do not store it returned as 0 for a NaN sent. Differences left, one line each."""
+    from dataclasses import replace
+
+    from mission_planner.mavlink.transfer import wire_items
+    from mission_planner.mavlink.wire import encode_item
+
+    sent = wire_items(mission, 0, True)
+    back = mp_mavlink.download(url, mission_types=(0,), timeout_s=60.0, heartbeat_timeout_s=30.0).mission
+    received = [sent[0]] + [encode_item(it) for it in back.items]
+    adjusted = [sent[0]]
+    for a, b in zip(sent[1:], received[1:], strict=False):
+        if abs(a.z - b.z) <= 0.011:
+            a = replace(a, z=b.z)
+        if math.isnan(a.param4) and b.param4 == 0.0:
+            a = replace(a, param4=0.0)
+        adjusted.append(a)
+    return mp_mavlink.compare_items(adjusted, received, ardupilot=True)
+
+
+def _upload_retrying(mission: Mission, url: str, echo, tries: int = 4):
+    """upload + verify; a SITL just booted may still refuse (no space before its storage is up): retry.
+
+    When the strict item-by-item verify of `mission_planner.mavlink` fails on ArduPilot, the mission is
+    downloaded again and compared within ArduPilot's storage precision (`ardupilot_storage_verify`)."""
+    for attempt in range(tries):
+        try:
+            return mp_mavlink.upload(mission, url, timeout_s=60.0, heartbeat_timeout_s=30.0)
+        except MavlinkError as exc:
+            if "verify failed" in str(exc) and mission.firmware != "px4":
+                left = ardupilot_storage_verify(mission, url)
+                if left:
+                    raise MavlinkError(f"{exc}; also outside ArduPilot's storage precision: {'; '.join(left[:5])}") \
+                        from None
+                echo("  verified within ArduPilot's storage precision (altitude in cm, param4 not stored) "
+                     f"after the strict verify reported: {exc}")
+                return _Verified(url, len(mission.items), str(exc))
+            if attempt == tries - 1 or "NO_SPACE" not in str(exc):
+                raise
+            echo(f"  upload refused ({exc}); retrying in 3 s")
+            time.sleep(3.0)
+    raise MavlinkError(f"{url}: upload failed")
+
+
+def _request_streams(link: VehicleLink) -> None:
+    if not link.is_ardupilot:
+        return
+    for stream, rate in ((MAV.MAV_DATA_STREAM_ALL, 2), (MAV.MAV_DATA_STREAM_POSITION, 5),
+                         (MAV.MAV_DATA_STREAM_EXTRA1, 4), (MAV.MAV_DATA_STREAM_EXTENDED_STATUS, 2)):
+        link.send("request_data_stream_send", link.target[0], link.target[1], stream, rate, 1)
+
+
+def _apply_params(link: VehicleLink, values: dict[str, float], report: FlightReport, echo) -> None:
+    """Read each derived parameter back and set those the vehicle does not hold (PX4 airframe defaults)."""
+    for name, value in values.items():
+        got = link.get_param(name)
+        if got is not None and math.isclose(got, value, rel_tol=1e-4, abs_tol=1e-3):
+            continue
+        echoed = link.set_param(name, value)
+        if echoed is None or not math.isclose(echoed, value, rel_tol=1e-4, abs_tol=1e-3):
+            msg = f"parameter {name}: wanted {value:g}, the vehicle holds {echoed if echoed is not None else got}"
+            report.notes.append(msg)
+            echo(f"warning: {msg}")
+
+
+def _new_texts(link: VehicleLink, seen: int) -> tuple[list[tuple[int, str]], int]:
+    texts = link.state.statustext
+    return [(sev, text) for _, sev, text in texts[seen:]], len(texts)
+
+
+def _wait_terrain(link: VehicleLink, mission: Mission, report: FlightReport, timeout_s: float, echo) -> None:
+    places = terrain_items(mission)
+    if not places or link.terrain is None:
+        return
+    echo(f"terrain-frame mission: waiting for the vehicle to load the DEM around {len(places)} waypoints")
+    deadline = time.monotonic() + timeout_s
+    last_check = 0.0
+    while time.monotonic() < deadline:
+        link.check()
+        if time.monotonic() - last_check > 2.0:
+            last_check = time.monotonic()
+            with link.lock:
+                link.terrain.check(link.conn.mav, places)
+        if link.terrain.ready():
+            report.terrain = link.terrain.describe()
+            echo(f"terrain loaded: {report.terrain}")
+            return
+        time.sleep(0.1)
+    report.terrain = link.terrain.describe()
+    raise MavlinkError(f"the vehicle has not loaded the terrain for the terrain-frame waypoints within {timeout_s:g} s "
+                       f"({report.terrain}); not switching to AUTO")
+
+
+def _arm(link: VehicleLink, report: FlightReport, timeout_s: float, echo, sitl: SitlProcess | None) -> None:
+    deadline = time.monotonic() + timeout_s
+    seen_texts = 0
+    shown: set[str] = set()
+    attempts = 0
+    while time.monotonic() < deadline:
+        if sitl is not None and not sitl.alive():
+            raise MavlinkError(f"the SITL exited while arming: {sitl.console_tail()}")
+        attempts += 1
+        result = link.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=2.0, tries=1)
+        t = time.monotonic()
+        while time.monotonic() - t < 1.0 and not link.state.armed:
+            time.sleep(0.05)
+        new, seen_texts = _new_texts(link, seen_texts)
+        for _, text in new:
+            if text.startswith(("PreArm", "Arm:", "Preflight")) or "pre-arm" in text.lower() or \
+                    "prearm" in text.lower():
+                if text not in shown:
+                    shown.add(text)
+                    report.prearm.append(text)
+                    echo(f"  pre-arm: {text}")
+        if link.state.armed:
+            echo(f"armed after {attempts} attempt{'s' if attempts > 1 else ''}")
+            return
+        if result not in (None, MAV.MAV_RESULT_ACCEPTED, MAV.MAV_RESULT_TEMPORARILY_REJECTED, MAV.MAV_RESULT_FAILED,
+                          MAV.MAV_RESULT_DENIED):
+            raise MavlinkError(f"the vehicle refused to arm (MAV_RESULT {result})")
+        time.sleep(1.0)
+    last = "; ".join(report.prearm[-5:]) or "no pre-arm message"
+    raise MavlinkError(f"not armed within {timeout_s:g} s ({attempts} attempts); pre-arm: {last}")
+
+
+def _set_auto(link: VehicleLink) -> None:
+    if link.is_ardupilot:
+        mode, want = (1, ARDUPLANE_AUTO, 0), ARDUPLANE_AUTO
+    else:
+        mode, want = (1, 4, 4), PX4_AUTO_MISSION
+    for _ in range(5):
+        result = link.command(MAV.MAV_CMD_DO_SET_MODE, *mode)
+        t = time.monotonic()
+        while time.monotonic() - t < 2.0:
+            if link.state.custom_mode == want:
+                return
+            time.sleep(0.05)
+        if result not in (None, MAV.MAV_RESULT_ACCEPTED, MAV.MAV_RESULT_TEMPORARILY_REJECTED):
+            raise MavlinkError(f"the vehicle refused AUTO (DO_SET_MODE MAV_RESULT {result})")
+    raise MavlinkError("the vehicle did not switch to AUTO")
+
+
+def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: SitlProcess | None, speedup: float,
+            timeout_s: float, arm_timeout_s: float, terrain_timeout_s: float, progress: bool, echo,
+            started: float) -> None:
+    off = seq_offset(link.is_ardupilot)
+    final_idx = final_item_index(mission)
+    final_seq = final_idx + off
+    report.final_seq = final_seq
+    report.autopilot = link.name
+    deadline = started + timeout_s
+    if link.is_ardupilot:
+        _wait_terrain(link, mission, report, min(terrain_timeout_s, max(1.0, deadline - time.monotonic())), echo)
+    if not link.is_ardupilot:
+        _set_auto(link)
+    t_arm = time.monotonic()
+    _arm(link, report, min(arm_timeout_s, max(1.0, deadline - time.monotonic())), echo, sitl)
+    report.timings_s["arm"] = round(time.monotonic() - t_arm, 1)
+    if sitl is not None and link.is_ardupilot and speedup != 1.0:
+        got = link.set_param("SIM_SPEEDUP", speedup)
+        if got is None:
+            report.notes.append(f"SIM_SPEEDUP {speedup:g} was not acknowledged")
+    if link.is_ardupilot:
+        _set_auto(link)
+    t_auto = time.monotonic()
+    boot_auto = link.state.boot_s
+    echo(f"AUTO at boot {boot_auto:.1f} s; following {final_idx + 1} items (seq {off}..{final_seq})")
+    bar = _Progress(final_idx + 1, progress, echo)
+    done = 0
+    left_auto_since = None
+    try:
+        while True:
+            link.check()
+            now = time.monotonic()
+            s = link.state
+            reached = sorted(s.reached.items())
+            for seq, (wall, boot) in reached:
+                if seq < off or seq > final_seq or any(r["seq"] == seq for r in report.reached):
+                    continue
+                report.reached.append({"seq": seq, "boot_s": round(boot, 2), "wall_s": round(wall - t_auto, 2)})
+                cmd = mission.items[seq - off].command
+                done = max(done, seq - off + 1)
+                bar.step(f"reached seq {seq} (MAV_CMD {cmd}) at boot {boot:.1f} s", done)
+            if final_seq in s.reached:
+                report.completed, report.ended_by = True, f"last item seq {final_seq} reached"
+                break
+            if not s.armed:
+                landed = mission.items[final_idx].command == NAV_LAND and done >= final_idx
+                report.completed = landed
+                report.ended_by = "disarmed (landed)" if landed else "the vehicle disarmed before the last item"
+                break
+            if sitl is not None and not sitl.alive():
+                report.ended_by = f"the SITL exited: {sitl.console_tail()}"
+                break
+            in_auto = s.custom_mode == (ARDUPLANE_AUTO if link.is_ardupilot else PX4_AUTO_MISSION)
+            if in_auto:
+                left_auto_since = None
+            elif left_auto_since is None:
+                left_auto_since = now
+            elif now - left_auto_since > 3.0:
+                mode = PLANE_MODES.get(s.custom_mode, str(s.custom_mode)) if link.is_ardupilot else hex(s.custom_mode)
+                report.ended_by = f"the vehicle left AUTO (mode {mode}) after seq {s.current}"
+                break
+            if now > deadline:
+                report.ended_by = f"timeout after {timeout_s:g} s (last seq reached: " \
+                                  f"{report.reached[-1]['seq'] if report.reached else 'none'})"
+                break
+            time.sleep(0.1)
+    finally:
+        bar.close()
+    report.timings_s["auto"] = round(time.monotonic() - t_auto, 1)
+    if link.state.boot_s > boot_auto:
+        report.timings_s["auto_sim"] = round(link.state.boot_s - boot_auto, 1)
+    report.statustext = [text for _, _, text in link.state.statustext][-200:]
+    echo(f"{'completed' if report.completed else 'not completed'}: {report.ended_by}")
+
+
+def _end_sitl_flight(link: VehicleLink, report: FlightReport, sitl: str) -> None:
+    """Disarm a SITL (forced, in the air) so that it closes its log; ArduPlane back to real time first."""
+    try:
+        if link.error:
+            return
+        if sitl == "arduplane":
+            link.set_param("SIM_SPEEDUP", 1.0, timeout_s=1.5)
+        if link.state.armed:
+            link.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM, timeout_s=1.5, tries=2)
+            t = time.monotonic()
+            while link.state.armed and time.monotonic() - t < 5.0:
+                time.sleep(0.1)
+            report.notes.append("SITL force-disarmed at the end to close its log" if not link.state.armed
+                                else "SITL did not disarm at the end")
+        time.sleep(2.0)  # let the autopilot flush its log
+    except MissionPlannerError as exc:
+        report.notes.append(f"ending the flight: {exc}")
+
+
+def _collect_logs(proc: SitlProcess, out_dir: Path, report: FlightReport, console_tail: str) -> None:
+    for path in proc.logs():
+        dest = out_dir / path.name
+        try:
+            shutil.copy2(path, dest)
+        except OSError as exc:
+            report.notes.append(f"could not copy {path.name}: {exc}")
+            continue
+        report.files.setdefault("autopilot_logs", []).append(str(dest))
+    if proc.console.exists():
+        try:
+            shutil.copy2(proc.console, out_dir / proc.console.name)
+            report.files["console"] = str(out_dir / proc.console.name)
+        except OSError:
+            pass
+    if "autopilot_logs" not in report.files:
+        report.notes.append(f"the SITL wrote no log ({'; '.join(filter(None, [console_tail]))})")
