@@ -78,8 +78,11 @@ class Problem:
         return np.clip(routes, self.lower, self.upper)
 
     # --- cost ---------------------------------------------------------------------------------------
-    def metrics(self, routes: np.ndarray) -> SegmentMetrics:
-        """Per-segment measurements of every route in the swarm (one compiled pass)."""
+    def metrics(self, routes: np.ndarray, known: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                ) -> SegmentMetrics:
+        """Per-segment measurements of every route in the swarm (one compiled pass). `known` =
+        (mask, inside, under), each (m, Nw+1): segments under the mask reuse those threat and terrain
+        figures (their endpoints are those of a route already measured; see `reuse_from`)."""
         pts = np.ascontiguousarray(self.full(np.asarray(routes, dtype=np.float64)))
         m, npts, _ = pts.shape
         length = np.empty((m, npts - 1))
@@ -88,8 +91,13 @@ class Problem:
         under = np.empty((m, npts - 1))
         slope = np.empty((m, npts - 1))
         turn = np.empty((m, max(npts - 2, 0)))
+        if known is None:
+            known = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))
+        mask, k_inside, k_under = known
         _segment_kernel(pts, self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
-                        self.phi_max, self.max_turn_rad, *self._targs, length, alt, inside, under, slope, turn)
+                        self.phi_max, self.max_turn_rad, *self._targs, np.ascontiguousarray(mask, dtype=np.bool_),
+                        np.ascontiguousarray(k_inside, dtype=np.float64),
+                        np.ascontiguousarray(k_under, dtype=np.float64), length, alt, inside, under, slope, turn)
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
@@ -120,7 +128,7 @@ class Problem:
         return total, feasible
 
     def group_costs(self, routes: np.ndarray, n_groups: int, mt: SegmentMetrics | None = None,
-                    threat_penalty: float = 0.0) -> np.ndarray:
+                    threat_penalty: float = 0.0, threat_weight: float = 0.0) -> np.ndarray:
         """F_g (21) of each of `n_groups` consecutive waypoint groups: (m, g).
 
         Group j's window runs from two waypoints before the group to two after it (clamped to S, T);
@@ -128,7 +136,7 @@ class Problem:
         """
         mt = mt or self.metrics(routes)
         return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_max, self.threat_norm,
-                                self.divisions, threat_penalty)
+                                self.divisions, threat_penalty, threat_weight)
 
     # --- initialisation ---------------------------------------------------------------------------
     def straight_route(self) -> np.ndarray:
@@ -179,6 +187,22 @@ class Problem:
         return lo, hi
 
 
+def reuse_from(from_other: np.ndarray, base: SegmentMetrics, other: SegmentMetrics
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`known` for `Problem.metrics` of hybrid routes: `from_other` (m, Nw) is True where a waypoint
+    comes from the routes measured in `other`, False where from those in `base` (rows broadcast).
+    A segment is known when both its endpoints come from one source (S and T belong to both)."""
+    m, nw = from_other.shape
+    src = np.full((m, nw + 2), -1, dtype=np.int8)
+    src[:, 1:-1] = from_other
+    a, b = src[:, :-1], src[:, 1:]
+    same = (a == b) | (a < 0) | (b < 0)
+    use_other = np.maximum(a, b) == 1
+    inside = np.where(use_other, other.inside, base.inside)
+    under = np.where(use_other, other.under, base.under)
+    return same, inside, under
+
+
 def turn_flags(pts: np.ndarray, max_turn_rad: float) -> np.ndarray:
     """a_i (14): 1 where the horizontal heading change at W_i (i = 1..Nw) exceeds θ_max. (m, Nw)."""
     return (turn_angles(pts) > max_turn_rad).astype(np.float64)
@@ -194,10 +218,11 @@ def turn_angles(pts: np.ndarray) -> np.ndarray:
 
 
 def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: float, z_max: float,
-                     threat_norm: float, divisions: int, threat_penalty: float = 0.0) -> np.ndarray:
+                     threat_norm: float, divisions: int, threat_penalty: float = 0.0,
+                     threat_weight: float = 0.0) -> np.ndarray:
     """F_g (21) for g consecutive groups from segment metrics, with cumulative sums (no loops over
-    particles or groups' members). `threat_penalty` is added where the window enters a threat (for
-    feasibility-first comparisons; 0 gives F_g itself)."""
+    particles or groups' members). `threat_penalty` is added where the window enters a threat and
+    `threat_weight` × its J_threat on top (for feasibility-first comparisons; both 0 give F_g itself)."""
     m, nw = mt.turn_bad.shape
     b = int(math.ceil(nw / n_groups))
     g = int(math.ceil(nw / b))
@@ -220,7 +245,8 @@ def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: 
     u = window_sum(mt.under, lo, hi)
     a = window_sum(mt.turn_bad, lo, hi - 1)
     bb = window_sum(mt.slope_bad, lo, hi)
-    return (length + alt + threat + np.where(threat > 0, threat_penalty, 0.0) + np.where(u > 0, PE + u / divisions, 0.0)
+    return (length + alt + threat + np.where(threat > 0, threat_penalty, 0.0) + threat_weight * threat
+            + np.where(u > 0, PE + u / divisions, 0.0)
             + np.where(a > 0, PE + a / nturn, 0.0) + np.where(bb > 0, PE + bb / nseg, 0.0))
 
 
@@ -317,7 +343,7 @@ def _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r):  # pragma: n
 
 @njit(cache=True, nogil=True)
 def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
-                    max_turn, cmap, rmap, mx0, my0, mstep, z,
+                    max_turn, cmap, rmap, mx0, my0, mstep, z, known, known_inside, known_under,
                     length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
@@ -325,8 +351,11 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
 
     The terrain test runs in two passes per route (dividing points → DEM cell indices, then the
     height gathers) so that the DEM reads, the slow part on a large raster, do not wait on each
-    other; the arithmetic is exactly `ground_at`'s."""
+    other; the arithmetic is exactly `ground_at`'s. Where `known[p, s]` (shape (m, nseg), or (0, 0) for
+    none) the threat and terrain figures are copied from `known_inside` / `known_under` instead: a
+    segment whose two endpoints are unchanged keeps its figures."""
     m, npts, _ = pts.shape
+    use_known = known.shape[0] > 0
     nseg = npts - 1
     n_threats = threats.shape[0]
     stamp = np.full(n_threats, -1, dtype=np.int64)
@@ -355,6 +384,11 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 ex, ey = pts[p, s + 2, 0] - bx, pts[p, s + 2, 1] - by
                 dot = dx * ex + dy * ey
                 turn[p, s] = 1.0 if (turn_possible and dot < cos_turn * h * math.hypot(ex, ey)) else 0.0
+            if use_known and known[p, s]:
+                inside[p, s] = known_inside[p, s]
+                for kk in range(nd):
+                    cell[s * nd + kk] = -2  # pass 2: copy under[p, s]
+                continue
             # Threats: the spheres in the grid cells under the segment's bounding box.
             total = 0.0
             qa = dx * dx + dy * dy + dz * dz
@@ -409,6 +443,9 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 cell[q] = r0 * cols + c0
         # Terrain, pass 2: the height gathers; outside the DEM or nodata counts as under (C_collision).
         for s in range(nseg):
+            if cell[s * nd] == -2:
+                under[p, s] = known_under[p, s]
+                continue
             u_count = 0.0
             for q in range(s * nd, (s + 1) * nd):
                 w = cell[q]

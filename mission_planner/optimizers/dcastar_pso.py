@@ -1,41 +1,63 @@
 """DCA*PSO (C. Huang 2021): PSO with a dynamic divide-and-conquer gbest and an A* particle.
 
-SPEC.md §4–5. Choices where the paper is silent (kept here, in one place):
+SPEC.md §4–5. Choices where the paper is silent or ambiguous (kept here, in one place):
 - Velocities start at zero and are clamped to ±vmax_frac × (upper − lower) per coordinate.
 - The dynamic group count (22) starts at g0 = ceil(Nw/3); "the best group cost improved" means
   F(gbest_DC) fell this iteration; then g ← round(N(g, sigma²)), else g ← randint(groups_min,
   groups_max); always clamped to [groups_min, groups_max] ⊆ [1, Nw]. Defaults sigma = 1,
   groups_min = 1, groups_max = Nw.
 - Only the m − 1 swarm particles move by (18); the m-th (A*) particle is rebuilt every iteration
-  from the j-th waypoints of the m − 1 particles (23)–(35) and competes for gbest.
-- After a group-wise pbest update the merged pbest's group costs are recomputed, since each group's
-  window (two waypoints either side) reaches into its neighbours.
+  from the j-th waypoints of the m − 1 particles (23)–(35) and competes for gbest. Its last layer
+  also scores the final segment to T (turn, slope, threats, terrain).
+- Group-wise pbest (§4): "the window uses that particle's neighbouring waypoints" is read as the
+  neighbours the group would join: the offspring's group is scored set into its pbest
+  (`pbest_context`; false scores it inside the offspring itself).
+- gbest_DC (19)–(20): each group's F_g is likewise scored in the context it joins: pass by pass
+  (alternate groups), every candidate group is set into the route assembled so far, starting from
+  the previous gbest, and the lowest F_g is kept (`gbest_context`; false concatenates the groups
+  with the lowest F_g in their own particles). The candidates are the personal bests and, with
+  `dc_swarm`, the particles' current positions too.
 - Comparisons (pbest, groups, gbest) are feasibility first (`base.rank`): a threat penetration,
   which F (11) weighs without a penalty constant, counts as a violation like C_collision, C_turn and
-  C_slope do. F and the reported costs are unchanged. `feasibility_first=false` compares by F alone.
+  C_slope do; inside threats the group comparisons weigh J_threat by `threat_weight`, so that a
+  group leaving a threat beats a shorter one inside it; the A* particle pays C for entering a
+  threat or the terrain. F and the reported costs are unchanged. `feasibility_first=false` compares
+  by F alone, as the paper writes it.
+- Beyond the paper: the gbest_DC candidates also include repaired copies of the previous gbest
+  (`dc_repair`, see `_repairs`): smoothed ones, which let DC remove an isolated sharp turn, and one
+  with waypoints pushed out of the threats they sit in. Without them, case III (Nw = 100) often ended
+  one turn or one threat short of feasible.
+- gbest also takes the best personal best (`pbest_to_gbest`), not only gbest_DC and the A* route.
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
+- `evaluations` counts full-route evaluations; a hybrid route whose segments are mostly reused from
+  routes already measured counts as the share of its segments measured anew.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 from numba import njit
 
-from mission_planner.cost import PE, group_slices, segment_inside, segment_under
+from mission_planner.cost import PE, SegmentMetrics, group_slices, reuse_from, segment_inside, segment_under
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 
 
 class DCAStarPSO:
     name = "dcastar-pso"
     defaults = {"w": 0.73, "c1": 1.5, "c2": 1.5, "dc": True, "astar": True, "vmax_frac": 0.1,
-                "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0,
-                "init_spread": 1.0, "feasibility_first": True}
+                "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0, "init_spread": 1.0,
+                "feasibility_first": True, "threat_weight": 50.0, "pbest_context": True,
+                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "pbest_to_gbest": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params) -> OptimizerResult:
+        unknown = set(params) - set(self.defaults)
+        if unknown:
+            raise ValueError(f"dcastar-pso: unknown parameter(s) {', '.join(sorted(unknown))}")
         p = {**self.defaults, **params}
         nw = problem.n_waypoints
         gmax = int(p["groups_max"]) or nw
@@ -44,23 +66,20 @@ class DCAStarPSO:
         use_dc, use_astar = bool(p["dc"]), bool(p["astar"])
         ff = bool(p["feasibility_first"])
         tr = Tracker(problem, self.name, seed, p, feasibility_first=ff)
-        tp = INFEASIBLE_RANK if ff else 0.0
-
-        def rank_fn(f, feasible):
-            return rank(f, feasible) if ff else f
+        ctx = _Groups(problem, tr, INFEASIBLE_RANK if ff else 0.0, float(p["threat_weight"]) if ff else 0.0)
         m_swarm = particles - 1 if use_astar else particles
 
-        x = problem.initial_swarm(m_swarm, rng, spread=p["init_spread"])
+        x = problem.initial_swarm(m_swarm, rng, spread=p["init_spread"])  # (36)–(37)
         vmax = p["vmax_frac"] * (problem.upper - problem.lower)
         v = np.zeros_like(x)
         pbest = x.copy()
-        mt = problem.metrics(pbest)
+        mt = mt_x = problem.metrics(pbest)
         f_pbest, feas = _totals(problem, mt)
         tr.evaluations += m_swarm
         tr.offer(pbest, f_pbest, feas)
         f_dc_prev = np.inf
         if use_astar:
-            self._astar_step(problem, x, tr)
+            self._astar_step(problem, x, tr, ff)
 
         for it in range(iterations + 1):
             if it > 0:
@@ -73,31 +92,42 @@ class DCAStarPSO:
                 f_x, feas_x = _totals(problem, mt_x)
                 tr.evaluations += m_swarm
                 if use_dc:
-                    gx = problem.group_costs(x, g, mt_x, threat_penalty=tp)
-                    gp = problem.group_costs(pbest, g, mt, threat_penalty=tp)
-                    better = gx < gp  # (m, g): offspring's group replaces pbest's group
+                    slices = group_slices(nw, g)
+                    gp = ctx.costs(pbest, g, mt)
+                    gx = ctx.set_into(x, mt_x, pbest, mt, slices, g) if p["pbest_context"] else ctx.costs(x, g, mt_x)
+                    better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
                     mask = np.zeros(x.shape[:2], dtype=bool)
-                    for j, sl in enumerate(group_slices(nw, g)):
+                    for j, sl in enumerate(slices):
                         mask[:, sl] = better[:, j:j + 1]
                     pbest = np.where(mask[..., None], x, pbest)
-                    mt = problem.metrics(pbest)
+                    mt = ctx.measure(pbest, mask, mt, mt_x)
                     f_pbest, feas = _totals(problem, mt)
-                    tr.evaluations += m_swarm
+                    if p["pbest_to_gbest"]:
+                        tr.offer(pbest, f_pbest, feas)
                 else:
-                    better = rank_fn(f_x, feas_x) < rank_fn(f_pbest, feas)
+                    better = ctx.rank(f_x, feas_x) < ctx.rank(f_pbest, feas)
                     pbest[better] = x[better]
                     f_pbest = np.where(better, f_x, f_pbest)
                     feas = np.where(better, feas_x, feas)
+                    mt = _where_rows(better, mt_x, mt)
                     tr.offer(pbest, f_pbest, feas)
                 if use_astar:
-                    self._astar_step(problem, x, tr)
+                    self._astar_step(problem, x, tr, ff)
             if use_dc:
-                # gbest_DC (19)–(20): per group, the best group over all personal bests, concatenated.
-                gp = problem.group_costs(pbest, g, mt, threat_penalty=tp)
-                best_rows = np.argmin(gp, axis=0)
-                dc_route = np.empty((nw, 3))
-                for j, sl in enumerate(group_slices(nw, g)):
-                    dc_route[sl] = pbest[best_rows[j], sl]
+                slices = group_slices(nw, g)
+                if p["gbest_context"]:
+                    pool, mt_pool = pbest, mt
+                    if p["dc_swarm"] and it > 0:
+                        pool, mt_pool = np.concatenate([pbest, x]), _stack(mt, mt_x)
+                    if p["dc_repair"]:
+                        smooth = _repairs(problem, tr.best_route)
+                        pool, mt_pool = np.concatenate([pool, smooth]), _stack(mt_pool, problem.metrics(smooth))
+                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g)
+                else:  # (19)–(20) as written: the lowest-F_g group of any pbest, concatenated
+                    best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
+                    dc_route = np.empty((nw, 3))
+                    for j, sl in enumerate(slices):
+                        dc_route[sl] = pbest[best_rows[j], sl]
                 f_dc, feas_dc = problem.evaluate(dc_route[None])
                 tr.evaluations += 1
                 tr.offer(dc_route[None], f_dc, feas_dc)
@@ -114,11 +144,119 @@ class DCAStarPSO:
         return tr.result()
 
     @staticmethod
-    def _astar_step(problem, x: np.ndarray, tr: Tracker) -> None:
-        route = astar_route(problem, x)
+    def _astar_step(problem, x: np.ndarray, tr: Tracker, hard: bool = True) -> None:
+        route = astar_route(problem, x, hard)
         f, feas = problem.evaluate(route[None])
         tr.evaluations += 1 + len(x)  # the layer-by-layer candidate scoring costs about one swarm pass
         tr.offer(route[None], f, feas)
+
+
+class _Groups:
+    """Group scoring (21) with the feasibility-first penalties, reusing segments already measured."""
+
+    def __init__(self, problem, tracker: Tracker, threat_penalty: float, threat_weight: float):
+        self.problem = problem
+        self.tracker = tracker
+        self.tp = threat_penalty
+        self.tw = threat_weight
+
+    def rank(self, f, feasible):
+        return rank(f, feasible) if self.tp > 0 else f
+
+    def costs(self, routes, g, mt):
+        return self.problem.group_costs(routes, g, mt, threat_penalty=self.tp, threat_weight=self.tw)
+
+    def measure(self, hybrid, from_other, mt_base, mt_other):
+        """Metrics of hybrid routes: only the segments joining the two sources are measured anew."""
+        known = reuse_from(from_other, mt_base, mt_other)
+        self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
+        return self.problem.metrics(hybrid, known)
+
+    def set_into(self, x, mt_x, base, mt_base, slices, g):
+        """F_g of each group of x set into `base` (row by row). Alternate groups go in per pass, so
+        every window's neighbours are base's (three passes for single-waypoint groups)."""
+        period = _period(slices)
+        out = np.empty((x.shape[0], len(slices)))
+        for phase in range(min(period, len(slices))):
+            mask = np.zeros(x.shape[:2], dtype=bool)
+            for j in range(phase, len(slices), period):
+                mask[:, slices[j]] = True
+            hybrid = np.where(mask[..., None], x, base)
+            costs = self.costs(hybrid, g, self.measure(hybrid, mask, mt_base, mt_x))
+            out[:, phase::period] = costs[:, phase::period]
+        return out
+
+    def assemble(self, pool, mt_pool, gbest, slices, g):
+        """gbest_DC in context: pass by pass, each candidate group of `pool` is set into the route
+        assembled so far (starting from gbest) and the group with the lowest F_g is kept."""
+        route = gbest.copy()
+        n, nw = pool.shape[:2]
+        period = _period(slices)
+        for phase in range(min(period, len(slices))):
+            members = list(range(phase, len(slices), period))
+            mask = np.zeros((n + 1, nw), dtype=bool)  # row 0 keeps the route as it is
+            for j in members:
+                mask[1:, slices[j]] = True
+            hybrid = np.where(mask[..., None], np.concatenate([route[None], pool]), route[None])
+            mt_route = self.problem.metrics(route[None])
+            costs = self.costs(hybrid, g, self.measure(hybrid, mask, _repeat(mt_route, n + 1),
+                                                       _stack(mt_route, mt_pool)))
+            rows = np.argmin(costs[:, members], axis=0)
+            for j, r in zip(members, rows, strict=True):
+                if r > 0:
+                    route[slices[j]] = pool[r - 1, slices[j]]
+        return route
+
+
+def _repairs(problem, route: np.ndarray) -> np.ndarray:
+    """Repaired copies of a route, candidates for gbest_DC: two smoothed ones (each waypoint moved a
+    quarter and half of the way to the midpoint of its neighbours), which remove an isolated sharp
+    turn, and one with every waypoint that lies within 1.15 × a threat's cross-section radius at its
+    altitude pushed horizontally out to that distance from the threat's centre."""
+    pts = problem.full(route[None])[0]
+    mid = 0.5 * (pts[:-2] + pts[2:])
+    out = [route + 0.25 * (mid - route), route + 0.5 * (mid - route)]
+    th = problem.threats
+    if len(th):
+        pushed = route.copy()
+        d = route[:, None, :2] - th[None, :, :2]  # (Nw, K, 2)
+        dist = np.linalg.norm(d, axis=-1)
+        dz = route[:, None, 2] - th[None, :, 2]
+        r_here = np.sqrt(np.clip(th[None, :, 3] ** 2 - dz ** 2, 0.0, None))  # cross-section radius
+        near = dist < 1.15 * r_here
+        if near.any():
+            k = np.argmax(np.where(near, r_here - dist, -np.inf), axis=1)
+            rows = np.nonzero(near.any(axis=1))[0]
+            kk = k[rows]
+            unit = d[rows, kk] / np.maximum(dist[rows, kk], 1e-9)[:, None]
+            pushed[rows, :2] = th[kk, :2] + unit * (1.15 * r_here[rows, kk])[:, None]
+        out.append(pushed)
+    return problem.clip(np.stack(out))
+
+
+def _period(slices: list[slice]) -> int:
+    """Passes needed so that no two groups set in together share a window (windows reach two
+    waypoints into the neighbouring groups)."""
+    return 1 + math.ceil(2 / (slices[0].stop - slices[0].start))
+
+
+def _fields(mt: SegmentMetrics) -> list[np.ndarray]:
+    return [getattr(mt, f.name) for f in dataclasses.fields(SegmentMetrics)]
+
+
+def _stack(*mts: SegmentMetrics) -> SegmentMetrics:
+    """Row-wise concatenation of segment metrics."""
+    return SegmentMetrics(*(np.concatenate(cols) for cols in zip(*(_fields(m) for m in mts), strict=True)))
+
+
+def _repeat(mt: SegmentMetrics, n: int) -> SegmentMetrics:
+    """A one-route metrics object repeated to n rows."""
+    return SegmentMetrics(*(np.repeat(a, n, axis=0) for a in _fields(mt)))
+
+
+def _where_rows(rows: np.ndarray, a: SegmentMetrics, b: SegmentMetrics) -> SegmentMetrics:
+    """Per route: a's metrics where `rows`, else b's."""
+    return SegmentMetrics(*(np.where(rows[:, None], x, y) for x, y in zip(_fields(a), _fields(b), strict=True)))
 
 
 def _totals(problem, mt) -> tuple[np.ndarray, np.ndarray]:
@@ -128,19 +266,21 @@ def _totals(problem, mt) -> tuple[np.ndarray, np.ndarray]:
     return total, feasible
 
 
-def astar_route(problem, swarm: np.ndarray) -> np.ndarray:
+def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     """The A* particle (23)–(35): waypoint j is the j-th waypoint of one swarm particle, chosen
-    greedily, layer by layer from S, by the least f(n). Shape (Nw, 3)."""
+    greedily, layer by layer from S, by the least f(n). With `hard`, a candidate segment that enters a
+    threat or has a dividing point under the terrain also pays C (feasibility first, as f_Cturn and
+    f_Cslope already do). Shape (Nw, 3)."""
     out = np.empty((problem.n_waypoints, 3))
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, problem.threats,
                   problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_max,
-                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, *problem.terrain.kernel_args, out)
+                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain.kernel_args, out)
     return out
 
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min, z_max, max_turn, phi_min,
-                  phi_max, pen, cmap, rmap, mx0, my0, mstep, z, out):  # pragma: no cover - compiled
+                  phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, out):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
     px, py, pz = start[0], start[1], start[2]
     qx, qy = 0.0, 0.0  # heading of the previous segment (horizontal)
@@ -157,8 +297,6 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
             d2 = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2 + (tz - nz) ** 2)
             f = (d1 + d2) / max(to_goal, 1e-9)  # (26)
             f += (0.5 * (pz + nz) - z_min) / (z_max - z_min)  # (28)
-            f += segment_inside(px, py, pz, nx, ny, nz, threats) / threat_norm  # (30)
-            f += segment_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, z) / nd  # (33)
             if have_heading:  # (34)
                 cr = qx * (ny - py) - qy * (nx - px)
                 dt = qx * (nx - px) + qy * (ny - py)
@@ -166,6 +304,28 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
                     f += pen
             phi = math.atan2(nz - pz, h)  # (35)
             if phi < phi_min or phi > phi_max:
+                f += pen
+            last = j == nw - 1
+            if last:
+                # The last waypoint also commits the route to its final segment n→T: its turn at n and
+                # slope are scored the same way (else the A* route ends in a violation it never saw).
+                ht = math.hypot(tx - nx, ty - ny)
+                cr = (nx - px) * (ty - ny) - (ny - py) * (tx - nx)
+                dt = (nx - px) * (tx - nx) + (ny - py) * (ty - ny)
+                if h > 0.0 and ht > 0.0 and abs(math.atan2(cr, dt)) > max_turn:
+                    f += pen
+                phi_t = math.atan2(tz - nz, ht)
+                if phi_t < phi_min or phi_t > phi_max:
+                    f += pen
+            if f >= best:  # the remaining terms are ≥ 0: this candidate cannot win
+                continue
+            inside = segment_inside(px, py, pz, nx, ny, nz, threats)
+            under = segment_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+            if last:
+                inside += segment_inside(nx, ny, nz, tx, ty, tz, threats)
+                under += segment_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+            f += inside / threat_norm + under / nd  # (30), (33)
+            if hard and (inside > 0.0 or under > 0.0):
                 f += pen
             if f < best:
                 best = f
