@@ -46,6 +46,7 @@ from mission_planner.mission import (  # noqa: E402
     NAV_LAND,
     NAV_LOITER_UNLIM,
     NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
     Mission,
 )
 from mission_planner.sitl.params import derive_params  # noqa: E402
@@ -314,6 +315,17 @@ def terrain_items(mission: Mission) -> list[tuple[float, float]]:
             and not (it.x == 0 and it.y == 0)]
 
 
+def mission_warnings(mission: Mission, firmware: str) -> list[str]:
+    """What is known to go wrong when this mission is flown on `firmware`."""
+    out = []
+    for i, it in enumerate(mission.items):
+        if firmware == "ardupilot" and it.command == NAV_TAKEOFF and it.frame in (FRAME_GLOBAL_TERRAIN_ALT,
+                                                                                  FRAME_GLOBAL_TERRAIN_ALT_INT):
+            out.append(f"item {i + 1}: NAV_TAKEOFF in the terrain frame; ArduPlane completes it at once on the "
+                       "runway and then does not leave the ground (give the takeoff relative to home, frame 3)")
+    return out
+
+
 class _Progress:
     """A click progress bar on a terminal, one line per reached item otherwise."""
 
@@ -362,6 +374,8 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
                                   f"{want} (mission-planner plan --firmware {want})")
     binary = require_binary(sitl)
     home = home_for(scenario, mission)
+    for warning in mission_warnings(mission, want):
+        echo(f"warning: {warning}")
     params = derive_params(scenario.vehicle, sitl)
     for note in params.notes:
         echo(f"note: {note}")
@@ -597,7 +611,7 @@ def _set_auto(link: VehicleLink) -> None:
 
 def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: SitlProcess | None, speedup: float,
             timeout_s: float, arm_timeout_s: float, terrain_timeout_s: float, progress: bool, echo,
-            started: float) -> None:
+            started: float, stuck_s: float = 30.0) -> None:
     off = seq_offset(link.is_ardupilot)
     final_idx = final_item_index(mission)
     final_seq = final_idx + off
@@ -623,6 +637,7 @@ def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: Sit
     bar = _Progress(final_idx + 1, progress, echo)
     done = 0
     left_auto_since = None
+    still_pos, still_since = link.state.position, time.monotonic()
     try:
         while True:
             link.check()
@@ -656,6 +671,13 @@ def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: Sit
                 mode = PLANE_MODES.get(s.custom_mode, str(s.custom_mode)) if link.is_ardupilot else hex(s.custom_mode)
                 report.ended_by = f"the vehicle left AUTO (mode {mode}) after seq {s.current}"
                 break
+            pos = s.position
+            if pos is not None and (still_pos is None or _distance_m(pos, still_pos) > 5.0):
+                still_pos, still_since = pos, now
+            elif now - still_since > stuck_s:
+                report.ended_by = (f"the vehicle has not moved for {stuck_s:g} s in AUTO (seq {s.current}, "
+                                   f"{pos[3] if pos else float('nan'):.1f} m above home)")
+                break
             if now > deadline:
                 report.ended_by = f"timeout after {timeout_s:g} s (last seq reached: " \
                                   f"{report.reached[-1]['seq'] if report.reached else 'none'})"
@@ -668,6 +690,12 @@ def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: Sit
         report.timings_s["auto_sim"] = round(link.state.boot_s - boot_auto, 1)
     report.statustext = [text for _, _, text in link.state.statustext][-200:]
     echo(f"{'completed' if report.completed else 'not completed'}: {report.ended_by}")
+
+
+def _distance_m(a, b) -> float:
+    dn = (a[0] - b[0]) * 111_320.0
+    de = (a[1] - b[1]) * 111_320.0 * math.cos(math.radians(a[0]))
+    return math.hypot(dn, de, a[2] - b[2])
 
 
 def _end_sitl_flight(link: VehicleLink, report: FlightReport, sitl: str) -> None:

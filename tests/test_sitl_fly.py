@@ -1,0 +1,131 @@
+"""`mission-planner fly` end to end against ArduPlane SITL, then `mission-planner validate` on its log.
+
+Marked `sitl`: skipped with the reason where no `arduplane` binary is found (ARDUPILOT_SITL or PATH; see
+sitl/README.md). The route is a short one planned on builtin:jacksboro (start of examples/jacksboro.toml,
+goal 3.6 km east-north-east), flown at SIM_SPEEDUP 20; each flight takes under a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mission_planner.sitl.runner import find_binary
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "jacksboro.toml"
+
+pytestmark = pytest.mark.sitl
+
+
+def _cli(*args, timeout=170, cwd=None):
+    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=cwd or ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+@pytest.fixture(scope="module")
+def arduplane():
+    binary = find_binary("arduplane")
+    if binary is None:
+        pytest.skip("no ArduPlane SITL: set ARDUPILOT_SITL or put `arduplane` on PATH (sitl/README.md)")
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        pytest.skip("`unshare` and `ip` are needed to run the SITL in a private network namespace")
+    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True)
+    if probe.returncode != 0 and subprocess.run(["unshare", "-r", "-n", "true"], capture_output=True).returncode:
+        pytest.skip("cannot create a network namespace here (unshare -n refused)")
+    return binary
+
+
+@pytest.fixture(scope="module")
+def short_scenario(tmp_path_factory):
+    """examples/jacksboro.toml with the goal moved to 36.61 N, 84.34 W: a ~4 km route."""
+    text = EXAMPLE.read_text().replace("lat = 36.52\n", "lat = 36.61\n").replace("lon = -84.11\n", "lon = -84.34\n")
+    assert "lon = -84.34" in text
+    path = tmp_path_factory.mktemp("scenario") / "jacksboro_short.toml"
+    path.write_text(text)
+    return path
+
+
+def _plan(scenario, out, *extra):
+    for seed in (2, 3, 4, 5):
+        res = _cli("plan", scenario, "-o", out, "--waypoints", 4, "--iterations", 40, "--seed", seed,
+                   "--no-progress", *extra, timeout=120)
+        if res.returncode == 0:
+            return out
+    pytest.fail(f"no feasible short route: {res.stdout}{res.stderr}")
+
+
+def _check_flight(out_dir: Path, res) -> dict:
+    assert res.returncode == 0, res.stdout + res.stderr
+    report = json.loads((out_dir / "flight.json").read_text())
+    assert report["completed"], report["ended_by"]
+    assert [r["seq"] for r in report["reached"]] == list(range(1, report["final_seq"] + 1))
+    assert (out_dir / "flight.tlog").stat().st_size > 10_000
+    bins = sorted(out_dir.glob("*.BIN"))
+    assert bins, f"no DataFlash log in {out_dir}"
+    return report
+
+
+@pytest.mark.timeout(170)
+def test_fly_arduplane_then_validate(arduplane, short_scenario, tmp_path):
+    plan = _plan(short_scenario, tmp_path / "short.plan")
+    out = tmp_path / "flight"
+    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+               "--no-progress")
+    report = _check_flight(out, res)
+    assert "pre-arm" in res.stderr or report["prearm"] == []
+    assert report["params"]["AIRSPEED_CRUISE"] == 18.0
+    bin_log = sorted(out.glob("*.BIN"))[-1]
+    for log in (bin_log, out / "flight.tlog"):
+        # The planner puts WP1 150-300 m from the start, closer than ArduPlane's climb-out to the takeoff
+        # altitude (~400 m): the plane sometimes passes WP1 climbing and turns back to it, up to ~250 m off
+        # the home→WP1 line. That leg gets 300 m; every other leg is held to validate's default 150 m.
+        val = _cli("validate", "--plan", plan, "--log", log, "--scenario", short_scenario, "--json",
+                   "--max-cross-track", 300, timeout=120)
+        assert val.returncode == 0, val.stdout + val.stderr
+        verdict = json.loads(val.stdout)
+        assert verdict["verdict"] == "pass"
+        assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
+        assert verdict["min_clearance_m"] >= 40.0 - 10.0
+        for leg in verdict["legs"][1:]:
+            assert leg["cross_track_max_m"] <= 150.0, leg
+    assert not _leftover_sitl(out)
+
+
+@pytest.mark.timeout(170)
+def test_fly_terrain_frame_mission_served_from_the_dem(arduplane, short_scenario, tmp_path):
+    """Waypoints above the terrain (frame 10): fly serves the DEM and waits for TERRAIN_REPORT before AUTO."""
+    from mission_planner.export import read_mission, write_mission
+
+    plan = _plan(short_scenario, tmp_path / "terrain.plan", "--altitude-frame", "terrain")
+    mission = read_mission(plan)
+    assert {it.frame for it in mission.items if it.is_position} == {10}
+    # ArduPlane completes a terrain-frame NAV_TAKEOFF at once on the runway; take off relative to home.
+    mission.items[0].frame = 3
+    write_mission(mission, plan)
+    out = tmp_path / "flight"
+    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+               "--no-progress")
+    report = _check_flight(out, res)
+    assert "terrain loaded" in res.stderr
+    assert report["terrain"] and "pending 0" in report["terrain"]
+    assert not _leftover_sitl(out)
+
+
+def _leftover_sitl(out: Path) -> list[str]:
+    """ArduPlane processes still running from this flight's (temporary) working directory."""
+    left = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if "mission-planner-arduplane-" in cmd:
+            left.append(cmd)
+    return left

@@ -1,0 +1,98 @@
+"""SITL parameter files derived from a scenario's vehicle (pure: no SITL needed)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from mission_planner.errors import MissionPlannerError
+from mission_planner.mission import Mission, MissionItem
+from mission_planner.scenario import Vehicle, load_scenario
+from mission_planner.sitl.params import derive_params
+from mission_planner.sitl.runner import bearing_deg, find_binary, home_for
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_arduplane_params_from_vehicle():
+    v = Vehicle(airspeed_ms=18, max_bank_deg=45, max_climb_deg=12, max_dive_deg=10, acceptance_radius_m=40)
+    p = derive_params(v, "arduplane")
+    assert p.values == {
+        "ROLL_LIMIT_DEG": 45.0,
+        "TECS_CLMB_MAX": round(18 * math.sin(math.radians(12)), 3),
+        "TECS_SINK_MAX": round(18 * math.sin(math.radians(10)), 3),
+        "AIRSPEED_CRUISE": 18.0,
+        "WP_RADIUS": 40.0,
+    }
+    assert p.notes == []
+    lines = [ln for ln in p.text().splitlines() if not ln.startswith("#")]
+    assert lines[0] == "ROLL_LIMIT_DEG 45"
+    assert "TECS_CLMB_MAX 3.742" in lines
+    assert "TECS_SINK_MAX 3.126" in lines
+
+
+def test_px4_params_from_vehicle(tmp_path):
+    v = Vehicle(airspeed_ms=15, max_bank_deg=40, max_climb_deg=12, max_dive_deg=12)
+    p = derive_params(v, "px4")
+    assert p.values["FW_R_LIM"] == 40.0
+    assert p.values["FW_T_CLMB_MAX"] == pytest.approx(15 * math.sin(math.radians(12)), abs=1e-3)
+    assert p.values["FW_T_SINK_MAX"] == pytest.approx(15 * math.sin(math.radians(12)), abs=1e-3)
+    assert p.values["FW_AIRSPD_TRIM"] == 15.0
+    assert p.values["NAV_ACC_RAD"] == v.acceptance_radius_m
+    path = p.write(tmp_path / "vehicle.params")
+    body = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    assert body[0] == "param set FW_R_LIM 40"
+    assert p.env()["PX4_PARAM_FW_AIRSPD_TRIM"] == "15"
+
+
+def test_out_of_range_values_are_clamped_with_a_note():
+    v = Vehicle(airspeed_ms=30, max_bank_deg=20, max_climb_deg=40, max_dive_deg=3)
+    p = derive_params(v, "px4")
+    assert p.values["FW_R_LIM"] == 35.0  # PX4's minimum
+    assert p.values["FW_T_CLMB_MAX"] == 15.0  # 30 sin 40° = 19.3 → PX4's maximum
+    assert p.values["FW_T_SINK_MAX"] == 2.0  # 30 sin 3° = 1.6 → PX4's minimum
+    assert p.values["FW_AIRSPD_MAX"] == 37.5  # trim above SIH's 20 m/s maximum
+    assert p.values["NAV_ACC_RAD"] == 200.0  # the turn radius at 20° bank, 252 m → PX4's maximum
+    assert len(p.notes) == 5
+    assert any("FW_R_LIM" in n and "35" in n for n in p.notes)
+    assert all(f"# note: {n}" in p.text() for n in p.notes)
+
+
+def test_unknown_firmware_is_a_user_error():
+    with pytest.raises(MissionPlannerError, match="arduplane, px4"):
+        derive_params(Vehicle(), "inav")
+
+
+def test_jacksboro_example_params():
+    scenario = load_scenario(EXAMPLES / "jacksboro.toml")
+    p = derive_params(scenario.vehicle, "arduplane")
+    assert p.values["AIRSPEED_CRUISE"] == scenario.vehicle.airspeed_ms
+    assert p.values["WP_RADIUS"] == pytest.approx(scenario.vehicle.acceptance_radius_m)
+    assert p.values["ROLL_LIMIT_DEG"] == scenario.vehicle.max_bank_deg
+
+
+def test_home_on_the_dem_facing_the_first_waypoint():
+    scenario = load_scenario(EXAMPLES / "jacksboro.toml")
+    lat, lon = float(scenario.start_lla[0]), float(scenario.start_lla[1])
+    mission = Mission(items=[MissionItem(22, 3, (15, 0, 0, None), lat, lon, 80),  # takeoff at home itself
+                             MissionItem(16, 0, (0, 0, 0, None), lat + 0.01, lon, 600)])
+    home = home_for(scenario, mission)
+    assert (home.lat, home.lon) == (lat, lon)
+    assert home.alt == pytest.approx(float(scenario.terrain.elevation_latlon(lat, lon)), abs=0.01)
+    assert home.heading == pytest.approx(0.0, abs=0.1)  # due north
+    assert home.arg().count(",") == 3
+    assert bearing_deg(0, 0, 0, 1) == pytest.approx(90.0)
+    assert bearing_deg(0, 0, -1, 0) == pytest.approx(180.0)
+
+
+def test_binary_from_environment(tmp_path, monkeypatch):
+    fake = tmp_path / "build" / "sitl" / "bin" / "arduplane"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("#!/bin/sh\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("ARDUPILOT_SITL", str(tmp_path))
+    assert find_binary("arduplane") == fake.resolve()
+    monkeypatch.setenv("ARDUPILOT_SITL", str(tmp_path / "nothing"))
+    assert find_binary("arduplane") is None
