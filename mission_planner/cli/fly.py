@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -57,6 +58,9 @@ def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_ti
         sys.exit(reexec_in_netns(argv))
 
     from mission_planner.sitl.fly import fly as do_fly
+
+    if sitl is not None:  # SIGTERM unwinds like Ctrl-C, through the finally blocks that stop the SITL
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
 
     report = do_fly(scenario, mission, sitl=sitl, url=url, out_dir=out, timeout_s=timeout_s, speedup=speedup,
                     arm_timeout_s=arm_timeout_s, progress=show, echo=lambda s: click.echo(s, err=True))

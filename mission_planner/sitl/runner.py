@@ -189,8 +189,9 @@ def reexec_in_netns(argv: list[str]) -> int:
             last = probe.stderr.strip()
             continue
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            return subprocess.call([unshare, *flags, *cmd_tail], env=env)
+        try:  # the child must not inherit the ignored SIGINT: it is the one that stops the SITL on Ctrl-C
+            return subprocess.call([unshare, *flags, *cmd_tail], env=env,
+                                   preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         finally:
             signal.signal(signal.SIGINT, old)
     raise SitlError(f"cannot create a private network namespace with unshare: {last or 'refused'}")
