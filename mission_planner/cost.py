@@ -190,16 +190,22 @@ class Problem:
 def reuse_from(from_other: np.ndarray, base: SegmentMetrics, other: SegmentMetrics
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`known` for `Problem.metrics` of hybrid routes: `from_other` (m, Nw) is True where a waypoint
-    comes from the routes measured in `other`, False where from those in `base` (rows broadcast).
+    comes from the routes measured in `other`, False where from those in `base` (row for row).
     A segment is known when both its endpoints come from one source (S and T belong to both)."""
+    return reuse_known(from_other, base.inside, base.under, other.inside, other.under)
+
+
+def reuse_known(from_other: np.ndarray, base_inside, base_under, other_inside, other_under
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`reuse_from` on bare (m, Nw+1) threat and terrain arrays."""
     m, nw = from_other.shape
     src = np.full((m, nw + 2), -1, dtype=np.int8)
     src[:, 1:-1] = from_other
     a, b = src[:, :-1], src[:, 1:]
     same = (a == b) | (a < 0) | (b < 0)
     use_other = np.maximum(a, b) == 1
-    inside = np.where(use_other, other.inside, base.inside)
-    under = np.where(use_other, other.under, base.under)
+    inside = np.where(use_other, other_inside, base_inside)
+    under = np.where(use_other, other_under, base_under)
     return same, inside, under
 
 

@@ -67,10 +67,11 @@ def test_ardupilot_default_mission() -> None:
     assert [i.command for i in mission.items] == [NAV_TAKEOFF, NAV_WAYPOINT, NAV_WAYPOINT, NAV_WAYPOINT,
                                                   NAV_RETURN_TO_LAUNCH]
     takeoff = mission.items[0]
-    assert takeoff.params == (12.0, 0.0, 0.0, None)
+    # ArduPilot returns a NaN yaw as 0 (a plane ignores it): written as 0 so that a download verifies.
+    assert takeoff.params == (12.0, 0.0, 0.0, 0.0)
     assert (takeoff.x, takeoff.y, takeoff.z, takeoff.frame) == (47.0, 8.5, 380.0, FRAME_GLOBAL)
     for item, point in zip(mission.items[1:4], ROUTE[1:], strict=True):
-        assert item.params == (0.0, 35.0, 0.0, None) and item.frame == FRAME_GLOBAL
+        assert item.params == (0.0, 35.0, 0.0, 0.0) and item.frame == FRAME_GLOBAL
         assert (item.x, item.y, item.z) == tuple(point)
         assert item.extra["AMSLAltAboveTerrain"] == point[2]
     assert not any("MIS_TKO_LAND_REQ" in n for n in notes)
@@ -81,10 +82,14 @@ def test_relative_and_terrain_frames_convert_with_the_dem() -> None:
     home_ground = ground(47.0, 8.5)
     rel, _ = build_mission(stand_in(), ROUTE, altitude_frame="relative")
     agl, notes = build_mission(stand_in(), ROUTE, altitude_frame="terrain")
-    for r, a, point in zip(rel.items[:4], agl.items[:4], ROUTE, strict=True):
+    # The takeoff of a terrain-frame mission stays relative to home (ArduPlane completes a terrain-frame
+    # NAV_TAKEOFF at once, on the ground); the waypoints are above the terrain.
+    assert agl.items[0].frame == FRAME_GLOBAL_RELATIVE_ALT
+    assert agl.items[0].z == pytest.approx(ROUTE[0][2] - home_ground, abs=5e-3)
+    for r, a, point in zip(rel.items[1:4], agl.items[1:4], ROUTE[1:], strict=True):
         assert r.frame == FRAME_GLOBAL_RELATIVE_ALT and a.frame == FRAME_GLOBAL_TERRAIN_ALT
-        assert r.z == pytest.approx(point[2] - home_ground, abs=1e-3)
-        assert a.z == pytest.approx(point[2] - ground(point[0], point[1]), abs=1e-3)
+        assert r.z == pytest.approx(point[2] - home_ground, abs=5e-3)  # centimetres, as ArduPilot stores them
+        assert a.z == pytest.approx(point[2] - ground(point[0], point[1]), abs=5e-3)
         assert r.extra["AltitudeMode"] == 1 and a.extra["AltitudeMode"] == 4
     # A linear slope: straight AGL flight is the planned AMSL line exactly.
     assert any(re.search(r"by up to 0\.0 m", n) for n in notes)
@@ -103,8 +108,11 @@ def test_px4_lands_by_default_on_a_gentle_glide() -> None:
     assert [i.command for i in mission.items][-4:] == [NAV_WAYPOINT, DO_LAND_START, NAV_WAYPOINT, NAV_LAND]
     goal = ROUTE[-1]
     approach, land = mission.items[-2], mission.items[-1]
-    assert (land.x, land.y) == (goal[0], goal[1]) and land.z == pytest.approx(ground(goal[0], goal[1]), abs=1e-3)
+    assert (land.x, land.y) == (goal[0], goal[1]) and land.z == pytest.approx(ground(goal[0], goal[1]), abs=5e-3)
     assert land.params[3] is None and approach.z == goal[2]
+    # PX4 1.16 refuses a DO_LAND_START with a position ("Invalid item"): frame 2, zeros, as QGC writes it.
+    land_start = mission.items[-3]
+    assert land_start.frame == 2 and (land_start.x, land_start.y, land_start.z) == (0.0, 0.0, 0.0)
     east = math.radians(approach.y - goal[1]) * R_EARTH * math.cos(math.radians(goal[0]))
     north = math.radians(approach.x - goal[0]) * R_EARTH
     glide = math.degrees(math.atan2(approach.z - land.z, math.hypot(east, north)))
@@ -188,13 +196,13 @@ def test_with_the_real_jacksboro_scenario(jacksboro, tmp_path: Path) -> None:
     mission, notes = build_mission(scenario, _jacksboro_route(scenario), ending="land", altitude_frame="terrain")
     home_ground = float(scenario.terrain.elevation_latlon(start[0], start[1]))
     assert mission.home == pytest.approx((start[0], start[1], home_ground), abs=1e-3)
-    assert mission.items[0].z == pytest.approx(start[2] - home_ground, abs=1e-3)
+    assert mission.items[0].z == pytest.approx(start[2] - home_ground, abs=5e-3)
     assert mission.items[0].params[0] == scenario.vehicle.takeoff_pitch_deg
     assert mission.items[1].params[1] == scenario.vehicle.acceptance_radius_m
     for item in mission.items:
         if item.frame == FRAME_GLOBAL_TERRAIN_ALT:
             ground_here = float(scenario.terrain.elevation_latlon(item.x, item.y))
-            assert item.z == pytest.approx(item.extra["AMSLAltAboveTerrain"] - ground_here, abs=2e-3)
+            assert item.z == pytest.approx(item.extra["AMSLAltAboveTerrain"] - ground_here, abs=1e-2)
     assert any(n.startswith("terrain frame") for n in notes)
     out = write_mission(mission, tmp_path / "jacksboro.plan")
     assert read_mission(out).items == mission.items

@@ -93,7 +93,6 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     terrain = scenario.terrain if terrain is None else terrain
     vehicle = scenario.vehicle
     frame = ALTITUDE_FRAMES[altitude_frame]
-    alt_mode = ALT_MODE_OF_FRAME[frame]
     acceptance_m = float(vehicle.acceptance_radius_m)
     step_m = float(getattr(terrain, "resolution_m", None) or DEFAULT_SAMPLE_M)
     notes: list[str] = []
@@ -108,25 +107,34 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         raise MissionFileError(f"route point {k} at {route[k, 2]:.1f} m AMSL is not above the ground "
                                f"({route_ground[k]:.1f} m)")
 
-    def z_of(amsl: float, ground: float) -> float:  # to the millimetre: the files stay readable
-        if frame == FRAME_GLOBAL:
-            return round(float(amsl), 3)
-        if frame == FRAME_GLOBAL_RELATIVE_ALT:
-            return round(float(amsl - home_ground), 3)
-        return round(float(amsl - ground), 3)
+    def z_of(amsl: float, ground: float, item_frame: int) -> float:
+        # To the centimetre: ArduPilot stores altitudes in whole centimetres, so a download matches.
+        if item_frame == FRAME_GLOBAL:
+            return round(float(amsl), 2)
+        if item_frame == FRAME_GLOBAL_RELATIVE_ALT:
+            return round(float(amsl - home_ground), 2)
+        return round(float(amsl - ground), 2)
 
     items: list[MissionItem] = []
+    # ArduPilot returns a NaN yaw (param4) as 0 and a plane ignores it: write 0 so that a download
+    # verifies; PX4 keeps QGroundControl's NaN ("unchanged").
+    yaw = 0.0 if firmware == "ardupilot" else None
 
-    def add(command: int, params, lat: float, lon: float, amsl: float, ground: float) -> None:
-        z = z_of(amsl, ground)
-        extra = {"AltitudeMode": alt_mode, "Altitude": z, "AMSLAltAboveTerrain": round(float(amsl), 3),
-                 "doJumpId": len(items) + 1}
-        items.append(MissionItem(command, frame, tuple(params), float(lat), float(lon), z, True, extra))
+    def add(command: int, params, lat: float, lon: float, amsl: float, ground: float,
+            item_frame: int | None = None) -> None:
+        item_frame = frame if item_frame is None else item_frame
+        z = z_of(amsl, ground, item_frame)
+        extra = {"AltitudeMode": ALT_MODE_OF_FRAME[item_frame], "Altitude": z,
+                 "AMSLAltAboveTerrain": round(float(amsl), 2), "doJumpId": len(items) + 1}
+        items.append(MissionItem(command, item_frame, tuple(params), float(lat), float(lon), z, True, extra))
 
-    add(NAV_TAKEOFF, (float(vehicle.takeoff_pitch_deg), 0.0, 0.0, None), start[0], start[1], start[2],
-        route_ground[0])
+    # The takeoff altitude is relative to home even in a terrain-frame mission: ArduPlane completes a
+    # terrain-frame NAV_TAKEOFF at once, on the ground (seen in SITL: "Takeoff complete at -0.02m").
+    takeoff_frame = FRAME_GLOBAL_RELATIVE_ALT if frame == FRAME_GLOBAL_TERRAIN_ALT else frame
+    add(NAV_TAKEOFF, (float(vehicle.takeoff_pitch_deg), 0.0, 0.0, yaw), start[0], start[1], start[2],
+        route_ground[0], takeoff_frame)
     for point, ground in zip(route[1:], route_ground[1:], strict=True):
-        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, None), point[0], point[1], point[2], ground)
+        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
 
     legs = [(route[k], route[k + 1]) for k in range(len(route) - 1)]
     goal, goal_ground = route[-1], float(route_ground[-1])
@@ -138,7 +146,8 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         add(NAV_LOITER_UNLIM, (0.0, 0.0, radius, 0.0), goal[0], goal[1], goal[2], goal_ground)
         notes.append(f"ending: unlimited loiter at the goal, radius {radius:.0f} m (the turn radius)")
     else:
-        notes.extend(_add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs))
+        notes.extend(_add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw,
+                                  items))
     if firmware == "px4" and ending != "land":
         notes.append(f"PX4: ending {ending!r} has no landing; PX4 1.16 refuses such a fixed-wing mission by default "
                      f"(MIS_TKO_LAND_REQ = 2, 'Landing waypoint/pattern required'): set MIS_TKO_LAND_REQ to 0 "
@@ -156,8 +165,12 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     return mission, notes
 
 
-def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs) -> list[str]:
-    """DO_LAND_START, an approach waypoint back along the last leg, NAV_LAND under the goal."""
+def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw, items) -> list[str]:
+    """DO_LAND_START, an approach waypoint back along the last leg, NAV_LAND under the goal.
+
+    ArduPilot's DO_LAND_START carries the approach position (as Mission Planner writes it); PX4 1.16
+    refuses a positioned one ("Invalid item"), so for PX4 it is frame 2 with zeros, as QGroundControl
+    writes it."""
     goal, previous = route[-1], route[-2]
     height = float(goal[2] - goal_ground)
     east, north = _east_north(previous, goal)
@@ -169,9 +182,13 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs) -
     approach = np.array([lat_a, lon_a, goal[2]])
     approach_ground = float(_ground(terrain, lat_a, lon_a)[0])
     touchdown = np.array([goal[0], goal[1], goal_ground])
-    add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat_a, lon_a, goal[2], approach_ground)
-    add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, None), lat_a, lon_a, goal[2], approach_ground)
-    add(NAV_LAND, (0.0, 0.0, 0.0, None), goal[0], goal[1], goal_ground, goal_ground)
+    if firmware == "px4":
+        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                 {"doJumpId": len(items) + 1}))
+    else:
+        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat_a, lon_a, goal[2], approach_ground)
+    add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), lat_a, lon_a, goal[2], approach_ground)
+    add(NAV_LAND, (0.0, 0.0, 0.0, yaw), goal[0], goal[1], goal_ground, goal_ground)
     glide_deg = math.degrees(math.atan2(height, distance))
     notes = [f"ending: landing under the goal at {goal_ground:.1f} m AMSL; DO_LAND_START and an approach waypoint "
              f"{distance:.0f} m back along the last leg at {height:.0f} m above the touchdown, glide "

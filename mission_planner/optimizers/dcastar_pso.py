@@ -42,7 +42,15 @@ import math
 import numpy as np
 from numba import njit
 
-from mission_planner.cost import PE, SegmentMetrics, group_slices, reuse_from, segment_inside, segment_under
+from mission_planner.cost import (
+    PE,
+    SegmentMetrics,
+    group_slices,
+    reuse_from,
+    reuse_known,
+    segment_inside,
+    segment_under,
+)
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 
 
@@ -51,7 +59,7 @@ class DCAStarPSO:
     defaults = {"w": 0.73, "c1": 1.5, "c2": 1.5, "dc": True, "astar": True, "vmax_frac": 0.1,
                 "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0, "init_spread": 1.0,
                 "feasibility_first": True, "threat_weight": 50.0, "pbest_context": True,
-                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "pbest_to_gbest": True}
+                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "dc_top_k": 0, "pbest_to_gbest": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params) -> OptimizerResult:
@@ -122,7 +130,7 @@ class DCAStarPSO:
                     if p["dc_repair"]:
                         smooth = _repairs(problem, tr.best_route)
                         pool, mt_pool = np.concatenate([pool, smooth]), _stack(mt_pool, problem.metrics(smooth))
-                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g)
+                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g, int(p["dc_top_k"]))
                 else:  # (19)–(20) as written: the lowest-F_g group of any pbest, concatenated
                     best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
                     dc_route = np.empty((nw, 3))
@@ -186,25 +194,37 @@ class _Groups:
             out[:, phase::period] = costs[:, phase::period]
         return out
 
-    def assemble(self, pool, mt_pool, gbest, slices, g):
-        """gbest_DC in context: pass by pass, each candidate group of `pool` is set into the route
-        assembled so far (starting from gbest) and the group with the lowest F_g is kept."""
+    def assemble(self, pool, mt_pool, gbest, slices, g, top_k: int):
+        """gbest_DC in context: pass by pass, candidate groups of `pool` are set into the route
+        assembled so far (starting from gbest) and the group with the lowest F_g is kept. Only each
+        group's `top_k` candidates by their own F_g (in their own particle) are tried in context."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
+        own = self.costs(pool, g, mt_pool)  # (n, g)
+        k = min(top_k, n) if top_k > 0 else n
         period = _period(slices)
+        cols = np.arange(nw + 1)
         for phase in range(min(period, len(slices))):
             members = list(range(phase, len(slices), period))
-            mask = np.zeros((n + 1, nw), dtype=bool)  # row 0 keeps the route as it is
-            for j in members:
+            pick = np.argsort(own[:, members], axis=0, kind="stable")[:k]  # (k, members)
+            hybrid = np.repeat(route[None], k + 1, axis=0)  # row 0 keeps the route as it is
+            owner = np.zeros((k + 1, nw), dtype=np.intp)  # the pool row each waypoint comes from
+            mask = np.zeros((k + 1, nw), dtype=bool)
+            for mi, j in enumerate(members):
+                hybrid[1:, slices[j]] = pool[pick[:, mi], slices[j]]
+                owner[1:, slices[j]] = pick[:, mi][:, None]
                 mask[1:, slices[j]] = True
-            hybrid = np.where(mask[..., None], np.concatenate([route[None], pool]), route[None])
             mt_route = self.problem.metrics(route[None])
-            costs = self.costs(hybrid, g, self.measure(hybrid, mask, _repeat(mt_route, n + 1),
-                                                       _stack(mt_route, mt_pool)))
+            seg_owner = owner[:, np.minimum(cols, nw - 1)]  # a segment reused from the pool lies in one group
+            known = reuse_known(mask, np.repeat(mt_route.inside, k + 1, axis=0),
+                                np.repeat(mt_route.under, k + 1, axis=0), mt_pool.inside[seg_owner, cols],
+                                mt_pool.under[seg_owner, cols])
+            self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
+            costs = self.costs(hybrid, g, self.problem.metrics(hybrid, known))
             rows = np.argmin(costs[:, members], axis=0)
             for j, r in zip(members, rows, strict=True):
                 if r > 0:
-                    route[slices[j]] = pool[r - 1, slices[j]]
+                    route[slices[j]] = hybrid[r, slices[j]]
         return route
 
 
