@@ -101,14 +101,14 @@ def test_fly_arduplane_then_validate(arduplane, short_scenario, tmp_path):
 @pytest.mark.timeout(170)
 def test_fly_terrain_frame_mission_served_from_the_dem(arduplane, short_scenario, tmp_path):
     """Waypoints above the terrain (frame 10): fly serves the DEM and waits for TERRAIN_REPORT before AUTO."""
-    from mission_planner.export import read_mission, write_mission
+    from mission_planner.export import read_mission
 
     plan = _plan(short_scenario, tmp_path / "terrain.plan", "--altitude-frame", "terrain")
     mission = read_mission(plan)
-    assert {it.frame for it in mission.items if it.is_position} == {10}
-    # ArduPlane completes a terrain-frame NAV_TAKEOFF at once on the runway; take off relative to home.
-    mission.items[0].frame = 3
-    write_mission(mission, plan)
+    # ArduPlane completes a terrain-frame NAV_TAKEOFF at once on the runway: the exporter writes the
+    # takeoff relative to home and the waypoints above the terrain.
+    assert mission.items[0].frame == 3
+    assert {it.frame for it in mission.items[1:] if it.is_position} == {10}
     out = tmp_path / "flight"
     res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
                "--no-progress")
