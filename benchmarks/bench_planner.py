@@ -30,21 +30,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    print(f"{'case':<5} {'Nw':>4} {'m':>4} {'iters':>5} {'Nd':>3} {'best s':>8} {'median s':>9} {'target s':>9} "
-          f"{'F (seed 0)':>10} feasible")
+    print(f"{'case':<5} {'Nw':>4} {'m':>4} {'iters':>5} {'Nd':>3} {'best s':>8} {'median s':>9} {'cpu s':>7} "
+          f"{'target s':>9} {'F (seed 0)':>10} feasible")
     for case, name, nw, m, iters, nd, target in CONFIGS:
         sc = load_scenario(EXAMPLES / name)
         problem = Problem(sc, n_waypoints=nw, divisions=nd)
         run_optimizer("dcastar-pso", problem, seed=0, iterations=2, particles=m)  # compile
-        times = []
+        times, cpu = [], []
         result = None
         for k in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             r = run_optimizer("dcastar-pso", problem, seed=k, iterations=iters, particles=m)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             result = result or r
         print(f"{case:<5} {nw:>4} {m:>4} {iters:>5} {nd:>3} {min(times):>8.3f} {statistics.median(times):>9.3f} "
-              f"{target:>9.1f} {result.cost:>10.4f} {result.feasible}")
+              f"{min(cpu):>7.3f} {target:>9.1f} {result.cost:>10.4f} {result.feasible}")
 
 
 if __name__ == "__main__":

@@ -205,7 +205,7 @@ NUMERIC_KEYS = [("start", "lat"), ("start", "lon"), ("start", "alt_agl_m"), ("go
                 ("vehicle", "airspeed_ms"), ("vehicle", "max_bank_deg"), ("vehicle", "min_clearance_m"),
                 ("planner", "waypoints"), ("planner", "particles")]
 BAD_VALUES = ['"text"', "true", "[1, 2]", "{ a = 1 }", "nan", "inf", "-inf", "1e308", "-1e308",
-              "99999999999999999999999", "1979-05-27", "-0.0e999"]
+              "99999999999999999999999", "1979-05-27", "-1e999"]
 
 
 def mutate(text: str, kind: str, data) -> str | bytes:

@@ -124,13 +124,17 @@ class DCAStarPSO:
             if use_dc:
                 slices = group_slices(nw, g)
                 if p["gbest_context"]:
-                    pool, mt_pool = pbest, mt
+                    pool, mt_pool, fresh = pbest, mt, None
                     if p["dc_swarm"] and it > 0:
+                        # A particle's current group that just became its pbest's is the same candidate twice.
                         pool, mt_pool = np.concatenate([pbest, x]), _stack(mt, mt_x)
+                        fresh = np.concatenate([np.ones_like(mask), ~mask]) if use_dc else None
                     if p["dc_repair"]:
-                        smooth = _repairs(problem, tr.best_route)
-                        pool, mt_pool = np.concatenate([pool, smooth]), _stack(mt_pool, problem.metrics(smooth))
-                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g, int(p["dc_top_k"]))
+                        repaired = _repairs(problem, tr.best_route)
+                        pool, mt_pool = np.concatenate([pool, repaired]), _stack(mt_pool, problem.metrics(repaired))
+                        if fresh is not None:
+                            fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
+                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g, int(p["dc_top_k"]), fresh)
                 else:  # (19)–(20) as written: the lowest-F_g group of any pbest, concatenated
                     best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
                     dc_route = np.empty((nw, 3))
@@ -194,34 +198,46 @@ class _Groups:
             out[:, phase::period] = costs[:, phase::period]
         return out
 
-    def assemble(self, pool, mt_pool, gbest, slices, g, top_k: int):
+    def assemble(self, pool, mt_pool, gbest, slices, g, top_k: int, fresh=None):
         """gbest_DC in context: pass by pass, candidate groups of `pool` are set into the route
-        assembled so far (starting from gbest) and the group with the lowest F_g is kept. Only each
-        group's `top_k` candidates by their own F_g (in their own particle) are tried in context."""
+        assembled so far (starting from gbest) and the group with the lowest F_g is kept. With
+        `top_k` > 0 only each group's best `top_k` candidates by their own F_g (in their own
+        particle) are tried in context; `fresh` (pool rows × waypoints, bool) marks the candidates
+        that are not repeats of another row's."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
         own = self.costs(pool, g, mt_pool)  # (n, g)
+        if fresh is not None:
+            for j, sl in enumerate(slices):
+                own[~fresh[:, sl.start], j] = np.inf
         k = min(top_k, n) if top_k > 0 else n
         period = _period(slices)
         cols = np.arange(nw + 1)
         for phase in range(min(period, len(slices))):
             members = list(range(phase, len(slices), period))
-            pick = np.argsort(own[:, members], axis=0, kind="stable")[:k]  # (k, members)
-            hybrid = np.repeat(route[None], k + 1, axis=0)  # row 0 keeps the route as it is
-            owner = np.zeros((k + 1, nw), dtype=np.intp)  # the pool row each waypoint comes from
-            mask = np.zeros((k + 1, nw), dtype=bool)
+            order = np.argsort(own[:, members], axis=0, kind="stable")[:k]  # (k, members)
+            usable = np.isfinite(np.take_along_axis(own[:, members], order, axis=0))
+            keep = usable.any(axis=1)
+            order, usable = order[keep], usable[keep]
+            rows_n = len(order)
+            hybrid = np.repeat(route[None], rows_n + 1, axis=0)  # row 0 keeps the route as it is
+            owner = np.zeros((rows_n + 1, nw), dtype=np.intp)  # the pool row each waypoint comes from
+            mask = np.zeros((rows_n + 1, nw), dtype=bool)
             for mi, j in enumerate(members):
-                hybrid[1:, slices[j]] = pool[pick[:, mi], slices[j]]
-                owner[1:, slices[j]] = pick[:, mi][:, None]
-                mask[1:, slices[j]] = True
+                use = np.nonzero(usable[:, mi])[0]
+                sl = slices[j]
+                hybrid[1 + use, sl] = pool[order[use, mi], sl]
+                owner[1 + use, sl] = order[use, mi][:, None]
+                mask[1 + use, sl] = True
             mt_route = self.problem.metrics(route[None])
             seg_owner = owner[:, np.minimum(cols, nw - 1)]  # a segment reused from the pool lies in one group
-            known = reuse_known(mask, np.repeat(mt_route.inside, k + 1, axis=0),
-                                np.repeat(mt_route.under, k + 1, axis=0), mt_pool.inside[seg_owner, cols],
+            known = reuse_known(mask, np.repeat(mt_route.inside, rows_n + 1, axis=0),
+                                np.repeat(mt_route.under, rows_n + 1, axis=0), mt_pool.inside[seg_owner, cols],
                                 mt_pool.under[seg_owner, cols])
             self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
-            costs = self.costs(hybrid, g, self.problem.metrics(hybrid, known))
-            rows = np.argmin(costs[:, members], axis=0)
+            costs = self.costs(hybrid, g, self.problem.metrics(hybrid, known))[:, members]
+            costs[1:][~usable] = np.inf
+            rows = np.argmin(costs, axis=0)
             for j, r in zip(members, rows, strict=True):
                 if r > 0:
                     route[slices[j]] = hybrid[r, slices[j]]
