@@ -131,8 +131,10 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     # The takeoff altitude is relative to home even in a terrain-frame mission: ArduPlane completes a
     # terrain-frame NAV_TAKEOFF at once, on the ground (seen in SITL: "Takeoff complete at -0.02m").
     takeoff_frame = FRAME_GLOBAL_RELATIVE_ALT if frame == FRAME_GLOBAL_TERRAIN_ALT else frame
-    add(NAV_TAKEOFF, (float(vehicle.takeoff_pitch_deg), 0.0, 0.0, yaw), start[0], start[1], start[2],
-        route_ground[0], takeoff_frame)
+    # PX4 takes a fixed-wing takeoff's pitch from FW_TKO_PITCH_MIN and stores no param1 (it comes
+    # back 0 from PX4 1.16 SITL): write 0 there; the SITL parameter file sets FW_TKO_PITCH_MIN.
+    pitch = 0.0 if firmware == "px4" else float(vehicle.takeoff_pitch_deg)
+    add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), start[0], start[1], start[2], route_ground[0], takeoff_frame)
     for point, ground in zip(route[1:], route_ground[1:], strict=True):
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
 

@@ -160,7 +160,8 @@ def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout
         for mtype in types:
             back, count_id = client.download(mtype, max(0.1, deadline - time.monotonic()))
             what = MISSION_TYPE_NAMES[mtype]
-            problems = compare_items(sent[mtype], back, ardupilot=link.is_ardupilot, mission_type=mtype)
+            problems = compare_items(sent[mtype], back, ardupilot=link.is_ardupilot, mission_type=mtype,
+                                     px4=link.is_px4)
             if problems:
                 shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
                 raise MavlinkError(f"{what} verify failed: the vehicle ACKed all {len(sent[mtype])} items but holds "

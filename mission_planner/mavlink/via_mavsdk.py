@@ -93,7 +93,8 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
                 except MissionRawError as exc:
                     raise MavlinkError(f"{MISSION_TYPE_NAMES[mtype]} verify download via MAVSDK failed: "
                                        f"{exc.result.name}") from None
-                problems = compare_items(sent[mtype], back, ardupilot=ardupilot, mission_type=mtype)
+                problems = compare_items(sent[mtype], back, ardupilot=ardupilot, mission_type=mtype,
+                                         px4=firmware == "px4")
                 if problems:
                     raise MavlinkError(f"{MISSION_TYPE_NAMES[mtype]} verify failed: " + "; ".join(problems[:5]))
         counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}

@@ -118,6 +118,15 @@ def ardupilot_returned(wire: WireItem) -> WireItem:
     return replace(wire, frame=frame)
 
 
+FRAME_TO_INT = {v: k for k, v in FRAME_FROM_INT.items()}
+
+
+def px4_returned(wire: WireItem) -> WireItem:
+    """What PX4 1.16 sends back in MISSION_ITEM_INT: positions in the INT frames (0→5, 3→6, 10→11),
+    which mean the same (seen in SITL: frame 3 items came back as 6)."""
+    return replace(wire, frame=FRAME_TO_INT.get(wire.frame, wire.frame))
+
+
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
@@ -125,12 +134,13 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: bool = False,
-                  mission_type: int = MISSION_TYPE_MISSION) -> list[str]:
+                  mission_type: int = MISSION_TYPE_MISSION, px4: bool = False) -> list[str]:
     """Differences between what was sent and what came back, one line each (empty = identical).
 
     With `ardupilot`, exactly ArduPilot's rewrites are allowed: INT frames returned as float frames
     (6→3, 5→0, 11→10), RTL returned with frame 0, mission item 0 replaced by the vehicle's home, and
-    fence/rally points returned with autocontinue 0.
+    fence/rally points returned with autocontinue 0. With `px4`, exactly PX4's: position frames
+    returned as their INT twins (0→5, 3→6).
     """
     problems: list[str] = []
     if len(sent) != len(received):
@@ -138,7 +148,7 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
     for seq, (a, b) in enumerate(zip(sent, received, strict=False)):
         if ardupilot and mission_type == MISSION_TYPE_MISSION and seq == 0:
             continue  # the vehicle's own home
-        expected = ardupilot_returned(a) if ardupilot else a
+        expected = ardupilot_returned(a) if ardupilot else px4_returned(a) if px4 else a
         if ardupilot and mission_type != MISSION_TYPE_MISSION:
             # ArduPilot stores no autocontinue for fence/rally points and returns 0 (seen on ArduPlane 4.8 SITL)
             expected = replace(expected, autocontinue=0)

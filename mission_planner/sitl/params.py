@@ -7,6 +7,7 @@
 | airspeed × sin(max_dive_deg)    | TECS_SINK_MAX    | FW_T_SINK_MAX  |
 | airspeed_ms                     | AIRSPEED_CRUISE  | FW_AIRSPD_TRIM |
 | acceptance_radius_m             | WP_RADIUS        | NAV_ACC_RAD    |
+| takeoff_pitch_deg               | (NAV_TAKEOFF p1) | FW_TKO_PITCH_MIN |
 
 Values outside a parameter's documented range are clamped to it and said so in `notes`. ArduPilot
 files are `NAME VALUE` lines (what `--defaults` and MAVProxy's `param load` read); PX4 files are
@@ -35,6 +36,7 @@ RANGES = {
     "FW_T_CLMB_MAX": (0.5, 15.0),
     "FW_T_SINK_MAX": (2.0, 15.0),
     "FW_AIRSPD_TRIM": (0.5, 40.0),
+    "FW_TKO_PITCH_MIN": (0.0, 45.0),
     "NAV_ACC_RAD": (0.05, 200.0),
 }
 # PX4 refuses a trim airspeed outside [FW_AIRSPD_MIN, FW_AIRSPD_MAX]; the SIH airplane's maximum is 20 m/s.
@@ -114,6 +116,9 @@ def derive_params(vehicle, firmware: str) -> ParamSet:
             "FW_T_SINK_MAX": _clamp("FW_T_SINK_MAX", sink, notes, why_s),
             "FW_AIRSPD_TRIM": _clamp("FW_AIRSPD_TRIM", v, notes, "airspeed_ms"),
             "NAV_ACC_RAD": _clamp("NAV_ACC_RAD", radius, notes, "acceptance_radius_m"),
+            # PX4 stores no NAV_TAKEOFF pitch (param1); its fixed-wing takeoff takes this parameter.
+            "FW_TKO_PITCH_MIN": _clamp("FW_TKO_PITCH_MIN", float(vehicle.takeoff_pitch_deg), notes,
+                                       "takeoff_pitch_deg"),
         }
         if values["FW_AIRSPD_TRIM"] > PX4_AIRSPEED_MAX_DEFAULT:
             values["FW_AIRSPD_MAX"] = round(values["FW_AIRSPD_TRIM"] * 1.25, 1)
