@@ -59,7 +59,7 @@ class DCAStarPSO:
     defaults = {"w": 0.73, "c1": 1.5, "c2": 1.5, "dc": True, "astar": True, "vmax_frac": 0.1,
                 "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0, "init_spread": 1.0,
                 "feasibility_first": True, "threat_weight": 50.0, "pbest_context": True,
-                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "dc_top_k": 0, "pbest_to_gbest": True}
+                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "pbest_to_gbest": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params) -> OptimizerResult:
@@ -102,13 +102,20 @@ class DCAStarPSO:
                 if use_dc:
                     slices = group_slices(nw, g)
                     gp = ctx.costs(pbest, g, mt)
-                    gx = ctx.set_into(x, mt_x, pbest, mt, slices, g) if p["pbest_context"] else ctx.costs(x, g, mt_x)
+                    figs = None
+                    if p["pbest_context"]:
+                        gx, figs = ctx.set_into(x, mt_x, pbest, mt, slices, g)
+                    else:
+                        gx = ctx.costs(x, g, mt_x)
                     better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
                     mask = np.zeros(x.shape[:2], dtype=bool)
                     for j, sl in enumerate(slices):
                         mask[:, sl] = better[:, j:j + 1]
                     pbest = np.where(mask[..., None], x, pbest)
-                    mt = ctx.measure(pbest, mask, mt, mt_x)
+                    if figs is not None:
+                        mt = ctx.merged(pbest, mask, mt, mt_x, figs, slices)
+                    else:
+                        mt = ctx.measure(pbest, mask, mt, mt_x)
                     f_pbest, feas = _totals(problem, mt)
                     if p["pbest_to_gbest"]:
                         tr.offer(pbest, f_pbest, feas)
@@ -124,17 +131,21 @@ class DCAStarPSO:
             if use_dc:
                 slices = group_slices(nw, g)
                 if p["gbest_context"]:
-                    pool, mt_pool, fresh = pbest, mt, None
+                    parts, fresh = [(pbest, mt)], None
                     if p["dc_swarm"] and it > 0:
                         # A particle's current group that just became its pbest's is the same candidate twice.
-                        pool, mt_pool = np.concatenate([pbest, x]), _stack(mt, mt_x)
+                        parts.append((x, mt_x))
                         fresh = np.concatenate([np.ones_like(mask), ~mask]) if use_dc else None
                     if p["dc_repair"]:
                         repaired = _repairs(problem, tr.best_route)
-                        pool, mt_pool = np.concatenate([pool, repaired]), _stack(mt_pool, problem.metrics(repaired))
+                        parts.append((repaired, problem.metrics(repaired)))
                         if fresh is not None:
                             fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
-                    dc_route = ctx.assemble(pool, mt_pool, tr.best_route, slices, g, int(p["dc_top_k"]), fresh)
+                    pool = np.concatenate([r for r, _ in parts])
+                    # Threat and terrain figures of the pool, with a spare first row for the route itself.
+                    inside = np.concatenate([parts[0][1].inside[:1], *(m_.inside for _, m_ in parts)])
+                    under = np.concatenate([parts[0][1].under[:1], *(m_.under for _, m_ in parts)])
+                    dc_route = ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
                 else:  # (19)–(20) as written: the lowest-F_g group of any pbest, concatenated
                     best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
                     dc_route = np.empty((nw, 3))
@@ -186,61 +197,79 @@ class _Groups:
 
     def set_into(self, x, mt_x, base, mt_base, slices, g):
         """F_g of each group of x set into `base` (row by row). Alternate groups go in per pass, so
-        every window's neighbours are base's (three passes for single-waypoint groups)."""
+        every window's neighbours are base's (three passes for single-waypoint groups). Also returns
+        the passes' threat and terrain figures (pass, row, segment) for `merged`."""
         period = _period(slices)
+        passes = min(period, len(slices))
         out = np.empty((x.shape[0], len(slices)))
-        for phase in range(min(period, len(slices))):
+        figs = np.empty((2, passes) + mt_base.inside.shape)
+        for phase in range(passes):
             mask = np.zeros(x.shape[:2], dtype=bool)
             for j in range(phase, len(slices), period):
                 mask[:, slices[j]] = True
             hybrid = np.where(mask[..., None], x, base)
-            costs = self.costs(hybrid, g, self.measure(hybrid, mask, mt_base, mt_x))
+            mt_h = self.measure(hybrid, mask, mt_base, mt_x)
+            figs[0, phase], figs[1, phase] = mt_h.inside, mt_h.under
+            costs = self.costs(hybrid, g, mt_h)
             out[:, phase::period] = costs[:, phase::period]
-        return out
+        return out, figs
 
-    def assemble(self, pool, mt_pool, gbest, slices, g, top_k: int, fresh=None):
-        """gbest_DC in context: pass by pass, candidate groups of `pool` are set into the route
-        assembled so far (starting from gbest) and the group with the lowest F_g is kept. With
-        `top_k` > 0 only each group's best `top_k` candidates by their own F_g (in their own
-        particle) are tried in context; `fresh` (pool rows × waypoints, bool) marks the candidates
-        that are not repeats of another row's."""
+    def merged(self, routes, from_x, mt_base, mt_x, figs, slices):
+        """Metrics of routes mixing base's and x's groups (`from_x` per waypoint) without measuring a
+        segment anew: a segment inside one source is that source's, and a junction between an x
+        group and a base group was measured in the `set_into` pass that set that x group in."""
+        inside_k, under_k = reuse_known(from_x, mt_base.inside, mt_base.under, mt_x.inside, mt_x.under)[1:]
+        m, nw = from_x.shape
+        src = np.full((m, nw + 2), -1, dtype=np.int8)
+        src[:, 1:-1] = from_x
+        a, b = src[:, :-1], src[:, 1:]
+        junction = (a >= 0) & (b >= 0) & (a != b)
+        if junction.any():
+            period = _period(slices)
+            phase_of = np.empty(nw, dtype=np.intp)
+            for j, sl in enumerate(slices):
+                phase_of[sl] = j % period
+            seg = np.arange(nw + 1)
+            x_side = np.clip(np.where(a == 1, seg - 1, seg), 0, nw - 1)  # the waypoint that came from x
+            rows = np.broadcast_to(np.arange(m)[:, None], x_side.shape)
+            ph = phase_of[x_side]
+            inside_k = np.where(junction, figs[0][ph, rows, seg], inside_k)
+            under_k = np.where(junction, figs[1][ph, rows, seg], under_k)
+        return self.problem.metrics(routes, (np.ones_like(inside_k, dtype=bool), inside_k, under_k))
+
+    def assemble(self, pool, inside, under, gbest, slices, g, fresh=None):
+        """gbest_DC in context: pass by pass, every candidate group of `pool` is set into the route
+        assembled so far (starting from gbest) and the group with the lowest F_g is kept. `inside`
+        and `under` are the pool's threat and terrain figures below a spare first row; `fresh`
+        (pool rows × waypoints, bool) marks the candidates that are not repeats of another row's."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
-        own = self.costs(pool, g, mt_pool)  # (n, g)
-        if fresh is not None:
-            for j, sl in enumerate(slices):
-                own[~fresh[:, sl.start], j] = np.inf
-        k = min(top_k, n) if top_k > 0 else n
+        group_of = np.empty(nw, dtype=np.intp)
+        for j, sl in enumerate(slices):
+            group_of[sl] = j
         period = _period(slices)
-        cols = np.arange(nw + 1)
         for phase in range(min(period, len(slices))):
-            members = list(range(phase, len(slices), period))
-            order = np.argsort(own[:, members], axis=0, kind="stable")[:k]  # (k, members)
-            usable = np.isfinite(np.take_along_axis(own[:, members], order, axis=0))
-            keep = usable.any(axis=1)
-            order, usable = order[keep], usable[keep]
-            rows_n = len(order)
-            hybrid = np.repeat(route[None], rows_n + 1, axis=0)  # row 0 keeps the route as it is
-            owner = np.zeros((rows_n + 1, nw), dtype=np.intp)  # the pool row each waypoint comes from
-            mask = np.zeros((rows_n + 1, nw), dtype=bool)
-            for mi, j in enumerate(members):
-                use = np.nonzero(usable[:, mi])[0]
-                sl = slices[j]
-                hybrid[1 + use, sl] = pool[order[use, mi], sl]
-                owner[1 + use, sl] = order[use, mi][:, None]
-                mask[1 + use, sl] = True
+            members = np.arange(phase, len(slices), period)
+            in_pass = (group_of % period) == phase  # waypoints of this pass's groups
+            mask = np.zeros((n + 1, nw), dtype=bool)  # row 0 keeps the route as it is
+            mask[1:] = in_pass if fresh is None else fresh & in_pass
+            hybrid = np.where(mask[..., None], np.concatenate([route[None], pool]), route[None])
             mt_route = self.problem.metrics(route[None])
-            seg_owner = owner[:, np.minimum(cols, nw - 1)]  # a segment reused from the pool lies in one group
-            known = reuse_known(mask, np.repeat(mt_route.inside, rows_n + 1, axis=0),
-                                np.repeat(mt_route.under, rows_n + 1, axis=0), mt_pool.inside[seg_owner, cols],
-                                mt_pool.under[seg_owner, cols])
+            inside[0], under[0] = mt_route.inside[0], mt_route.under[0]
+            known = reuse_known(mask, np.broadcast_to(mt_route.inside, inside.shape),
+                                np.broadcast_to(mt_route.under, under.shape), inside, under)
             self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
             costs = self.costs(hybrid, g, self.problem.metrics(hybrid, known))[:, members]
-            costs[1:][~usable] = np.inf
-            rows = np.argmin(costs, axis=0)
-            for j, r in zip(members, rows, strict=True):
-                if r > 0:
-                    route[slices[j]] = hybrid[r, slices[j]]
+            if fresh is not None:  # a repeated candidate is not tried
+                costs[1:][~fresh[:, [slices[j].start for j in members]]] = np.inf
+            best = np.argmin(costs, axis=0)  # row 0 (keep) or 1 + the pool row
+            take = best > 0
+            if take.any():
+                keep_wp = in_pass & np.isin(group_of, members[take])
+                row_of = np.zeros(len(slices), dtype=np.intp)
+                row_of[members[take]] = best[take] - 1
+                wp = np.nonzero(keep_wp)[0]
+                route[wp] = pool[row_of[group_of[wp]], wp]
         return route
 
 
@@ -280,16 +309,6 @@ def _fields(mt: SegmentMetrics) -> list[np.ndarray]:
     return [getattr(mt, f.name) for f in dataclasses.fields(SegmentMetrics)]
 
 
-def _stack(*mts: SegmentMetrics) -> SegmentMetrics:
-    """Row-wise concatenation of segment metrics."""
-    return SegmentMetrics(*(np.concatenate(cols) for cols in zip(*(_fields(m) for m in mts), strict=True)))
-
-
-def _repeat(mt: SegmentMetrics, n: int) -> SegmentMetrics:
-    """A one-route metrics object repeated to n rows."""
-    return SegmentMetrics(*(np.repeat(a, n, axis=0) for a in _fields(mt)))
-
-
 def _where_rows(rows: np.ndarray, a: SegmentMetrics, b: SegmentMetrics) -> SegmentMetrics:
     """Per route: a's metrics where `rows`, else b's."""
     return SegmentMetrics(*(np.where(rows[:, None], x, y) for x, y in zip(_fields(a), _fields(b), strict=True)))
@@ -310,7 +329,7 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     out = np.empty((problem.n_waypoints, 3))
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, problem.threats,
                   problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_max,
-                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain.kernel_args, out)
+                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args, out)
     return out
 
 
