@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import clamp_velocity, merge_params, update_pbest, velocity_limit
+from mission_planner.optimizers.pso import merge_params, move, velocity_limit
 
 
 class AIWPSO:
@@ -54,10 +54,7 @@ class AIWPSO:
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)
             v = w * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)
-            v = clamp_velocity(v, vmax)
-            x = problem.clip(x + v)
-            f_x, _ = tr.evaluate(x)
-            success = update_pbest(x, f_x, pbest, f_pbest)
+            x, v, success = move(problem, tr, x, v, vmax, pbest, f_pbest)
             w = (p["w_max"] - p["w_min"]) * success.mean() + p["w_min"]
             # Mutation of the best particle into the worst one's place.
             sigma = p["sigma_start"] + (p["sigma_end"] - p["sigma_start"]) * (it - 1) / max(iterations - 1, 1)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import clamp_velocity, merge_params, update_pbest, velocity_limit
+from mission_planner.optimizers.pso import close_iteration, merge_params, move, velocity_limit
 
 
 def subswarm_bests(perm: np.ndarray, f_pbest: np.ndarray, size: int) -> np.ndarray:
@@ -83,11 +83,6 @@ class DMSPSO:
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)
             v = p["w"] * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (guide - x)
-            v = clamp_velocity(v, vmax)
-            x = problem.clip(x + v)
-            f_x, _ = tr.evaluate(x)
-            update_pbest(x, f_x, pbest, f_pbest)
-            tr.end_iteration()
-            if callback is not None:
-                callback(it, tr)
+            x, v, _ = move(problem, tr, x, v, vmax, pbest, f_pbest)
+            close_iteration(tr, it, callback)
         return tr.result()

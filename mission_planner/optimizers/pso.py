@@ -56,6 +56,23 @@ def update_pbest(x: np.ndarray, f_x: np.ndarray, pbest: np.ndarray, f_pbest: np.
     return better
 
 
+def move(problem, tr, x: np.ndarray, v: np.ndarray, vmax: np.ndarray | None, pbest: np.ndarray,
+         f_pbest: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The step every PSO variant shares after its velocity rule: clamp v, move x into the space,
+    evaluate the swarm and update the personal bests. Returns (x, v, improved mask)."""
+    v = clamp_velocity(v, vmax)
+    x = problem.clip(x + v)
+    f_x, _ = tr.evaluate(x)
+    return x, v, update_pbest(x, f_x, pbest, f_pbest)
+
+
+def close_iteration(tr, it: int, callback) -> None:
+    """Record the iteration's gbest and report it."""
+    tr.end_iteration()
+    if callback is not None:
+        callback(it, tr)
+
+
 class PSO:
     """Global-best PSO with constriction coefficients (Kennedy & Eberhart 1995; Clerc & Kennedy 2002)."""
 
@@ -79,11 +96,6 @@ class PSO:
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)
             v = p["w"] * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)
-            v = clamp_velocity(v, vmax)
-            x = problem.clip(x + v)
-            f_x, _ = tr.evaluate(x)
-            update_pbest(x, f_x, pbest, f_pbest)
-            tr.end_iteration()
-            if callback is not None:
-                callback(it, tr)
+            x, v, _ = move(problem, tr, x, v, vmax, pbest, f_pbest)
+            close_iteration(tr, it, callback)
         return tr.result()

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import clamp_velocity, merge_params, update_pbest, velocity_limit
+from mission_planner.optimizers.pso import close_iteration, merge_params, move, velocity_limit
 
 
 class PSOPC:
@@ -60,11 +60,6 @@ class PSOPC:
             other = (rows + rng.integers(1, m, size=m)) % m  # uniform over the m − 1 others
             v = (w * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)
                  + c3 * r3 * (x[other] - x))
-            v = clamp_velocity(v, vmax)
-            x = problem.clip(x + v)
-            f_x, _ = tr.evaluate(x)
-            update_pbest(x, f_x, pbest, f_pbest)
-            tr.end_iteration()
-            if callback is not None:
-                callback(it, tr)
+            x, v, _ = move(problem, tr, x, v, vmax, pbest, f_pbest)
+            close_iteration(tr, it, callback)
         return tr.result()
