@@ -11,36 +11,13 @@ import click
 from mission_planner.errors import MissionFileError
 
 
-def read_mission_file(path: str):
-    """A .plan or QGC WPL 110 file as a `Mission` (the export package's reader, by content)."""
-    try:
-        from mission_planner.export import read_mission
-    except ImportError:  # the export package is incomplete: read the two formats directly
-        read_mission = None
-    if read_mission is not None:
-        return read_mission(path)
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise MissionFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{p}: not UTF-8 text (byte {exc.start}); not a mission file") from None
-    if text.lstrip().startswith("QGC WPL"):
-        from mission_planner.export.waypoints import parse_waypoints
-
-        return parse_waypoints(text.lstrip(), str(p))
-    from mission_planner.export.qgc_plan import parse_plan
-
-    return parse_plan(text, str(p))
-
-
 def _load(scenario_path: str, mission_path: str):
     from mission_planner.checks import check_mission
+    from mission_planner.export import read_mission
     from mission_planner.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
-    mission = read_mission_file(mission_path)
+    mission = read_mission(mission_path)
     return scenario, check_mission(scenario, mission)
 
 

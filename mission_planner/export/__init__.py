@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from mission_planner.errors import MissionFileError
-from mission_planner.export.atomic import atomic_write_text
+from mission_planner.export.atomic import atomic_write_text, read_text
 from mission_planner.export.builder import build_mission
 from mission_planner.export.geojson import geojson_text
 from mission_planner.export.kml import kml_text
@@ -44,16 +44,7 @@ def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
 def read_mission(path: str | os.PathLike) -> Mission:
     """Read a .plan (QGC JSON) or QGC WPL 110 file, recognised by its content; MissionFileError if neither."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except IsADirectoryError:
-        raise MissionFileError(f"{path}: is a folder, not a mission file") from None
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start}); not a mission file") from None
+    text = read_text(path, "; not a mission file")
     head = text.lstrip()
     if head.startswith("QGC WPL"):
         return parse_waypoints(head, str(path))

@@ -64,3 +64,20 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write `text` as UTF-8 (newlines as given, no translation) to `path` atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_text(path: str | os.PathLike, what: str = "") -> str:
+    """A file's UTF-8 text (a BOM is dropped); MissionFileError naming the file when it cannot be read."""
+    from mission_planner.errors import MissionFileError
+
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except IsADirectoryError:
+        raise MissionFileError(f"{path}: is a folder, not a mission file") from None
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start}){what}") from None

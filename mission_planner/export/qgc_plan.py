@@ -511,11 +511,6 @@ def parse_plan(text: str, path: str = "<plan>") -> Mission:
 
 def read_plan(path: str | Path) -> Mission:
     """Read a QGroundControl .plan file."""
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    return parse_plan(text, str(path))
+    from mission_planner.export.atomic import read_text
+
+    return parse_plan(read_text(path), str(path))

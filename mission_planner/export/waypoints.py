@@ -136,11 +136,6 @@ def parse_waypoints(text: str, path: str = "<waypoints>") -> Mission:
 
 def read_waypoints(path: str | Path) -> Mission:
     """Read a QGC WPL 110 (.waypoints/.txt) file."""
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    return parse_waypoints(text, str(path))
+    from mission_planner.export.atomic import read_text
+
+    return parse_waypoints(read_text(path), str(path))
