@@ -74,16 +74,21 @@ def draw_map(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
     ax.legend(fontsize=7, loc="best")
 
 
-def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
-    """Terrain surface with the threat spheres and the routes."""
+def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None, clip: bool = True) -> None:
+    """Terrain surface with the threat spheres and the routes. With `clip` the spheres are cut at the
+    flight space's altitude limits (wide maps draw kilometre-sized spheres far above the z axis)."""
     gx, gy, gz = grid or _terrain_grid(scenario, max_cells=120)
     X, Y = np.meshgrid(gx / 1e3, gy / 1e3)
     ax.plot_surface(X, Y, np.where(np.isfinite(gz), gz, np.nan), cmap="terrain", linewidth=0, antialiased=False,
-                    alpha=0.75, rstride=1, cstride=1)
-    u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:9j]
+                    alpha=0.8, rstride=1, cstride=1)
+    z_lo, z_hi = scenario.space.z_min_m, scenario.space.z_max_m
+    u, v = np.mgrid[0:2 * np.pi:20j, 0:np.pi:11j]
     for x, y, z, r in scenario.threats:
-        ax.plot_wireframe(x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v), y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v),
-                          z + r * np.cos(v), color="red", linewidth=0.3, alpha=0.6)
+        zs = z + r * np.cos(v)
+        if clip:
+            zs = np.where((zs >= z_lo) & (zs <= z_hi), zs, np.nan)
+        ax.plot_wireframe(x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v), y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v), zs,
+                          color="red", linewidth=0.3, alpha=0.5)
     for k, (name, pts) in enumerate(routes.items()):
         ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, pts[:, 2], "-", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)],
                 lw=2, label=name)
@@ -92,7 +97,7 @@ def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
     ax.set_xlabel("x (km)")
     ax.set_ylabel("y (km)")
     ax.set_zlabel("alt AMSL (m)")
-    ax.set_zlim(scenario.space.z_min_m, scenario.space.z_max_m)
+    ax.set_zlim(z_lo, z_hi)
     ax.view_init(elev=35, azim=-120)
 
 
@@ -203,32 +208,6 @@ def save_figure(fig, output: str | Path, dpi: int = 130) -> Path:
     return output
 
 
-def _draw_3d_clipped(ax, scenario, routes: dict[str, np.ndarray]) -> None:
-    """Like `draw_3d`, with the threat spheres cut at the planning space's altitude limits (wide maps draw
-    kilometre-sized spheres far above the z axis otherwise)."""
-    gx, gy, gz = _terrain_grid(scenario, max_cells=120)
-    X, Y = np.meshgrid(gx / 1e3, gy / 1e3)
-    ax.plot_surface(X, Y, np.where(np.isfinite(gz), gz, np.nan), cmap="terrain", linewidth=0, antialiased=False,
-                    alpha=0.8, rstride=1, cstride=1)
-    z_lo, z_hi = scenario.space.z_min_m, scenario.space.z_max_m
-    u, v = np.mgrid[0:2 * np.pi:20j, 0:np.pi:11j]
-    for x, y, z, r in scenario.threats:
-        zs = z + r * np.cos(v)
-        zs = np.where((zs >= z_lo) & (zs <= z_hi), zs, np.nan)
-        ax.plot_wireframe(x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v), y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v), zs,
-                          color="red", linewidth=0.3, alpha=0.5)
-    for k, (name, pts) in enumerate(routes.items()):
-        ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, pts[:, 2], "-", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)],
-                lw=2, label=name)
-    ax.scatter(*(scenario.start[:2] / 1e3), scenario.start[2], color="k", marker="^", s=40)
-    ax.scatter(*(scenario.goal[:2] / 1e3), scenario.goal[2], color="k", marker="*", s=60)
-    ax.set_xlabel("x (km)")
-    ax.set_ylabel("y (km)")
-    ax.set_zlabel("alt AMSL (m)")
-    ax.set_zlim(z_lo, z_hi)
-    ax.view_init(elev=35, azim=-120)
-
-
 def routes_views_figure(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, title: str = "",
                         dpi: int = 90) -> Path:
     """Contour map and 3-D view with threat spheres of several routes (paper Figs. 6b–c, 9b–c) → image."""
@@ -239,7 +218,7 @@ def routes_views_figure(scenario, routes_lla: dict[str, np.ndarray], output: str
     draw_map(ax1, scenario, routes, grid=_terrain_grid(scenario, max_cells=300))
     # Draw in the order added (surface, spheres, routes) so the routes stay visible above the terrain.
     ax2 = fig.add_subplot(1, 2, 2, projection="3d", computed_zorder=False)
-    _draw_3d_clipped(ax2, scenario, routes)
+    draw_3d(ax2, scenario, routes)
     ax2.legend(fontsize=7, loc="upper left")
     if title:
         fig.suptitle(title)
