@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from mission_planner.terrain.grid import ground_at
+from mission_planner.terrain.grid import ground_at, locate
 
 PE = 3.5  # penalty constant Pe of (13)–(17)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
@@ -396,7 +396,6 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
     nseg = npts - 1
     n_threats = threats.shape[0]
     stamp = np.full(n_threats, -1, dtype=np.int64)
-    ny_map, nx_map = cmap.shape
     rows, cols = z.shape
     zf = z.ravel()
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
@@ -452,32 +451,14 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                                         total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
                                                                 threats[k, 1], threats[k, 2], threats[k, 3])
             inside[p, s] = total
-            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (ground_at's arithmetic).
+            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at).
             for kk in range(1, nd + 1):
                 f = kk / nd
                 px, py = ax + f * (bx - ax), ay + f * (by - ay)
                 q = s * nd + kk - 1
                 pz_pts[q] = az + f * (bz - az)
-                cell[q] = -1
-                u = (px - mx0) / mstep
-                v = (py - my0) / mstep
-                if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
-                    continue
-                i = min(int(u), nx_map - 2)
-                j = min(int(v), ny_map - 2)
-                fu = u - i
-                fv = v - j
-                c = (cmap[j, i] * (1 - fu) + cmap[j, i + 1] * fu) * (1 - fv) + \
-                    (cmap[j + 1, i] * (1 - fu) + cmap[j + 1, i + 1] * fu) * fv
-                r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
-                    (rmap[j + 1, i] * (1 - fu) + rmap[j + 1, i + 1] * fu) * fv
-                if not (c >= 0.0 and c <= cols - 1 and r >= 0.0 and r <= rows - 1):
-                    continue
-                c0 = min(int(c), cols - 2)
-                r0 = min(int(r), rows - 2)
-                fcs[q] = c - c0
-                frs[q] = r - r0
-                cell[q] = r0 * cols + c0
+                r0, c0, frs[q], fcs[q] = locate(px, py, cmap, rmap, mx0, my0, mstep, rows, cols)
+                cell[q] = r0 * cols + c0 if r0 >= 0 else -1
         # Terrain, pass 2: the height gathers; outside the DEM or nodata counts as under (C_collision).
         for s in range(nseg):
             if cell[s * nd] == -2:

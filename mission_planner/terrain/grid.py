@@ -182,14 +182,14 @@ def _bilerp(grid: np.ndarray, i: np.ndarray, j: np.ndarray, fu: np.ndarray, fv: 
 
 
 @njit(cache=True, nogil=True, inline="always")
-def ground_at(x, y, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover - compiled
-    """Ground under one frame point: the frame→pixel map, then the DEM's four posts (NaN outside)."""
+def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover - compiled
+    """Where a frame point falls among the DEM's posts: (r0, c0, fr, fc) of the cell's upper-left
+    post and the fractions towards the next row and column; r0 = −1 outside the DEM."""
     ny_map, nx_map = cmap.shape
-    rows, cols = z.shape
     u = (x - mx0) / mstep
     v = (y - my0) / mstep
     if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
-        return np.nan
+        return -1, 0, 0.0, 0.0
     i = min(int(u), nx_map - 2)
     j = min(int(v), ny_map - 2)
     fu = u - i
@@ -199,11 +199,19 @@ def ground_at(x, y, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover - compi
     r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
         (rmap[j + 1, i] * (1 - fu) + rmap[j + 1, i + 1] * fu) * fv
     if not (c >= 0.0 and c <= cols - 1 and r >= 0.0 and r <= rows - 1):
-        return np.nan
+        return -1, 0, 0.0, 0.0
     c0 = min(int(c), cols - 2)
     r0 = min(int(r), rows - 2)
-    fc = c - c0
-    fr = r - r0
+    return r0, c0, r - r0, c - c0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def ground_at(x, y, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover - compiled
+    """Ground under one frame point: the frame→pixel map, then the DEM's four posts (NaN outside)."""
+    rows, cols = z.shape
+    r0, c0, fr, fc = locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols)
+    if r0 < 0:
+        return np.nan
     top = z[r0, c0] + fc * (z[r0, c0 + 1] - z[r0, c0])
     bot = z[r0 + 1, c0] + fc * (z[r0 + 1, c0 + 1] - z[r0 + 1, c0])
     return top + fr * (bot - top)
