@@ -74,7 +74,7 @@ def test_paper_suite_has_the_papers_configurations():
     assert {c.algorithm for c in t3} == {"de", "pso", "qpso", "aiwpso", "psopc", "dcastar-pso"}
     t5 = {c.algorithm: c for c in cfgs if c.table == "5"}
     assert {a: (c.particles, c.divisions) for a, c in t5.items()} == {
-        "cso": (200, 6), "ccpso2": (200, 6), "dmspso": (60, 6), "slpso": (100, 6), "dcastar-pso": (200, 5)}
+        "cso": (200, 5), "ccpso2": (200, 5), "dmspso": (60, 5), "slpso": (100, 5), "dcastar-pso": (200, 5)}
     assert all(c.case == "III" and c.nw == 100 and c.iterations == 100 for c in t5.values())
     runs = suite_runs("paper", 30, algorithms=ALL)
     assert len(runs) == 35 * 30

@@ -35,7 +35,8 @@ SWEEP_JSON = "sweep.json"
 SUITES = ("paper", "quick")
 # Table 3 and Table 5 algorithms in the paper's row order (SPEC.md §7).
 TABLE3_ALGORITHMS = ("de", "dcastar-pso", "pso", "qpso", "aiwpso", "psopc")
-TABLE5 = (("cso", 200, 6), ("ccpso2", 200, 6), ("dmspso", 60, 6), ("slpso", 100, 6), ("dcastar-pso", 200, 5))
+# Table 5 names Nd = 5 for DCA*PSO; every algorithm gets the same problem (Nd = 5) so that F compares.
+TABLE5 = (("cso", 200, 5), ("ccpso2", 200, 5), ("dmspso", 60, 5), ("slpso", 100, 5), ("dcastar-pso", 200, 5))
 DCASTAR = "dcastar-pso"
 # DCA*PSO's paper parameters (Table 1 and 4); the baselines' registry defaults are the paper's (Table 2, 4).
 DCASTAR_PARAMS = {"w": 0.73, "c1": 1.5, "c2": 1.5}
