@@ -23,10 +23,11 @@ SPEC.md §4–5. Choices where the paper is silent or ambiguous (kept here, in o
   group leaving a threat beats a shorter one inside it; the A* particle pays C for entering a
   threat or the terrain. F and the reported costs are unchanged. `feasibility_first=false` compares
   by F alone, as the paper writes it.
-- Beyond the paper: the gbest_DC candidates also include repaired copies of the previous gbest
-  (`dc_repair`, see `_repairs`): smoothed ones, which let DC remove an isolated sharp turn, and one
-  with waypoints pushed out of the threats they sit in. Without them, case III (Nw = 100) often ended
-  one turn or one threat short of feasible.
+- Beyond the paper: repaired copies of the previous gbest (`dc_repair`, see `_repairs`) join the
+  gbest_DC candidates and compete for gbest whole: smoothed ones, which remove an isolated sharp
+  turn, one with waypoints pushed out of the threats they sit in, and one with waypoints raised to
+  the climb/dive limits. Without them, case III (Nw = 100) often ended one turn or one threat short
+  of feasible, and cases I–II at Nw = 20–25 one steep leg short.
 - gbest also takes the best personal best (`pbest_to_gbest`), not only gbest_DC and the A* route.
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
@@ -138,7 +139,10 @@ class DCAStarPSO:
                         fresh = np.concatenate([np.ones_like(mask), ~mask]) if use_dc else None
                     if p["dc_repair"]:
                         repaired = _repairs(problem, tr.best_route)
-                        parts.append((repaired, problem.metrics(repaired)))
+                        mt_rep = problem.metrics(repaired)
+                        parts.append((repaired, mt_rep))
+                        tr.evaluations += len(repaired)
+                        tr.offer(repaired, *_totals(problem, mt_rep))  # whole, too: a profile fix spans groups
                         if fresh is not None:
                             fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
                     pool = np.concatenate([r for r, _ in parts])
@@ -273,11 +277,12 @@ class _Groups:
         return route
 
 
-def _repairs(problem, route: np.ndarray) -> np.ndarray:
+def _repairs(problem, route: np.ndarray, p_profile: bool = True) -> np.ndarray:
     """Repaired copies of a route, candidates for gbest_DC: two smoothed ones (each waypoint moved a
     quarter and half of the way to the midpoint of its neighbours), which remove an isolated sharp
-    turn, and one with every waypoint that lies within 1.15 × a threat's cross-section radius at its
-    altitude pushed horizontally out to that distance from the threat's centre."""
+    turn; one with every waypoint that lies within 1.15 × a threat's cross-section radius at its
+    altitude pushed horizontally out to that distance from the threat's centre; and (`p_profile`)
+    one raised to the climb/dive limits (`_climb_profile`)."""
     pts = problem.full(route[None])[0]
     mid = 0.5 * (pts[:-2] + pts[2:])
     out = [route + 0.25 * (mid - route), route + 0.5 * (mid - route)]
@@ -296,7 +301,27 @@ def _repairs(problem, route: np.ndarray) -> np.ndarray:
             unit = d[rows, kk] / np.maximum(dist[rows, kk], 1e-9)[:, None]
             pushed[rows, :2] = th[kk, :2] + unit * (1.15 * r_here[rows, kk])[:, None]
         out.append(pushed)
+    if p_profile:
+        out.append(_climb_profile(problem, pts))
     return problem.clip(np.stack(out))
+
+
+def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
+    """The route with waypoints raised just enough that no leg climbs or dives beyond the limits
+    (a forward pass for the dive limit, a backward one for the climb; S and T stay). Raising only
+    never takes a dividing point nearer the terrain."""
+    z = pts[:, 2].copy()
+    h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
+    # A hair inside the limits, so that rounding does not put a leg just over them.
+    tan_dive, tan_climb = 0.999 * math.tan(-problem.phi_min), 0.999 * math.tan(problem.phi_max)
+    n = len(z) - 1  # index of T
+    for i in range(n - 1):
+        z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
+    for i in range(n - 1, 0, -1):
+        z[i] = max(z[i], z[i + 1] - h[i] * tan_climb)
+    route = pts[1:-1].copy()
+    route[:, 2] = z[1:-1]
+    return route
 
 
 def _period(slices: list[slice]) -> int:
