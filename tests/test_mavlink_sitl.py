@@ -111,7 +111,8 @@ PX4_CLIENT = """
     from mission_planner.mission import Mission, MissionItem
 
     url = "udpin:127.0.0.1:14550"
-    items = [MissionItem(22, 3, (15.0, 0, 0, None), 47.3977, 8.5456, 40.0)]
+    # PX4 stores no NAV_TAKEOFF pitch (param1 comes back 0), so the plan has 0 there, as the exporter writes it.
+    items = [MissionItem(22, 3, (0.0, 0, 0, None), 47.3977, 8.5456, 40.0)]
     items += [MissionItem(16, 3, (0, 0, 0, None), 47.3977 + 1e-3 * i, 8.5456, 100.0) for i in range(1, 6)]
     landing = [MissionItem(189, 2, (0, 0, 0, 0), 0, 0, 0.0),
                MissionItem(21, 3, (0, 0, 0, None), 47.3977, 8.5456, 0.0)]
@@ -128,11 +129,27 @@ PX4_CLIENT = """
 """
 
 
-@pytest.mark.skipif(not os.environ.get("PX4_SITL"), reason="PX4 SITL not installed: set PX4_SITL to a command "
-                                                           "that starts it")
+def _px4() -> tuple[str, str] | None:
+    """(binary, etc folder) of an installed PX4 SITL ($PX4_SITL or `px4` on PATH), else None."""
+    from mission_planner.sitl.runner import find_binary, px4_etc
+
+    binary = find_binary("px4")
+    if binary is None:
+        return None
+    try:
+        return str(binary), str(px4_etc(binary))
+    except Exception:  # a px4 binary without its etc folder is not a usable SITL
+        return None
+
+
+@pytest.mark.skipif(_px4() is None, reason="PX4 SITL not installed: set PX4_SITL or put px4 (px4_sitl_default) "
+                                           "on PATH")
 def test_px4_sitl_upload_verify_download(tmp_path):
     reason = _netns_ok()
     if reason:
         pytest.skip(reason)
-    out = _run_in_netns(os.environ["PX4_SITL"], PX4_CLIENT, tmp_path)
+    binary, etc = _px4()
+    start = (f"PX4_SIMULATOR=sihsim PX4_SIM_MODEL=sihsim_airplane PX4_SYS_AUTOSTART=10041 "
+             f"{shlex.quote(binary)} -d {shlex.quote(etc)} -w {shlex.quote(str(tmp_path / 'px4'))}")
+    out = _run_in_netns(start, PX4_CLIENT, tmp_path)
     assert "PX4-SITL-OK" in out
