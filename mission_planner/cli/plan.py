@@ -89,14 +89,14 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     ending = ending or ms.ending
     # The paper tests Nd dividing points per segment against the ground itself. A mission must keep
     # min_clearance_m at DEM resolution along every leg (the checker), so by default `plan` tests
-    # enough dividing points for a leg 1.5 times the mean leg at DEM resolution, against the ground
+    # enough dividing points for a leg three times the mean leg at DEM resolution, against the ground
     # plus 1.25 × min_clearance_m (the margin absorbs what falls between the points and turn arcs).
     if paper_collision:
         clearance, divisions_used = 0.0, pl.divisions
     else:
         clearance = 1.25 * scenario.vehicle.min_clearance_m
         mean_leg = float(math.dist(scenario.start, scenario.goal)) / (pl.waypoints + 1)
-        divisions_used = max(pl.divisions, min(200, math.ceil(1.5 * mean_leg / scenario.terrain.resolution_m)))
+        divisions_used = max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / scenario.terrain.resolution_m)))
     problem = Problem(scenario, divisions=divisions_used, clearance_m=clearance)
 
     show = sys.stderr.isatty() if progress is None else progress
@@ -121,6 +121,7 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     import numpy as np
 
     points = problem.full(result.route[None])[0]
+    points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
     route_lla = scenario.to_geodetic(points)
     check = check_route(scenario, points)
     from mission_planner.errors import MissionFileError
@@ -133,6 +134,9 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
             raise
         # An infeasible route the builder cannot turn into a mission (a waypoint under the ground).
         mission, notes = None, [f"no mission can be built from this route: {exc}"]
+    if dropped:
+        notes.append(f"{dropped} waypoint(s) within the acceptance radius ({scenario.vehicle.acceptance_radius_m:g} m)"
+                     " of the previous one were dropped: an autopilot counts both as reached at once")
     report = {
         "scenario": str(scenario_path), "algorithm": result.algorithm, "seed": pl.seed,
         "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
@@ -177,6 +181,19 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     else:
         click.echo(f"not written: {output} (use --allow-infeasible to write it anyway)", err=True)
     sys.exit(1)
+
+
+def drop_close_waypoints(points, min_distance_m: float):
+    """The route without interior waypoints closer than `min_distance_m` (horizontally) to the last one
+    kept, and how many were dropped. S and T stay."""
+    import numpy as np
+
+    keep = [0]
+    for k in range(1, len(points) - 1):
+        if float(np.hypot(*(points[k, :2] - points[keep[-1], :2]))) >= min_distance_m:
+            keep.append(k)
+    keep.append(len(points) - 1)
+    return points[keep], len(points) - len(keep)
 
 
 def _json_default(value):

@@ -109,5 +109,5 @@ class Tracker:
             algorithm=self.algorithm, seed=self.seed, route=self.best_route.copy(),
             cost=self.best_cost, terms={k: float(v[0]) for k, v in terms.items()},
             feasible=self.best_feasible, history=list(self.history), gc=self.gc,
-            evaluations=self.evaluations, runtime_s=time.perf_counter() - self._t0,
+            evaluations=int(round(self.evaluations)), runtime_s=time.perf_counter() - self._t0,
             params=dict(self.params))
