@@ -116,14 +116,15 @@ def test_plan_flags_override_scenario(tmp_path):
 
 
 def test_infeasible_route_is_not_written_without_allow(tmp_path):
-    # Two iterations of a tiny swarm cannot clear the ridges: the checker refuses the route.
-    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
+    # One iteration of a tiny swarm cannot clear the ridges: the checker refuses the route (seed 2 leaves
+    # every waypoint above the ground, so --allow-infeasible can still build the mission).
+    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
                              "astar=false")
     assert res.exit_code == 1
     assert "violation" in res.output
     assert not out.exists()
     assert json.loads(report.read_text())["feasible"] is False
-    res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
+    res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
                           "astar=false", "--allow-infeasible")
     assert res2.exit_code == 1 and out2.exists()
 
@@ -151,3 +152,11 @@ def test_show_draws_png_and_html(tmp_path):
     r = CliRunner().invoke(main, ["show", str(JACKSBORO), str(out), "-o", str(html), "--html"])
     assert r.exit_code == 0, r.output
     assert "plotly" in html.read_text()[:200000]
+
+
+def test_route_under_the_ground_is_never_written(tmp_path):
+    # Seed 3 leaves a waypoint under the ground: no mission is built even with --allow-infeasible.
+    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
+                             "astar=false", "--allow-infeasible")
+    assert res.exit_code == 1 and not out.exists()
+    assert "no mission can be built" in res.output
