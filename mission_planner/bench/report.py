@@ -600,8 +600,8 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
               "- Iterations for Table 5 are 100 (as Table 1 for case III; the paper's Fig. 11 runs to 100).",
               "- Gc here counts the initial swarm as iteration 0.",
               "- The paper's Table 5 DCA*PSO row repeats its Table 1 case III Nw = 100 row; ours is its own run "
-              "with Table 4's m = 200 and Nd = 5. With Nd = 5 the collision term samples each segment at fewer "
-              "points than the baselines' Nd = 6, so Table 5's F values are not strictly on one scale.",
+              "with Table 4's m = 200 and Nd = 5, and every Table 5 algorithm gets that same problem (Nd = 5) so "
+              "that their F values compare.",
               "- Seeds: run k uses seed k (NumPy PCG64); the paper's seeds are unknown.",
               "- Work per iteration differs between algorithms (see the evaluations column: CCPSO2 evaluates "
               "every sub-component's candidates), as in the paper, which compares at equal iterations.",
