@@ -76,6 +76,10 @@ def test_clear(vehicle):
     upload(Mission(items=waypoints(3)), vehicle.url)
     cleared_before = vehicle.cleared
     assert clear(vehicle.url) == ["mission"]
+    # MAVSDK reports the clear to its subscriber on its own thread, possibly just after the ACK.
+    deadline = time.monotonic() + 3.0
+    while vehicle.cleared == cleared_before and time.monotonic() < deadline:
+        time.sleep(0.02)
     assert vehicle.cleared == cleared_before + 1
 
 
