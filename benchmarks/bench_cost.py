@@ -61,14 +61,18 @@ def case_iii_scenario(dem: str, n_threats: int, n_waypoints: int, divisions: int
         return case_iii_scenario(dem, n_threats, n_waypoints, divisions, seed + 1)
 
 
-def bench(dem: str, particles: int, waypoints: int, divisions: int, threats: int, repeat: int) -> dict:
-    """Best-of-`repeat` full-swarm evaluations per second on a random swarm in the flight space."""
+def bench(dem: str, particles: int, waypoints: int, divisions: int, threats: int, repeat: int,
+          spread: float = 1.0) -> dict:
+    """Best-of-`repeat` full-swarm evaluations per second on a random swarm in the flight space:
+    the paper's initialisation (37) with cross-track offsets over `spread` of the available width
+    (1 = the whole width, the initial swarm; smaller = a swarm gathered around the route, as it is
+    after the first iterations)."""
     from mission_planner.cost import Problem
 
     scenario = case_iii_scenario(dem, threats, waypoints, divisions)
     problem = Problem(scenario, waypoints, divisions)
     rng = np.random.default_rng(0)
-    swarm = problem.initial_swarm(particles, rng)
+    swarm = problem.initial_swarm(particles, rng, spread=spread)
     swarm[..., 2] += rng.uniform(-200, 400, swarm.shape[:2])
     swarm = problem.clip(swarm)
     problem.evaluate(swarm)  # JIT warm-up (compiles or loads the cached kernels)
@@ -100,14 +104,17 @@ def main() -> None:
     ap.add_argument("--divisions", type=int, default=5)
     ap.add_argument("--threats", type=int, default=32)
     ap.add_argument("--repeat", type=int, default=10)
+    ap.add_argument("--spreads", default="1,0.2,0.05",
+                    help="cross-track spreads of the swarm to time (1 = the paper's full-width initial swarm)")
     args = ap.parse_args()
-    r = bench(args.dem, args.particles, args.waypoints, args.divisions, args.threats, args.repeat)
-    print(f"{Path(r['dem']).name}: m={r['particles']} Nw={r['waypoints']} Nd={r['divisions']} "
-          f"threats={r['threats']}, NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
-    print(f"  {r['seconds_per_eval'] * 1e3:.3f} ms per swarm evaluation, {r['segments_per_s']:.3g} segments/s")
-    verdict = "meets" if r["evals_per_s"] >= TARGET else "below"
-    print(f"  {r['evals_per_s']:.0f} full-swarm evaluations/s wall clock ({verdict} the {TARGET:.0f}/s target); "
-          f"{1.0 / r['cpu_seconds_per_eval']:.0f}/s by process CPU time")
+    for spread in (float(v) for v in args.spreads.split(",")):
+        r = bench(args.dem, args.particles, args.waypoints, args.divisions, args.threats, args.repeat, spread)
+        print(f"{Path(r['dem']).name}: m={r['particles']} Nw={r['waypoints']} Nd={r['divisions']} "
+              f"threats={r['threats']}, swarm spread {spread:g}, NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
+        print(f"  {r['seconds_per_eval'] * 1e3:.3f} ms per swarm evaluation, {r['segments_per_s']:.3g} segments/s")
+        verdict = "meets" if r["evals_per_s"] >= TARGET else "below"
+        print(f"  {r['evals_per_s']:.0f} full-swarm evaluations/s wall clock ({verdict} the {TARGET:.0f}/s target); "
+              f"{1.0 / r['cpu_seconds_per_eval']:.0f}/s by process CPU time")
 
 
 if __name__ == "__main__":
