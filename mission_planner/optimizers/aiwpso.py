@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import merge_params, move, velocity_limit
+from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.pso import merge_params, move, start_swarm
 
 
 class AIWPSO:
@@ -39,17 +39,9 @@ class AIWPSO:
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = merge_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p)
-        vmax = velocity_limit(problem, p["vmax_frac"])
         span = (problem.upper - problem.lower).reshape(-1)
-        x = problem.initial_swarm(particles, rng)
-        v = np.zeros_like(x)
-        f_x, _ = tr.evaluate(x)
-        pbest, f_pbest = x.copy(), f_x.copy()
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         w = p["w_max"]
-        tr.end_iteration()
-        if callback is not None:
-            callback(0, tr)
         for it in range(1, iterations + 1):
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)

@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import close_iteration, merge_params, move, velocity_limit
+from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.pso import close_iteration, merge_params, move, start_swarm
 
 
 def subswarm_bests(perm: np.ndarray, f_pbest: np.ndarray, size: int) -> np.ndarray:
@@ -62,17 +62,9 @@ class DMSPSO:
         size = max(1, int(p["subswarm"]))
         period = max(1, int(p["regroup"]))
         global_from = iterations - math.ceil(max(0.0, p["global_frac"]) * iterations) + 1
-        tr = Tracker(problem, self.name, seed, p)
-        vmax = velocity_limit(problem, p["vmax_frac"])
-        x = problem.initial_swarm(particles, rng)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         m = len(x)
-        v = np.zeros_like(x)
-        f_x, _ = tr.evaluate(x)
-        pbest, f_pbest = x.copy(), f_x.copy()
         perm = np.arange(m)
-        tr.end_iteration()
-        if callback is not None:
-            callback(0, tr)
         for it in range(1, iterations + 1):
             if it >= global_from:
                 guide = tr.best_route  # global phase

@@ -66,6 +66,17 @@ def move(problem, tr, x: np.ndarray, v: np.ndarray, vmax: np.ndarray | None, pbe
     return x, v, update_pbest(x, f_x, pbest, f_pbest)
 
 
+def start_swarm(problem, rng: np.random.Generator, name: str, seed, params: dict, particles: int, callback):
+    """What every PSO variant does first: its Tracker, velocity limit, the paper's initial swarm (36)–(37)
+    evaluated as iteration 0, zero velocities and pbest = x. Returns (tr, vmax, x, v, pbest, f_pbest)."""
+    tr = Tracker(problem, name, seed, params)
+    vmax = velocity_limit(problem, params["vmax_frac"])
+    x = problem.initial_swarm(particles, rng)
+    f_x, _ = tr.evaluate(x)
+    close_iteration(tr, 0, callback)
+    return tr, vmax, x, np.zeros_like(x), x.copy(), f_x.copy()
+
+
 def close_iteration(tr, it: int, callback) -> None:
     """Record the iteration's gbest and report it."""
     tr.end_iteration()
@@ -83,15 +94,7 @@ class PSO:
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = merge_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p)
-        vmax = velocity_limit(problem, p["vmax_frac"])
-        x = problem.initial_swarm(particles, rng)
-        v = np.zeros_like(x)
-        f_x, _ = tr.evaluate(x)
-        pbest, f_pbest = x.copy(), f_x.copy()
-        tr.end_iteration()
-        if callback is not None:
-            callback(0, tr)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         for it in range(1, iterations + 1):
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import close_iteration, merge_params, move, velocity_limit
+from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.pso import close_iteration, merge_params, move, start_swarm
 
 
 class PSOPC:
@@ -42,16 +42,8 @@ class PSOPC:
         p = merge_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"psopc: needs at least 2 particles (got {particles})")
-        tr = Tracker(problem, self.name, seed, p)
-        vmax = velocity_limit(problem, p["vmax_frac"])
-        x = problem.initial_swarm(particles, rng)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         m = len(x)
-        v = np.zeros_like(x)
-        f_x, _ = tr.evaluate(x)
-        pbest, f_pbest = x.copy(), f_x.copy()
-        tr.end_iteration()
-        if callback is not None:
-            callback(0, tr)
         rows = np.arange(m)
         for it in range(1, iterations + 1):
             w = p["w_start"] + (p["w_end"] - p["w_start"]) * (it - 1) / max(iterations - 1, 1)
