@@ -120,43 +120,8 @@ def route_figure(scenario, routes_lla: dict[str, np.ndarray], output: str | Path
     return _save(fig, output)
 
 
-def convergence_figure(curves: dict[str, np.ndarray], output: str | Path, title: str = "",
-                       log: bool = True) -> Path:
-    """Mean gbest cost per iteration for each label (paper Figs. 6a, 9a, 10a, 11)."""
-    plt = _agg()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for k, (name, curve) in enumerate(curves.items()):
-        ax.plot(np.arange(len(curve)), curve, color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], lw=1.5, label=name)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("mean gbest F")
-    if log:
-        ax.set_yscale("log")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return _save(fig, output)
-
-
 def _save(fig, output) -> Path:
-    import matplotlib.pyplot as plt
-
-    from mission_planner.export.atomic import atomic_write_bytes
-
-    output = Path(output)
-    import io
-
-    buf = io.BytesIO()
-    fmt = (output.suffix.lstrip(".") or "png").lower()
-    try:
-        fig.savefig(buf, format=fmt, dpi=130)
-    except ValueError as exc:
-        raise MissionPlannerError(f"{output}: cannot write a picture of type {fmt!r} ({exc})") from None
-    finally:
-        plt.close(fig)
-    atomic_write_bytes(output, buf.getvalue())
-    return output
+    return save_figure(fig, output)
 
 
 def route_html(scenario, routes_lla: dict[str, np.ndarray], output: str | Path, title: str = "") -> Path:
@@ -201,7 +166,7 @@ def save_figure(fig, output: str | Path, dpi: int = 130) -> Path:
     try:
         fig.savefig(buf, format=(output.suffix.lstrip(".") or "png").lower(), dpi=dpi)
     except ValueError as exc:
-        raise MissionPlannerError(f"{output}: cannot write this picture ({exc})") from None
+        raise MissionPlannerError(f"{output}: cannot write a picture of this type ({exc})") from None
     finally:
         plt.close(fig)
     atomic_write_bytes(output, buf.getvalue())
