@@ -177,7 +177,9 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         if d <= r_ok or (seq < last_reported and d <= 2 * r_ok):
             events.append((seq, tt, "inferred"))
             inferred.append({"seq": seq, "closest_m": _r(d), "t_s": _r(tt, 2), "radius_m": _r(r_ok)})
-    events.sort(key=lambda e: e[1])
+    # In time order; an item inferred at the moment its successor was reported (PX4 completes a waypoint
+    # and the DO_LAND_START after it in one navigator cycle) goes before it.
+    events.sort(key=lambda e: (e[1], e[0]))
     reached_seq = [s for s, _, _ in events]
     reach_time = {s: tt for s, tt, _ in events}
     not_reached = [s for s, _, _, _ in pos_seq if s not in reach_time]
