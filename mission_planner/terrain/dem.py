@@ -132,14 +132,19 @@ def _check_vertical(crs, source: str) -> None:
                        "orthometric (AMSL) heights first")
 
 
-def _open_file(path: str) -> Dem:
-    import rasterio
-    from rasterio.errors import RasterioIOError
-
+def _check_path(path: str) -> None:
+    """A DemError naming `path` when it is missing or a directory."""
     if not Path(path).exists():
         raise DemError(f"{path}: no such file")
     if Path(path).is_dir():
         raise DemError(f"{path}: is a directory, not a DEM file")
+
+
+def _open_file(path: str) -> Dem:
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    _check_path(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled below as "no CRS"
@@ -163,10 +168,7 @@ def _open_mosaic(paths: list[str]) -> Dem:
     datasets = []
     try:
         for p in paths:
-            if not Path(p).exists():
-                raise DemError(f"{p}: no such file")
-            if Path(p).is_dir():
-                raise DemError(f"{p}: is a directory, not a DEM file")
+            _check_path(p)
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled below as "no CRS"
