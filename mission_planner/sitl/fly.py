@@ -253,22 +253,19 @@ class VehicleLink:
         return None
 
     def get_param(self, name: str, timeout_s: float = 3.0) -> float | None:
-        for _ in range(3):
-            sent = time.monotonic()
-            self.send("param_request_read_send", self.target[0], self.target[1], name.encode(), -1)
-            while time.monotonic() - sent < timeout_s / 3:
-                got = self.state.params.get(name)
-                if got and got[1] >= sent:
-                    return got[0]
-                time.sleep(0.05)
-        return None
+        """PARAM_REQUEST_READ and the value the vehicle reports (None if it does not)."""
+        return self._param_exchange(name, timeout_s, "param_request_read_send", name.encode(), -1)
 
     def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
         """PARAM_SET and the value the vehicle echoes (None if it does not)."""
-        ptype = MAV.MAV_PARAM_TYPE_REAL32
+        return self._param_exchange(name, timeout_s, "param_set_send", name.encode(), float(value),
+                                    MAV.MAV_PARAM_TYPE_REAL32)
+
+    def _param_exchange(self, name: str, timeout_s: float, message: str, *args) -> float | None:
+        """Send `message` up to three times until a PARAM_VALUE for `name` newer than the request arrives."""
         for _ in range(3):
             sent = time.monotonic()
-            self.send("param_set_send", self.target[0], self.target[1], name.encode(), float(value), ptype)
+            self.send(message, self.target[0], self.target[1], *args)
             while time.monotonic() - sent < timeout_s / 3:
                 got = self.state.params.get(name)
                 if got and got[1] >= sent:
