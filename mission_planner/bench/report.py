@@ -344,6 +344,17 @@ def make_figures(rows: Sequence[dict[str, Any]], runs: dict[Key, dict[str, Any]]
 # --------------------------------------------------------------------------------------------------
 # The report of one output directory.
 
+def _selected_rows(out_dir: Path, keys, purpose: str) -> list[dict]:
+    """The rows of out_dir/results.csv (only those whose key is in `keys`, if given); an error when none."""
+    rows = read_results(out_dir / RESULTS_CSV)
+    if keys is not None:
+        wanted = set(keys)
+        rows = [r for r in rows if row_key(r) in wanted]
+    if not rows:
+        raise MissionPlannerError(f"{out_dir / RESULTS_CSV}: no results {purpose}")
+    return rows
+
+
 def write_report(out_dir: str | os.PathLike[str], keys: Iterable[Key] | None = None,
                  examples_dir: str | os.PathLike[str] = EXAMPLES_DIR, figures: bool = True) -> dict[str, Any]:
     """Write out_dir/tables.md and the figures (out_dir/figures/) from results.csv and runs.jsonl.
@@ -351,12 +362,7 @@ def write_report(out_dir: str | os.PathLike[str], keys: Iterable[Key] | None = N
     `keys` restricts the report to those runs (default: every row of results.csv).
     """
     out_dir = Path(out_dir)
-    rows = read_results(out_dir / RESULTS_CSV)
-    if keys is not None:
-        wanted = set(keys)
-        rows = [r for r in rows if row_key(r) in wanted]
-    if not rows:
-        raise MissionPlannerError(f"{out_dir / RESULTS_CSV}: no results to report")
+    rows = _selected_rows(out_dir, keys, "to report")
     t0 = time.perf_counter()
     tables = out_dir / "tables.md"
     tables.write_text(tables_markdown(rows))
@@ -524,12 +530,7 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
 
     out_dir = Path(out_dir)
     docs_path = Path(docs_path)
-    rows = read_results(out_dir / RESULTS_CSV)
-    if keys is not None:
-        wanted = set(keys)
-        rows = [r for r in rows if row_key(r) in wanted]
-    if not rows:
-        raise MissionPlannerError(f"{out_dir / RESULTS_CSV}: no results for {docs_path}")
+    rows = _selected_rows(out_dir, keys, f"for {docs_path}")
     summaries = summarize(rows)
     tests = rank_sums(rows)
     sweep: dict[str, Any] = {}
