@@ -27,13 +27,15 @@ docstring for how items, frames and the takeoff/landing legs are treated) and ch
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from mission_planner.errors import DemError, MissionFileError
+from mission_planner.errors import MissionFileError
+from mission_planner.flight import MIN_TURN_DEG
 from mission_planner.mission import (
     FRAME_FROM_INT,
     FRAME_GLOBAL,
@@ -59,7 +61,6 @@ UNITS = {"turn": "deg", "turn_leg": "m", "climb": "deg", "dive": "deg", "clearan
 POSITION_COMMANDS = {NAV_TAKEOFF: "TAKEOFF", NAV_WAYPOINT: "WAYPOINT", NAV_LOITER_UNLIM: "LOITER_UNLIM",
                      NAV_LOITER_TURNS: "LOITER_TURNS", NAV_LOITER_TIME: "LOITER_TIME",
                      NAV_LOITER_TO_ALT: "LOITER_TO_ALT", NAV_LAND: "LAND"}
-MIN_TURN_DEG = 0.5  # heading changes below this need no turn arc
 
 
 @dataclass
@@ -98,6 +99,8 @@ class RouteProfile:
     ground_m: np.ndarray
     leg: np.ndarray
     waypoint_distance_m: np.ndarray
+    floor_m: np.ndarray | None = None  # height above the ground each sample must keep
+    terminal: np.ndarray | None = None  # samples near the takeoff / landing (terminal floor)
 
 
 @dataclass
@@ -120,6 +123,8 @@ class CheckReport:
     terminal: list[dict[str, Any]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     profile: RouteProfile | None = None
+    flown: Any = None  # flight.FlownPath
+    failsafe: Any = None  # flight.FailsafeCoverage, where computed
 
     @property
     def feasible(self) -> bool:
@@ -146,7 +151,8 @@ class CheckReport:
             "legs": max(self.n_waypoints - 1, 0),
             "limits": {k: _num(v) for k, v in self.limits.items()},
             "labels": self.labels,
-            "terminal_legs": self.terminal,
+            "terminal_segments": self.terminal,
+            "failsafe": None if self.failsafe is None else self.failsafe.to_dict(),
             "notes": self.notes,
         }
 
@@ -169,8 +175,14 @@ class CheckReport:
         lines.append(f"  length {self.length_m / 1000:.3f} km, {self.n_waypoints} waypoints, "
                      f"{max(self.n_waypoints - 1, 0)} legs")
         for t in self.terminal:
-            lines.append(f"  terminal leg {t['leg']} ({t['phase']}): min clearance "
-                         f"{_fmt(t['min_clearance_m'])} m, not judged against min_clearance_m")
+            lines.append(f"  terminal {t['phase']} on leg {t['leg']}: {t['length_m']:.0f} m near the ground, lowest "
+                         f"clearance {_fmt(t['min_clearance_m'])} m (floor there {_fmt(t['floor_m'])} m)")
+        if self.failsafe is not None:
+            f = self.failsafe
+            need = "no RTL altitude covers it (the climb is too steep for the terrain ahead)" \
+                if f.needed_rtl_altitude_m is None else f"100 % needs RTL altitude ≥ {f.needed_rtl_altitude_m:.0f} m"
+            lines.append(f"  failsafe RTL at {f.rtl_altitude_m:.0f} m above home is safe from "
+                         f"{100 * f.share_safe:.1f} % of the route; {need}")
         lines.extend(f"  note: {n}" for n in self.notes)
         return lines
 
@@ -186,12 +198,15 @@ def _fmt(value: float | None) -> str:
 
 
 # --------------------------------------------------------------------------------------------------
-def check_route(scenario, points, labels: list[str] | None = None, terminal_legs: dict[int, str] | None = None,
-                takeoff_legs: set[int] | None = None) -> CheckReport:
-    """Check a route (N, 3) of frame points, start and goal included, against the scenario's vehicle,
-    terrain and threats (SPEC.md §6). `labels` name the waypoints in messages; `terminal_legs` maps
-    leg index → phase ("takeoff"/"landing") for legs not judged against min_clearance_m (reported in
-    `CheckReport.terminal`); `takeoff_legs` are judged against max(max_climb_deg, takeoff_pitch_deg)."""
+def check_route(scenario, points, labels: list[str] | None = None, stops: list | None = None,
+                model=None) -> CheckReport:
+    """Check a route (N, 3) of frame points against the scenario's vehicle, terrain and threats
+    (SPEC.md §6). `labels` name the points in messages. `stops` (`flight.Stop`, one per point, plus an
+    optional final "rtl") say what each point is — home, takeoff, waypoint, loiter, land; without them
+    every point is a waypoint and the route starts in the air. Turn, climb and threat limits are judged
+    on the polyline; clearance on the flown path (`flight.flown_path`) with `model` (`FlightModel`)."""
+    from mission_planner.flight import TURN, FlightModel, Stop, flown_path, turn_angles_deg, turn_room_m
+
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
         raise MissionFileError(f"a route needs at least two points (x, y, z); got an array shaped {pts.shape}")
@@ -200,8 +215,13 @@ def check_route(scenario, points, labels: list[str] | None = None, terminal_legs
         raise MissionFileError(f"waypoint {k}{_label(labels, k)} has a non-finite coordinate {pts[k].tolist()}")
     if labels is not None and len(labels) != len(pts):
         raise ValueError(f"{len(labels)} labels for {len(pts)} points")
-    terminal_legs = terminal_legs or {}
-    takeoff_legs = takeoff_legs or set()
+    if stops is None:
+        stops = [Stop("start", pts[0])] + [Stop("waypoint", p) for p in pts[1:]]
+    model = model or FlightModel.of(scenario)
+    route_stops = [s for s in stops if s.kind != "rtl"]
+    if len(route_stops) != len(pts):
+        raise ValueError(f"{len(route_stops)} stops for {len(pts)} points")
+    kinds = [s.kind for s in route_stops]
     v = scenario.vehicle
     terrain = scenario.terrain
     radius = v.turn_radius_m
@@ -213,9 +233,10 @@ def check_route(scenario, points, labels: list[str] | None = None, terminal_legs
         lat, lon = scenario.frame.to_geodetic(np.array([x]), np.array([y]))
         return float(np.asarray(lat).ravel()[0]), float(np.asarray(lon).ravel()[0])
 
-    def add(kind: str, index: int, value: float, limit: float, message: str, where=None, element=None) -> None:
+    def add(kind: str, index: int, value: float, limit: float, message: str, where=None, element=None,
+            label=None) -> None:
         element = element or ELEMENT[kind]
-        label = _label(labels, index) if element == "waypoint" else _leg_label(labels, index)
+        label = label or (_label(labels, index) if element == "waypoint" else _leg_label(labels, index))
         out.append(Violation(kind, index, float(value), float(limit), message, where, element,
                              label.strip(" ()") or None))
 
@@ -226,114 +247,45 @@ def check_route(scenario, points, labels: list[str] | None = None, terminal_legs
             f"{_latlon_text(lla(pts[k, 0], pts[k, 1]))} is outside the DEM {terrain.source}",
             lla(pts[k, 0], pts[k, 1]))
 
-    # Geometry of legs and turns.
+    # Geometry of legs and turns (turn limits at corners only: not at a takeoff, loiter or landing).
     d = np.diff(pts, axis=0)
     horiz = np.hypot(d[:, 0], d[:, 1])
     length3 = np.sqrt(horiz ** 2 + d[:, 2] ** 2)
     phi_deg = np.degrees(np.arctan2(d[:, 2], horiz))
-    theta_deg = np.zeros(n)
-    if n > 2:
-        a, b = d[:-1, :2], d[1:, :2]
-        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        dot = (a * b).sum(axis=1)
-        theta = np.abs(np.degrees(np.arctan2(cross, dot)))
-        theta[(horiz[:-1] == 0) | (horiz[1:] == 0)] = 0.0  # no heading on a vertical leg
-        theta_deg[1:-1] = theta
-    need = np.zeros(n)
-    need[1:-1] = radius * np.tan(np.radians(np.minimum(theta_deg[1:-1], 179.9)) / 2)
-
-    def available(leg: int, at: int) -> float:
-        """Straight length of `leg` (1-based) the turn at waypoint `at` may use."""
-        other = leg - 1 if at == leg else leg
-        whole = other in (0, n - 1) or theta_deg[other] < MIN_TURN_DEG
-        return float(horiz[leg - 1]) if whole else float(horiz[leg - 1]) / 2
-
+    corner = np.array([k == "waypoint" for k in kinds])
+    corner[0] = corner[-1] = False
+    theta_deg = np.where(corner, turn_angles_deg(pts), 0.0)
     for i in range(1, n - 1):
+        if not corner[i]:
+            continue
         if theta_deg[i] > v.max_turn_deg:
             add("turn", i, theta_deg[i], v.max_turn_deg, f"heading change {theta_deg[i]:.1f} deg at waypoint "
                 f"{i}{_label(labels, i)} exceeds max_turn_deg {v.max_turn_deg:g}", lla(*pts[i, :2]))
         if theta_deg[i] >= MIN_TURN_DEG:
-            room = min(available(i, i), available(i + 1, i))
-            if need[i] > room + 1e-6:
-                add("turn_leg", i, need[i], room, f"the {theta_deg[i]:.1f} deg turn at waypoint {i}"
-                    f"{_label(labels, i)} needs {need[i]:.1f} m of straight leg on each side (R = {radius:.1f} m); "
+            need = radius * math.tan(math.radians(min(theta_deg[i], 179.9)) / 2)
+            room = turn_room_m(pts, corner, theta_deg, i)
+            if need > room + 1e-6:
+                add("turn_leg", i, need, room, f"the {theta_deg[i]:.1f} deg turn at waypoint {i}"
+                    f"{_label(labels, i)} needs {need:.1f} m of straight leg on each side (R = {radius:.1f} m); "
                     f"only {room:.1f} m available", lla(*pts[i, :2]))
 
-    climb_limit = np.full(nlegs, v.max_climb_deg)
-    for leg in takeoff_legs:
-        if 1 <= leg <= nlegs:
-            climb_limit[leg - 1] = max(v.max_climb_deg, v.takeoff_pitch_deg)
     for leg in range(1, nlegs + 1):
+        if route_stops[leg].kind == "loiter" and horiz[leg - 1] <= max(route_stops[leg].radius_m, radius):
+            continue  # the altitude change is flown on the loiter circle, climbing or sinking as it can
         phi = phi_deg[leg - 1]
+        limit = max(v.max_climb_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.max_climb_deg
         mid = lla(*(0.5 * (pts[leg - 1, :2] + pts[leg, :2])))
-        if phi > climb_limit[leg - 1]:
-            add("climb", leg, phi, climb_limit[leg - 1], f"leg {leg}{_leg_label(labels, leg)} climbs at "
-                f"{phi:.1f} deg, steeper than {climb_limit[leg - 1]:g} deg", mid)
+        if phi > limit:
+            add("climb", leg, phi, limit, f"leg {leg}{_leg_label(labels, leg)} climbs at "
+                f"{phi:.1f} deg, steeper than {limit:g} deg", mid)
         elif -phi > v.max_dive_deg:
             add("dive", leg, -phi, v.max_dive_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
                 f"steeper than max_dive_deg {v.max_dive_deg:g}", mid)
 
-    # Terrain along the legs at DEM resolution, then along the turn arcs.
-    s_all, z_all, g_all, leg_all = [], [], [], []
-    offset = 0.0
-    wp_dist = np.concatenate([[0.0], np.cumsum(horiz)])
-    best = (math.inf, None, None)  # clearance, (x, y), leg
-    terminal_rows = []
-    for leg in range(1, nlegs + 1):
-        a, b = pts[leg - 1], pts[leg]
-        offset = wp_dist[leg - 1]
-        if not (inside[leg - 1] and inside[leg]):
-            continue
-        s, p, ground = _leg_profile(terrain, a, b)
-        s_all.append(s + offset)
-        z_all.append(p[:, 2])
-        g_all.append(ground)
-        leg_all.append(np.full(len(s), leg))
-        void = ~np.isfinite(ground)
-        if void.any():
-            k = int(np.flatnonzero(void)[0])
-            add("nodata", leg, float(s[void].size * (s[1] - s[0] if len(s) > 1 else 0.0)), 0.0,
-                f"leg {leg}{_leg_label(labels, leg)} crosses a DEM void at {_latlon_text(lla(*p[k, :2]))}; "
-                "its clearance cannot be checked there", lla(*p[k, :2]))
-            if void.all():
-                continue
-        clearance = p[:, 2] - ground
-        k = int(np.nanargmin(clearance))
-        cmin = float(clearance[k])
-        if leg in terminal_legs:
-            terminal_rows.append({"leg": leg, "phase": terminal_legs[leg], "min_clearance_m": _num(cmin),
-                                  "lat": round(lla(*p[k, :2])[0], 7), "lon": round(lla(*p[k, :2])[1], 7)})
-            continue
-        if cmin < best[0]:
-            best = (cmin, (float(p[k, 0]), float(p[k, 1])), leg)
-        if cmin < v.min_clearance_m:
-            where = lla(*p[k, :2])
-            add("clearance", leg, cmin, v.min_clearance_m, f"leg {leg}{_leg_label(labels, leg)} passes "
-                f"{cmin:.1f} m above the terrain at {_latlon_text(where)} (ground {ground[k]:.1f} m AMSL, "
-                f"flight {p[k, 2]:.1f} m); min_clearance_m is {v.min_clearance_m:g}", where)
-
-    for i in range(1, n - 1):
-        if theta_deg[i] < MIN_TURN_DEG or not inside[i - 1:i + 2].all():
-            continue
-        if i in terminal_legs or (i + 1) in terminal_legs:
-            continue
-        arc = _turn_arc(pts[i - 1], pts[i], pts[i + 1], theta_deg[i], radius,
-                        min(available(i, i), available(i + 1, i)), terrain.resolution_m)
-        if arc is None:
-            continue
-        ground = terrain.elevation(arc[:, 0], arc[:, 1], strict=False)
-        clearance = arc[:, 2] - ground
-        if not np.isfinite(clearance).any():
-            continue
-        k = int(np.nanargmin(clearance))
-        cmin = float(clearance[k])
-        if cmin < best[0]:
-            best = (cmin, (float(arc[k, 0]), float(arc[k, 1])), i + 1)
-        if cmin < v.min_clearance_m:
-            where = lla(*arc[k, :2])
-            add("clearance", i, cmin, v.min_clearance_m, f"the turn arc at waypoint {i}{_label(labels, i)} "
-                f"(radius {radius:.1f} m, corner cut) passes {cmin:.1f} m above the terrain at "
-                f"{_latlon_text(where)}; min_clearance_m is {v.min_clearance_m:g}", where, element="waypoint")
+    # Terrain along the flown path: every sample against its floor.
+    path = flown_path(scenario, [dataclasses.replace(s, xyz=p) for s, p in zip(route_stops, pts, strict=True)]
+                      + [s for s in stops if s.kind == "rtl"], model)
+    best = _judge_clearance(scenario, path, inside, labels, nlegs, add, lla)
 
     # Threat penetration per leg.
     for leg in range(1, nlegs + 1):
@@ -356,10 +308,9 @@ def check_route(scenario, points, labels: list[str] | None = None, terminal_legs
 
     order = {k: j for j, k in enumerate(KINDS)}
     out.sort(key=lambda x: (x.index if x.element == "waypoint" else x.index - 0.5, order[x.kind]))
-    profile = None
-    if s_all:
-        profile = RouteProfile(np.concatenate(s_all), np.concatenate(z_all), np.concatenate(g_all),
-                               np.concatenate(leg_all), wp_dist)
+    main = path.phase != TURN
+    profile = RouteProfile(path.distance_m[main], path.xyz[main, 2], path.ground_m[main], path.leg[main],
+                           path.stop_distance_m, path.floor_m[main], path.terminal[main]) if main.any() else None
     turn_max = float(theta_deg.max()) if n > 2 else 0.0
     return CheckReport(
         violations=out, n_waypoints=n, length_m=float(length3.sum()),
@@ -370,8 +321,64 @@ def check_route(scenario, points, labels: list[str] | None = None, terminal_legs
         turn_radius_m=radius,
         limits={"max_turn_deg": v.max_turn_deg, "max_climb_deg": v.max_climb_deg,
                 "max_dive_deg": v.max_dive_deg, "min_clearance_m": v.min_clearance_m,
-                "takeoff_pitch_deg": v.takeoff_pitch_deg},
-        labels=labels, terminal=terminal_rows, profile=profile)
+                "takeoff_pitch_deg": v.takeoff_pitch_deg, "terminal_floor_m": model.vertical_error_m,
+                "rtl_altitude_m": model.rtl_m},
+        labels=labels, terminal=path.terminal_segments(lla), notes=list(path.notes), profile=profile,
+        flown=path)
+
+
+CLEARANCE_TOLERANCE_M = 1e-3  # a millimetre: float noise at the launch point is not a violation
+PHASE_TEXT = {"cruise": "", "turn": "the turn arc at ", "takeoff": "the takeoff climb-out on ",
+              "departure": "the turn after the takeoff on ", "landing": "the landing approach on ",
+              "loiter": "the loiter circle on ", "rtl": "the return to launch after "}
+
+
+def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
+    """Clearance and nodata violations of a flown path, one per leg and phase (its lowest sample);
+    returns (lowest clearance outside the terminal samples, its (x, y), its leg)."""
+    from mission_planner.flight import PHASES, RTL, TURN
+
+    clearance = path.clearance_m
+    best = (math.inf, None, None)
+    judged = ~path.terminal & np.isfinite(clearance)
+    if judged.any():
+        k = int(np.flatnonzero(judged)[np.argmin(clearance[judged])])
+        best = (float(clearance[k]), (float(path.xyz[k, 0]), float(path.xyz[k, 1])), int(path.leg[k]))
+    keys = sorted(set(zip(path.leg.tolist(), path.phase.tolist(), strict=True)))
+    for leg, phase in keys:
+        sel = (path.leg == leg) & (path.phase == phase)
+        ends_inside = leg > nlegs or bool(inside[leg] and (phase == TURN or inside[leg - 1]))
+        if not ends_inside:
+            continue
+        name = PHASES[phase]
+        if phase == TURN:
+            element, index, what = "waypoint", leg, f"the turn arc at waypoint {leg}{_label(labels, leg)}"
+        elif phase == RTL:
+            element, index, what = "leg", nlegs + 1, "the return to launch (RTL) from the last position"
+        else:
+            element, index = "leg", leg
+            what = f"{PHASE_TEXT[name]}leg {leg}{_leg_label(labels, leg)}"
+        label = "RTL" if phase == RTL else None
+        void = sel & ~np.isfinite(path.ground_m)
+        if void.any():
+            k = int(np.flatnonzero(void)[0])
+            add("nodata", index, float(void.sum() * scenario.terrain.resolution_m), 0.0,
+                f"{what} crosses a DEM void at {_latlon_text(lla(*path.xyz[k, :2]))}; its clearance cannot be "
+                "checked there", lla(*path.xyz[k, :2]), element=element, label=label)
+        low = sel & np.isfinite(clearance) & (clearance < path.floor_m - CLEARANCE_TOLERANCE_M)
+        if not low.any():
+            continue
+        idx = np.flatnonzero(low)
+        k = int(idx[np.argmin(clearance[idx] - path.floor_m[idx])])
+        where = lla(*path.xyz[k, :2])
+        floor = float(path.floor_m[k])
+        terminal = " (terminal: near the takeoff/landing, floor min(vertical_error_m, half the height above the " \
+            "runway))" if path.terminal[k] else ""
+        add("clearance", index, float(clearance[k]), floor, f"{what} passes {clearance[k]:.1f} m above the terrain "
+            f"at {_latlon_text(where)} (ground {path.ground_m[k]:.1f} m AMSL, flight {path.xyz[k, 2]:.1f} m); "
+            f"it must keep {floor:.1f} m{terminal if terminal else ' (min_clearance_m)'}", where,
+            element=element, label=label)
+    return best
 
 
 def _label(labels: list[str] | None, k: int) -> str:
@@ -386,48 +393,6 @@ def _leg_label(labels: list[str] | None, leg: int) -> str:
 
 def _latlon_text(where: tuple[float, float]) -> str:
     return f"lat {where[0]:.6f}, lon {where[1]:.6f}"
-
-
-def _leg_profile(terrain, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`Terrain.profile` of a leg; over a void, the same samples with NaN ground instead of an error."""
-    try:
-        return terrain.profile(a, b)
-    except DemError:
-        horiz = float(np.hypot(*(b[:2] - a[:2])))
-        count = max(2, int(math.ceil(horiz / terrain.resolution_m)) + 1)
-        t = np.linspace(0.0, 1.0, count)
-        p = a + t[:, None] * (b - a)
-        return t * horiz, p, terrain.elevation(p[:, 0], p[:, 1], strict=False)
-
-
-def _turn_arc(prev: np.ndarray, wp: np.ndarray, nxt: np.ndarray, theta_deg: float, radius: float,
-              room: float, step_m: float) -> np.ndarray | None:
-    """Points (n, 3) of the turn arc at `wp`: radius R tangent to both legs at R·tan(θ/2) from `wp`
-    (clamped to `room`, shrinking the radius), altitude blended between the two tangent points."""
-    half = math.radians(min(theta_deg, 179.0)) / 2
-    tan_half = math.tan(half)
-    if tan_half <= 0:
-        return None
-    dist = min(radius * tan_half, room)
-    r = dist / tan_half
-    u_in = (wp[:2] - prev[:2]) / np.linalg.norm(wp[:2] - prev[:2])
-    u_out = (nxt[:2] - wp[:2]) / np.linalg.norm(nxt[:2] - wp[:2])
-    t_in = wp[:2] - dist * u_in
-    t_out = wp[:2] + dist * u_out
-    # Altitudes where the arc meets each leg.
-    z_in = wp[2] + (prev[2] - wp[2]) * dist / max(np.linalg.norm(wp[:2] - prev[:2]), 1e-9)
-    z_out = wp[2] + (nxt[2] - wp[2]) * dist / max(np.linalg.norm(nxt[:2] - wp[:2]), 1e-9)
-    left = u_in[0] * u_out[1] - u_in[1] * u_out[0] > 0
-    normal = np.array([-u_in[1], u_in[0]]) if left else np.array([u_in[1], -u_in[0]])
-    centre = t_in + r * normal
-    sweep = 2 * half * (1 if left else -1)
-    start_angle = math.atan2(t_in[1] - centre[1], t_in[0] - centre[0])
-    count = max(3, int(math.ceil(abs(sweep) * r / step_m)) + 1)
-    f = np.linspace(0.0, 1.0, count)
-    ang = start_angle + f * sweep
-    xy = centre + r * np.column_stack([np.cos(ang), np.sin(ang)])
-    xy[-1] = t_out
-    return np.column_stack([xy, z_in + f * (z_out - z_in)])
 
 
 def _sphere_interval(a: np.ndarray, b: np.ndarray, centre: np.ndarray, r: float) -> tuple[float, float]:
@@ -454,36 +419,46 @@ class MissionRoute:
     points: np.ndarray  # (N, 3) frame x, y, z AMSL
     labels: list[str]
     items: list[int | None]  # mission item index of each point (None = the planned home)
-    terminal_legs: dict[int, str]
-    takeoff_legs: set[int]
+    stops: list  # flight.Stop per point, plus a final "rtl" stop where the mission returns home
     notes: list[str]
 
 
-def mission_route(scenario, mission: Mission, terminal_radius_m: float | None = None) -> MissionRoute:
-    """The flight path of a mission's position items (NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER_*, NAV_LAND).
+LOITERS = {NAV_LOITER_UNLIM: 2, NAV_LOITER_TURNS: 2, NAV_LOITER_TIME: 2, NAV_LOITER_TO_ALT: 1}  # radius param index
+
+
+def mission_route(scenario, mission: Mission, model=None) -> MissionRoute:
+    """The stops of a mission's position items (NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER_*, NAV_LAND) and
+    its RTL, for `flight.flown_path`.
 
     Altitudes: frame 0 is AMSL, 3 is relative to the planned home's altitude, 10 is above the DEM under
     the point (INT frames alike). A NAV_TAKEOFF at lat/lon 0/0 (or unset) means "at home". A mission
-    that starts with a takeoff starts at the planned home, on the ground; the takeoff's climb runs from
-    there to the first point away from home and is judged against max(max_climb_deg, takeoff_pitch_deg).
-    Terminal legs — those with an end within `terminal_radius_m` (default: max(300 m, 4 R)) of the
-    takeoff or a NAV_LAND point, and the legs ending at the landing — are not judged against
-    min_clearance_m (the aircraft is meant to be near the ground there); they are reported separately.
-    Other commands (DO_*, RTL, ...) fly no position of their own and are listed in `notes`.
+    that starts with a takeoff starts at the planned home, on the ground. A NAV_RETURN_TO_LAUNCH flies
+    home at the RTL altitude of `model` (`FlightModel`); items after it are not flown. Other commands
+    (DO_*, ...) fly no position of their own and are listed in `notes`.
     """
-    v = scenario.vehicle
-    radius_term = terminal_radius_m if terminal_radius_m is not None else max(300.0, 4.0 * v.turn_radius_m)
+    from mission_planner.flight import FlightModel, Stop
+
+    model = model or FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4")
+                                    else None)
     home = mission.home
     lla_pts: list[tuple[float, float, float]] = []
     labels: list[str] = []
     items: list[int | None] = []
     notes: list[str] = []
     kinds: list[str] = []
+    agl: list[float | None] = []
+    radii: list[float] = []
     skipped: dict[str, int] = {}
+    rtl_item = None
     for k, item in enumerate(mission.items):
+        if item.command == NAV_RETURN_TO_LAUNCH:
+            rtl_item = k
+            if k + 1 < len(mission.items):
+                notes.append(f"items after the RTL (item {k}) are never flown: {len(mission.items) - k - 1}")
+            break
         name = POSITION_COMMANDS.get(item.command)
         if name is None:
-            label = "RTL" if item.command == NAV_RETURN_TO_LAUNCH else f"command {item.command}"
+            label = f"command {item.command}"
             skipped[label] = skipped.get(label, 0) + 1
             continue
         lat, lon = item.x, item.y
@@ -499,48 +474,60 @@ def mission_route(scenario, mission: Mission, terminal_radius_m: float | None = 
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise MissionFileError(f"mission item {k} ({name}): latitude/longitude {lat}, {lon} out of range")
         alt = _amsl(scenario, mission, item, lat, lon, k, name)
-        if item.command == NAV_TAKEOFF and not lla_pts and home is not None:
+        if item.command == NAV_TAKEOFF and not lla_pts:
+            if home is None or not all(math.isfinite(float(h)) for h in home):
+                raise MissionFileError(f"mission item {k} TAKEOFF: the mission has no planned home to take off from")
             lla_pts.append((home[0], home[1], float(home[2])))
             labels.append("home")
             items.append(None)
             kinds.append("home")
+            agl.append(None)
+            radii.append(0.0)
+        kind = {NAV_TAKEOFF: "takeoff", NAV_LAND: "land"}.get(item.command, "waypoint")
+        if item.command in LOITERS:
+            kind = "loiter"
+            radii.append(abs(float(item.params[LOITERS[item.command]] or 0.0))
+                         if math.isfinite(float(item.params[LOITERS[item.command]] or 0.0)) else 0.0)
+        else:
+            radii.append(0.0)
+        frame = FRAME_FROM_INT.get(item.frame, item.frame)
+        agl.append(float(item.z) if frame == FRAME_GLOBAL_TERRAIN_ALT else None)
         lla_pts.append((lat, lon, alt))
         labels.append(f"item {k} {name}")
         items.append(k)
-        kinds.append(name)
+        kinds.append(kind)
     if skipped:
         notes.append("not flown as positions: " + ", ".join(f"{n} × {c}" if c > 1 else n
                                                             for n, c in skipped.items()))
-    if len(lla_pts) < 2:
+    if len(lla_pts) < 2 and not (rtl_item is not None and lla_pts):
         raise MissionFileError(f"the mission has {len(lla_pts)} position item(s); a route needs at least two")
     pts = scenario.to_local(np.array(lla_pts))
-    # A takeoff straight above home is a climb in place, not a leg: drop it (keep its altitude note).
-    if len(kinds) > 1 and kinds[0] == "home" and kinds[1] == "TAKEOFF" and \
-            float(np.hypot(*(pts[1, :2] - pts[0, :2]))) < 1.0:
-        notes.append(f"{labels[1]}: takeoff climb from home to {lla_pts[1][2]:.1f} m AMSL, flown on the way to "
-                     "the next point")
-        pts = np.delete(pts, 1, axis=0)
-        del labels[1], items[1], kinds[1], lla_pts[1]
-    nlegs = len(pts) - 1
-    takeoff_points = [j for j, kind in enumerate(kinds) if kind in ("home", "TAKEOFF")]
-    land_points = [j for j, kind in enumerate(kinds) if kind == "LAND"]
-    terminal: dict[int, str] = {}
-    takeoff_legs: set[int] = set()
-    for leg in range(1, nlegs + 1):
-        ends = (leg - 1, leg)
-        for j in takeoff_points:
-            near = min(float(np.hypot(*(pts[e, :2] - pts[j, :2]))) for e in ends)
-            if j in ends or near <= radius_term:
-                terminal.setdefault(leg, "takeoff")
-                takeoff_legs.add(leg)
-        for j in land_points:
-            near = min(float(np.hypot(*(pts[e, :2] - pts[j, :2]))) for e in ends)
-            if leg == j or near <= radius_term:
-                terminal.setdefault(leg, "landing")
-    if terminal:
-        notes.append(f"terminal legs (within {radius_term:.0f} m of takeoff/landing) are not judged against "
-                     f"min_clearance_m: {', '.join(str(k) for k in sorted(terminal))}")
-    return MissionRoute(pts, labels, items, terminal, takeoff_legs, notes)
+    notes.extend(_takeoff_climb(scenario, kinds, pts, model))
+    stops = [Stop(kind, p, label, agl_m=a, radius_m=r, item=i)
+             for kind, p, label, a, r, i in zip(kinds, pts, labels, agl, radii, items, strict=True)]
+    if kinds[0] not in ("home",):
+        stops[0] = dataclasses.replace(stops[0], kind="start")
+    if rtl_item is not None:
+        if home is None or not math.isfinite(float(home[2])):
+            raise MissionFileError(f"mission item {rtl_item} RTL: the mission has no planned home to return to")
+        hx = scenario.to_local(np.array([[home[0], home[1], float(home[2]) + model.rtl_m]]))[0]
+        stops.append(Stop("rtl", hx, "RTL", item=rtl_item))
+    return MissionRoute(pts, labels, items, stops, notes)
+
+
+def _takeoff_climb(scenario, kinds: list[str], pts: np.ndarray, model) -> list[str]:
+    """Move a takeoff that follows home to where its climb ends (`flight.takeoff_climb_end`)."""
+    from mission_planner.flight import launch_heading, takeoff_climb_end
+
+    if len(kinds) < 2 or kinds[0] != "home" or kinds[1] != "takeoff":
+        return []
+    nxt = pts[2] if len(pts) > 2 else None
+    heading = launch_heading(pts[0], pts[1], nxt, model)
+    pts[1] = takeoff_climb_end(pts[0], heading, float(pts[1, 2]), scenario.vehicle)
+    bearing = math.degrees(math.atan2(heading[0], heading[1])) % 360
+    run = float(np.hypot(*(pts[1, :2] - pts[0, :2])))
+    return [f"takeoff: launched on {bearing:.0f}° true, climbing {run:.0f} m to {pts[1, 2]:.1f} m AMSL "
+            f"at {math.degrees(math.atan2(pts[1, 2] - pts[0, 2], max(run, 1e-9))):.1f}°"]
 
 
 def _amsl(scenario, mission: Mission, item, lat: float, lon: float, k: int, name: str) -> float:
@@ -566,9 +553,19 @@ def _amsl(scenario, mission: Mission, item, lat: float, lon: float, k: int, name
                            "0 (AMSL), 3 (relative to home) and 10 (above terrain)")
 
 
-def check_mission(scenario, mission: Mission, terminal_radius_m: float | None = None) -> CheckReport:
-    """Check a ground-station mission's flight path (see `mission_route` for how it is built)."""
-    route = mission_route(scenario, mission, terminal_radius_m)
-    report = check_route(scenario, route.points, route.labels, route.terminal_legs, route.takeoff_legs)
+def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True) -> CheckReport:
+    """Check a ground-station mission's flown path (see `mission_route` and `flight`), and, with
+    `failsafe`, the link-loss RTL from every point of it (`flight.failsafe_coverage`)."""
+    from mission_planner.flight import FlightModel, failsafe_coverage
+
+    model = model or FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4")
+                                    else None)
+    route = mission_route(scenario, mission, model)
+    if len(route.points) < 2:
+        raise MissionFileError("the mission has one position item and an RTL; a route needs at least two points")
+    report = check_route(scenario, route.points, route.labels, route.stops, model)
     report.notes.extend(route.notes)
+    if failsafe and mission.home is not None and report.flown is not None:
+        home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
+        report.failsafe = failsafe_coverage(scenario, report.flown, home, model)
     return report

@@ -14,16 +14,17 @@ ROUTE_COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b
 
 
 def mission_route_lla(scenario, mission) -> np.ndarray:
-    """The flown positions of a mission as (N, 3) lat, lon, alt AMSL (home first when known)."""
-    from mission_planner.mission import positions_amsl
+    """The flown path of a mission (`flight.flown_path`: takeoff climb, departure turn, legs, loiters,
+    landing glide, RTL) as (N, 3) lat, lon, alt AMSL, in flight order."""
+    from mission_planner.checks import mission_route
+    from mission_planner.flight import TURN, FlightModel, flown_path
 
-    try:
-        pos = positions_amsl(mission, lambda la, lo: scenario.terrain.elevation_latlon(la, lo))
-    except ValueError as exc:
-        raise MissionPlannerError(f"mission: {exc}") from None
-    if not pos:
-        raise MissionPlannerError("mission: no position items to draw")
-    return np.array([p[1:] for p in pos])
+    model = FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4") else None)
+    route = mission_route(scenario, mission, model)
+    if len(route.points) < 2:
+        raise MissionPlannerError("mission: fewer than two positions to draw")
+    path = flown_path(scenario, route.stops, model)
+    return scenario.to_geodetic(path.xyz[path.phase != TURN])
 
 
 def _agg():

@@ -50,6 +50,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    "or a built-in name such as \"builtin:jacksboro\""),
         "fill": Key((str,), "none", "nodata handling: none (a route needing a void is refused), nearest, "
                     "interpolate", choices=("none", "nearest", "interpolate")),
+        "vertical_error_m": Key(NUM, 10.0, "the DEM's vertical error, m: the least height above the DEM kept "
+                                "near the takeoff and the landing, where min_clearance_m is not asked", 0, 500),
     },
     "start": _POINT,
     "goal": _POINT,
@@ -100,6 +102,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "on PX4)", choices=("rtl", "loiter", "land")),
         "altitude_frame": Key((str,), "amsl", "altitude frame of the waypoints: amsl, relative, terrain",
                               choices=("amsl", "relative", "terrain")),
+        "takeoff_heading_deg": Key(NUM, None, "launch heading, deg true (default: the bearing from home to the "
+                                   "first waypoint; point the aircraft so)", 0, 360),
+        "rtl_altitude_m": Key(NUM, None, "the vehicle's RTL altitude above home, m (ArduPlane RTL_ALTITUDE, PX4 "
+                              "RTL_RETURN_ALT; default: the firmware's, 100 m / 60 m)", 0, 10000),
     },
 }
 TOP_LEVEL = {"name": Key((str,), "", "scenario name"), "description": Key((str,), "", "free text")}
@@ -165,6 +171,8 @@ class MissionSettings:
     firmware: str = "ardupilot"
     ending: str | None = None
     altitude_frame: str = "amsl"
+    takeoff_heading_deg: float | None = None
+    rtl_altitude_m: float | None = None
 
 
 @dataclass
@@ -182,6 +190,7 @@ class Scenario:
     space: Space
     planner: PlannerSettings
     mission: MissionSettings
+    vertical_error_m: float = 10.0
 
     @property
     def frame(self):
@@ -436,9 +445,11 @@ def _resolve(data: dict, path: Path) -> Scenario:
     params = planner_t.pop("params", None) or {}
     planner = PlannerSettings(**planner_t, params=dict(params))
     _check_algorithm_params(path, planner)
-    mission = MissionSettings(**mission_t)
+    mission = MissionSettings(**{k: (float(v) if k in ("takeoff_heading_deg", "rtl_altitude_m") else v)
+                                 for k, v in mission_t.items()})
     return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
-                    tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission)
+                    tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
+                    float(terrain_t.get("vertical_error_m", 10.0)))
 
 
 def _check_algorithm_params(path, planner: PlannerSettings) -> None:

@@ -256,18 +256,26 @@ def test_mission_frames_and_takeoff(scenario) -> None:
              MissionItem(16, 6, x=w[4][0], y=w[4][1], z=CRUISE_M - home_ground)]
     route = mission_route(scenario, Mission(items=items, home=home))
     assert route.labels[0] == "home" and route.items[0] is None
-    assert route.items[1:] == [1, 2, 4, 5]  # the takeoff above home is merged into the climb from home
-    assert route.points[1, 2] == pytest.approx(CRUISE_M)  # relative to home
+    assert route.items[1:] == [0, 1, 2, 4, 5]
+    assert [s.kind for s in route.stops] == ["home", "takeoff", "waypoint", "waypoint", "waypoint", "waypoint"]
+    # The takeoff ends where its climb from home, toward the first waypoint, reaches 100 m above home.
+    climb = math.radians(min(scenario.vehicle.takeoff_pitch_deg, scenario.vehicle.max_climb_deg))
+    run = float(np.hypot(*(route.points[1, :2] - route.points[0, :2])))
+    assert route.points[1, 2] == pytest.approx(home_ground + 100.0)
+    assert run == pytest.approx(100.0 / math.tan(climb), rel=1e-6)
+    assert route.points[2, 2] == pytest.approx(CRUISE_M)  # relative to home
     ground_w2 = float(scenario.terrain.elevation_latlon(w[2][0], w[2][1]))
-    assert route.points[2, 2] == pytest.approx(ground_w2 + 500.0)  # above terrain
-    assert route.points[3, 2] == pytest.approx(CRUISE_M) and route.points[4, 2] == pytest.approx(CRUISE_M)
-    assert 1 in route.terminal_legs and route.terminal_legs[1] == "takeoff"
+    assert route.points[3, 2] == pytest.approx(ground_w2 + 500.0)  # above terrain
+    assert route.stops[3].agl_m == 500.0
+    assert route.points[4, 2] == pytest.approx(CRUISE_M) and route.points[5, 2] == pytest.approx(CRUISE_M)
     assert ground_w1 < CRUISE_M
     report = check_mission(scenario, Mission(items=items, home=home))
     assert any("DO" in n or "command 178" in n for n in report.notes)
-    assert report.terminal and report.terminal[0]["leg"] == 1
-    # Leg 1 climbs from the ground at home: judged against max(climb, takeoff pitch), not clearance.
-    assert not [v for v in report.violations if v.kind == "clearance" and v.index == 1]
+    # Only the climb-out near the ground is terminal, and it is short: the rest of leg 1 is judged.
+    (takeoff,) = [t for t in report.terminal if t["phase"] == "takeoff"]
+    assert takeoff["leg"] == 1 and 0 < takeoff["length_m"] <= 40.0 / math.tan(climb) + 1
+    judged = ~report.flown.terminal & (report.flown.leg == 1)
+    assert judged.any()
 
 
 def test_cli_check_clean_and_violating(scenario_file, tmp_path) -> None:

@@ -19,6 +19,7 @@ from mission_planner.mission import (
     FRAME_GLOBAL_RELATIVE_ALT,
     FRAME_GLOBAL_TERRAIN_ALT,
     NAV_LAND,
+    NAV_LOITER_TO_ALT,
     NAV_LOITER_UNLIM,
     NAV_RETURN_TO_LAUNCH,
     NAV_TAKEOFF,
@@ -48,7 +49,7 @@ class SlopeTerrain:
 def stand_in(terrain=None) -> SimpleNamespace:
     """The attributes of a Scenario that build_mission documents."""
     vehicle = SimpleNamespace(airspeed_ms=18.0, turn_radius_m=33.0, takeoff_pitch_deg=12.0,
-                              acceptance_radius_m=35.0)
+                              acceptance_radius_m=35.0, max_climb_deg=12.0, min_clearance_m=40.0)
     return SimpleNamespace(terrain=terrain or SlopeTerrain(), vehicle=vehicle,
                            start_lla=np.array([47.0, 8.50, 380.0]), goal_lla=np.array([47.08, 8.60, 520.0]))
 
@@ -60,16 +61,34 @@ def ground(lat, lon) -> float:
     return float(SlopeTerrain().elevation_latlon(lat, lon))
 
 
+def _en(a, b) -> tuple[float, float]:
+    """East, north metres from a to b (lat, lon)."""
+    return (math.radians(b[1] - a[1]) * R_EARTH * math.cos(math.radians(0.5 * (a[0] + b[0]))),
+            math.radians(b[0] - a[0]) * R_EARTH)
+
+
 def test_ardupilot_default_mission() -> None:
     mission, notes = build_mission(stand_in(), ROUTE)
     assert mission.firmware == "ardupilot" and mission.cruise_speed_ms == 18.0
     assert mission.home == pytest.approx((47.0, 8.5, ground(47.0, 8.5)))
+    # The RTL ending is a planned return: a loiter up to the return altitude at the goal, home at it.
     assert [i.command for i in mission.items] == [NAV_TAKEOFF, NAV_WAYPOINT, NAV_WAYPOINT, NAV_WAYPOINT,
-                                                  NAV_RETURN_TO_LAUNCH]
+                                                  NAV_LOITER_TO_ALT, NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH]
     takeoff = mission.items[0]
     # ArduPilot returns a NaN yaw as 0 (a plane ignores it): written as 0 so that a download verifies.
     assert takeoff.params == (12.0, 0.0, 0.0, 0.0)
-    assert (takeoff.x, takeoff.y, takeoff.z, takeoff.frame) == (47.0, 8.5, 380.0, FRAME_GLOBAL)
+    assert (takeoff.z, takeoff.frame) == (380.0, FRAME_GLOBAL)
+    # The takeoff sits where the 12° climb from home toward the first waypoint reaches 380 m.
+    east, north = _en((47.0, 8.5), (takeoff.x, takeoff.y))
+    to_w1 = _en((47.0, 8.5), ROUTE[1][:2])
+    assert math.hypot(east, north) == pytest.approx((380.0 - ground(47.0, 8.5)) / math.tan(math.radians(12.0)),
+                                                    rel=1e-3)
+    assert math.degrees(math.atan2(east, north)) == pytest.approx(math.degrees(math.atan2(*to_w1)), abs=0.01)
+    loiter, home_wp = mission.items[4], mission.items[5]
+    assert (loiter.x, loiter.y) == tuple(ROUTE[-1][:2]) and loiter.params[1] >= 33.0
+    assert (home_wp.x, home_wp.y) == (47.0, 8.5) and home_wp.z == loiter.z
+    # The return altitude clears the highest ground under the line home (the goal end, 300 + 0.002 × 8.9 km).
+    assert loiter.z >= ground(*ROUTE[-1][:2]) + 40.0 and loiter.z >= ROUTE[-1][2]
     for item, point in zip(mission.items[1:4], ROUTE[1:], strict=True):
         assert item.params == (0.0, 35.0, 0.0, 0.0) and item.frame == FRAME_GLOBAL
         assert (item.x, item.y, item.z) == tuple(point)
@@ -109,7 +128,12 @@ def test_px4_lands_by_default_on_a_gentle_glide() -> None:
     goal = ROUTE[-1]
     approach, land = mission.items[-2], mission.items[-1]
     assert (land.x, land.y) == (goal[0], goal[1]) and land.z == pytest.approx(ground(goal[0], goal[1]), abs=5e-3)
-    assert land.params[3] is None and approach.z == goal[2]
+    # The approach waypoint is on the last leg, at the leg's altitude there (no turn, no change of slope).
+    leg_len = math.hypot(*_en(ROUTE[-2][:2], goal[:2]))
+    back = math.hypot(*_en(goal[:2], (approach.x, approach.y)))
+    assert land.params[3] is None
+    assert approach.z == pytest.approx(goal[2] - (goal[2] - ROUTE[-2][2]) * back / leg_len, abs=0.02)
+    assert mission.items[-4].x == ROUTE[-2][0]  # the goal waypoint itself is replaced by the glide
     # PX4 1.16 refuses a DO_LAND_START with a position ("Invalid item"): frame 2, zeros, as QGC writes it.
     land_start = mission.items[-3]
     assert land_start.frame == 2 and (land_start.x, land_start.y, land_start.z) == (0.0, 0.0, 0.0)
@@ -218,4 +242,10 @@ def test_px4_landing_on_the_real_dem(jacksboro) -> None:
     east = math.radians(approach.y - land.y) * R_EARTH * math.cos(math.radians(land.x))
     north = math.radians(approach.x - land.x) * R_EARTH
     assert math.degrees(math.atan2(approach.z - land.z, math.hypot(east, north))) <= 5.0
-    assert any(n.startswith("glide: lowest terrain clearance") for n in notes)
+    assert any(n.startswith("ending: landing under the goal") for n in notes)
+    # The glide is judged as flown: its part near the ground is terminal, the rest against min_clearance_m.
+    from mission_planner.checks import check_mission
+
+    report = check_mission(jacksboro, mission)
+    landing = [t for t in report.terminal if t["phase"] == "landing"]
+    assert landing and 0 < landing[0]["length_m"] < 2000

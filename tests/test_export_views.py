@@ -30,8 +30,11 @@ def test_geojson_route_is_amsl_for_every_frame() -> None:
         (route,) = _features(mission_text(mission, "geojson"), "route")
         coords = np.array(route["geometry"]["coordinates"])
         assert route["geometry"]["type"] == "LineString" and coords.shape == (len(mission.items) - 1, 3)
-        # lon, lat order; the route points S..T come first with their planned AMSL altitude
-        np.testing.assert_allclose(coords[:4], ROUTE[:, [1, 0, 2]], atol=1e-3)
+        # lon, lat order; the takeoff (where its climb ends, at S's altitude), then the route's
+        # waypoints with their planned AMSL altitude (the landing's glide replaces T)
+        takeoff = mission.items[0]
+        np.testing.assert_allclose(coords[0], [takeoff.y, takeoff.x, ROUTE[0, 2]], atol=1e-3)
+        np.testing.assert_allclose(coords[1:3], ROUTE[1:3][:, [1, 0, 2]], atol=1e-3)
 
 
 def test_geojson_threats_are_circles_of_their_radius() -> None:
@@ -64,7 +67,9 @@ def test_kml_route_is_absolute_3d() -> None:
     lines = root.findall(f".//{KML}LineString")
     assert len(lines) == 1 and lines[0].find(f"{KML}altitudeMode").text == "absolute"
     coords = [tuple(map(float, c.split(","))) for c in lines[0].find(f"{KML}coordinates").text.split()]
-    np.testing.assert_allclose(np.array(coords), ROUTE[:, [1, 0, 2]], atol=1e-3)
+    takeoff = mission.items[0]
+    np.testing.assert_allclose(np.array(coords[0]), [takeoff.y, takeoff.x, ROUTE[0, 2]], atol=1e-3)
+    np.testing.assert_allclose(np.array(coords[1:4]), ROUTE[1:][:, [1, 0, 2]], atol=1e-3)
     names = [p.find(f"{KML}name").text for p in root.iter(f"{KML}Placemark")]
     assert "threat 1 (r 1200 m)" in names and "home" in names
 

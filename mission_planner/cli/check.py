@@ -83,14 +83,16 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     ground = np.where(np.isfinite(prof.ground_m), prof.ground_m, np.nan)
     base = np.nanmin(ground) - 50 if np.isfinite(ground).any() else 0.0
     ax.fill_between(km, base, ground, color="#b8a07a", alpha=0.9, label="ground", linewidth=0)
-    ax.plot(km, ground + min_clearance_m, color="#7a5c2e", ls="--", lw=1,
-            label=f"clearance floor (ground + {min_clearance_m:g} m)")
-    ax.plot(km, prof.altitude_m, color="#1f5fbf", lw=1.8, label="flight altitude")
-    low = prof.altitude_m < ground + min_clearance_m
-    terminal = {t["leg"] for t in report.terminal}
-    low &= ~np.isin(prof.leg, list(terminal))
+    floor = prof.floor_m if prof.floor_m is not None else np.full(len(km), min_clearance_m)
+    ax.plot(km, ground + floor, color="#7a5c2e", ls="--", lw=1,
+            label=f"clearance floor (ground + {min_clearance_m:g} m; less near takeoff/landing)")
+    ax.plot(km, prof.altitude_m, color="#1f5fbf", lw=1.8, label="flight altitude (as flown)")
+    if prof.terminal is not None and prof.terminal.any():
+        ax.fill_between(km, base, prof.altitude_m, where=prof.terminal, color="#f0c040", alpha=0.35,
+                        label="terminal (near the runway)", linewidth=0)
+    low = prof.altitude_m < ground + floor - 1e-3
     if low.any():
-        ax.fill_between(km, prof.altitude_m, ground + min_clearance_m, where=low, color="red", alpha=0.5,
+        ax.fill_between(km, prof.altitude_m, ground + floor, where=low, color="red", alpha=0.5,
                         label="below the clearance floor")
     bad_legs = {v.index for v in report.violations if v.element == "leg" and v.kind in ("climb", "dive", "threat")}
     for leg in sorted(bad_legs):

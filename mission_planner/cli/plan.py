@@ -9,8 +9,6 @@ from pathlib import Path
 
 import click
 
-from mission_planner.errors import MissionPlannerError
-
 
 def _parse_params(values: tuple[str, ...]) -> dict:
     """--param KEY=VALUE pairs (numbers, true/false, or comma lists of numbers)."""
@@ -66,10 +64,9 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     vehicle's turn, climb/dive and clearance limits and the threats before anything is written; an
     infeasible route exits 1 with the violations listed (written only with --allow-infeasible).
     """
-    from mission_planner.checks import check_route
-    from mission_planner.cost import Problem
-    from mission_planner.export import build_mission, format_for, write_mission
-    from mission_planner.optimizers import REGISTRY, run_optimizer
+    from mission_planner.export import format_for, write_mission
+    from mission_planner.optimizers import REGISTRY
+    from mission_planner.planning import plan_route
     from mission_planner.scenario import _check_algorithm_params, load_scenario
 
     fmt = format_for(output)
@@ -84,20 +81,6 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     _check_algorithm_params("--param", scenario.planner)
     pl = scenario.planner
     ms = scenario.mission
-    firmware = firmware or ms.firmware
-    altitude_frame = altitude_frame or ms.altitude_frame
-    ending = ending or ms.ending
-    # The paper tests Nd dividing points per segment against the ground itself. A mission must keep
-    # min_clearance_m at DEM resolution along every leg (the checker), so by default `plan` tests
-    # enough dividing points for a leg three times the mean leg at DEM resolution, against the ground
-    # plus 1.25 × min_clearance_m (the margin absorbs what falls between the points and turn arcs).
-    if paper_collision:
-        clearance, divisions_used = 0.0, pl.divisions
-    else:
-        clearance = 1.25 * scenario.vehicle.min_clearance_m
-        mean_leg = float(math.dist(scenario.start, scenario.goal)) / (pl.waypoints + 1)
-        divisions_used = max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / scenario.terrain.resolution_m)))
-    problem = Problem(scenario, divisions=divisions_used, clearance_m=clearance)
 
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
@@ -112,52 +95,22 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
 
         bar.__enter__()
     try:
-        result = run_optimizer(pl.algorithm, problem, seed=pl.seed, iterations=pl.iterations,
-                               particles=pl.particles, callback=callback, **pl.params)
+        planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
+                             altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
+                             callback=callback)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
 
-    import numpy as np
-
-    points = problem.full(result.route[None])[0]
-    points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
-    route_lla = scenario.to_geodetic(points)
-    check = check_route(scenario, points)
-    from mission_planner.errors import MissionFileError
-
-    try:
-        mission, notes = build_mission(scenario, route_lla, firmware=firmware, ending=ending,
-                                       altitude_frame=altitude_frame)
-    except MissionFileError as exc:
-        if check.feasible:
-            raise
-        # An infeasible route the builder cannot turn into a mission (a waypoint under the ground).
-        mission, notes = None, [f"no mission can be built from this route: {exc}"]
-    if dropped:
-        notes.append(f"{dropped} waypoint(s) within the acceptance radius ({scenario.vehicle.acceptance_radius_m:g} m)"
-                     " of the previous one were dropped: an autopilot counts both as reached at once")
-    report = {
-        "scenario": str(scenario_path), "algorithm": result.algorithm, "seed": pl.seed,
-        "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
-        "divisions": pl.divisions, "collision_divisions": divisions_used, "collision_clearance_m": clearance,
-        "params": result.params,
-        "cost": {"total": result.cost, **result.terms}, "feasible": bool(check.feasible),
-        "cost_feasible": result.feasible, "violations": [v.to_dict() for v in check.violations],
-        "check": check.to_dict(), "gc": result.gc, "history": result.history,
-        "runtime_s": result.runtime_s, "evaluations": result.evaluations,
-        "waypoints": [{"lat": float(a), "lon": float(b), "alt_amsl_m": float(c)} for a, b, c in route_lla],
-        "mission": {"file": str(output), "format": fmt, "firmware": firmware, "ending": ending or "default",
-                    "altitude_frame": altitude_frame, "items": len(mission.items) if mission else 0,
-                    "notes": notes},
-    }
-    if not np.all(np.isfinite(points)):
-        raise MissionPlannerError("the optimizer returned a non-finite route")
+    result, check, mission, notes, report = planned.result, planned.check, planned.mission, planned.notes, \
+        planned.report
+    report["mission"].update({"file": str(output), "format": fmt})
     written = False
-    if mission is not None and (check.feasible or allow_infeasible):
+    if mission is not None and (planned.feasible or allow_infeasible):
         write_mission(mission, output, fmt, threats_lla=scenario.threats_lla)
         written = True
     report["mission"]["written"] = written
+    report = {"scenario": str(scenario_path), **report}
     if report_path:
         from mission_planner.export.atomic import atomic_write_text
 
@@ -169,11 +122,12 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
                f"{result.evaluations} evaluations in {result.runtime_s:.2f} s")
     for note in notes:
         click.echo(f"note: {note}")
-    if check.feasible:
-        click.echo(f"checked: feasible; minimum clearance {check.min_clearance_m:.1f} m; "
-                   f"wrote {output} ({len(mission.items)} items)")
+    if planned.feasible:
+        terminal = ", ".join(f"{t['phase']} {t['length_m']:.0f} m" for t in check.terminal) or "none"
+        click.echo(f"checked as flown: feasible; minimum clearance {check.min_clearance_m:.1f} m outside the "
+                   f"terminal segments ({terminal}); wrote {output} ({len(mission.items)} items)")
         return
-    click.echo(f"checked: {len(check.violations)} violation(s):", err=True)
+    click.echo(f"checked as flown: {len(check.violations)} violation(s):", err=True)
     for v in check.violations:
         click.echo(f"  {v.kind} {v.element} {v.index}: {v.message}", err=True)
     if written:
@@ -181,19 +135,6 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     else:
         click.echo(f"not written: {output} (use --allow-infeasible to write it anyway)", err=True)
     sys.exit(1)
-
-
-def drop_close_waypoints(points, min_distance_m: float):
-    """The route without interior waypoints closer than `min_distance_m` (horizontally) to the last one
-    kept, and how many were dropped. S and T stay."""
-    import numpy as np
-
-    keep = [0]
-    for k in range(1, len(points) - 1):
-        if float(np.hypot(*(points[k, :2] - points[keep[-1], :2]))) >= min_distance_m:
-            keep.append(k)
-    keep.append(len(points) - 1)
-    return points[keep], len(points) - len(keep)
 
 
 def _json_default(value):

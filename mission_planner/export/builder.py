@@ -1,8 +1,10 @@
 """The fixed-wing mission around a planned route: takeoff, the route's waypoints, and an ending.
 
-Home is the start on the ground (DEM elevation under S). Items: NAV_TAKEOFF (pitch, S altitude),
-the free waypoints and T as NAV_WAYPOINT, then the ending: RTL, an unlimited loiter at the goal, or
-DO_LAND_START + an approach waypoint + NAV_LAND under the goal on a ~4.5° glide (PX4 checks ≤ 5°).
+Home is the start on the ground (DEM elevation under S). Items: NAV_TAKEOFF (pitch, S altitude, at
+the end of its climb on the launch heading), the free waypoints and T as NAV_WAYPOINT, then the
+ending: a planned return (loiter up to a safe altitude at the goal, home at that altitude) and RTL;
+an unlimited loiter at the goal; or DO_LAND_START + the glide from the last leg + NAV_LAND under the
+goal at ~4.5° (PX4 checks ≤ 5°).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from mission_planner.mission import (
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_MISSION,
     NAV_LAND,
+    NAV_LOITER_TO_ALT,
     NAV_LOITER_UNLIM,
     NAV_RETURN_TO_LAUNCH,
     NAV_TAKEOFF,
@@ -75,8 +78,14 @@ def _check_choice(name: str, value: Any, choices) -> None:
 
 
 def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot", ending: str | None = None,
-                  altitude_frame: str = "amsl", terrain: Any = None) -> tuple[Mission, list[str]]:
+                  altitude_frame: str = "amsl", terrain: Any = None,
+                  launch_heading_deg: float | None = None) -> tuple[Mission, list[str]]:
     """The fixed-wing mission flying `route_lla` ((N, 3) lat, lon, alt AMSL from S to T) and notes.
+
+    The NAV_TAKEOFF is placed where its climb from home on `launch_heading_deg` (default: toward the
+    first waypoint) reaches the start's altitude (`flight.takeoff_climb_end`): PX4 climbs toward that
+    position; ArduPlane ignores it and holds the course it is launched on, so the position records
+    the heading to point the aircraft (`flight.launch_heading` reads it back).
 
     Raises MissionFileError for an unknown firmware/ending/frame and for PX4 with terrain altitudes.
     """
@@ -126,7 +135,9 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         z = z_of(amsl, ground, item_frame)
         extra = {"AltitudeMode": ALT_MODE_OF_FRAME[item_frame], "Altitude": z,
                  "AMSLAltAboveTerrain": round(float(amsl), 2), "doJumpId": len(items) + 1}
-        items.append(MissionItem(command, item_frame, tuple(params), float(lat), float(lon), z, True, extra))
+        # Positions to 1e-7° (MAVLink's degE7, ~1 cm): what the wire carries, so every reader agrees.
+        items.append(MissionItem(command, item_frame, tuple(params), round(float(lat), 7), round(float(lon), 7), z,
+                                 True, extra))
 
     # The takeoff altitude is relative to home even in a terrain-frame mission: ArduPlane completes a
     # terrain-frame NAV_TAKEOFF at once, on the ground (seen in SITL: "Takeoff complete at -0.02m").
@@ -134,13 +145,17 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     # PX4 takes a fixed-wing takeoff's pitch from FW_TKO_PITCH_MIN and stores no param1 (it comes
     # back 0 from PX4 1.16 SITL): write 0 there; the SITL parameter file sets FW_TKO_PITCH_MIN.
     pitch = 0.0 if firmware == "px4" else float(vehicle.takeoff_pitch_deg)
-    add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), start[0], start[1], start[2], route_ground[0], takeoff_frame)
+    t_lat, t_lon, t_ground = _takeoff_position(scenario, terrain, start, route[1], home_ground, launch_heading_deg)
+    add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), t_lat, t_lon, start[2], t_ground, takeoff_frame)
+    notes.append(f"takeoff: launch on {_bearing(start, np.array([t_lat, t_lon, 0.0])):.0f}° true (point the "
+                 f"aircraft so), climb to {start[2]:.1f} m AMSL")
     for point, ground in zip(route[1:], route_ground[1:], strict=True):
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
 
     legs = [(route[k], route[k + 1]) for k in range(len(route) - 1)]
     goal, goal_ground = route[-1], float(route_ground[-1])
     if ending == "rtl":
+        notes.extend(_add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw))
         items.append(MissionItem(NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
                                  {"doJumpId": len(items) + 1}))
     elif ending == "loiter":
@@ -168,43 +183,107 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
 
 
 def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw, items) -> list[str]:
-    """DO_LAND_START, an approach waypoint back along the last leg, NAV_LAND under the goal.
+    """DO_LAND_START, an approach waypoint on the last leg, NAV_LAND under the goal.
 
-    ArduPilot's DO_LAND_START carries the approach position (as Mission Planner writes it); PX4 1.16
-    refuses a positioned one ("Invalid item"), so for PX4 it is frame 2 with zeros, as QGroundControl
-    writes it."""
+    The approach waypoint lies on the last leg where a LANDING_GLIDE_DEG glide to the ground under
+    the goal leaves it, at the leg's altitude there, so the aircraft keeps its course and slope and
+    only turns the glide down (the whole glide is then judged by `flight`). A last leg too short for
+    that glide makes its first waypoint the approach. ArduPilot's DO_LAND_START carries the approach
+    position (as Mission Planner writes it); PX4 1.16 refuses a positioned one ("Invalid item"), so
+    for PX4 it is frame 2 with zeros, as QGroundControl writes it."""
     goal, previous = route[-1], route[-2]
-    height = float(goal[2] - goal_ground)
     east, north = _east_north(previous, goal)
     length = math.hypot(east, north)
     if length < 1.0:
         raise MissionFileError("landing: the last leg has no horizontal length to set the approach direction")
-    distance = height / math.tan(math.radians(LANDING_GLIDE_DEG))
-    lat_a, lon_a = _offset(goal[0], goal[1], -east / length * distance, -north / length * distance)
-    approach = np.array([lat_a, lon_a, goal[2]])
-    approach_ground = float(_ground(terrain, lat_a, lon_a)[0])
-    touchdown = np.array([goal[0], goal[1], goal_ground])
-    if firmware == "px4":
-        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
-                                 {"doJumpId": len(items) + 1}))
+    tan_g = math.tan(math.radians(LANDING_GLIDE_DEG))
+    slope = (goal[2] - previous[2]) / length
+    height = float(goal[2] - goal_ground)
+    distance = height / (tan_g + slope) if tan_g + slope > 1e-6 else math.inf
+    notes = []
+    if distance < 0.9 * length:
+        lat_a, lon_a = _offset(goal[0], goal[1], -east / length * distance, -north / length * distance)
+        alt_a = float(goal[2] - slope * distance)
+        approach = np.array([lat_a, lon_a, alt_a])
+        approach_ground = float(_ground(terrain, lat_a, lon_a)[0])
+        replace_goal = True
     else:
-        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat_a, lon_a, goal[2], approach_ground)
-    add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), lat_a, lon_a, goal[2], approach_ground)
+        approach, distance, replace_goal = previous, length, False
+        approach_ground = float(_ground(terrain, previous[0], previous[1])[0])
+        notes.append("landing: the last leg is too short for a "
+                     f"{LANDING_GLIDE_DEG:g}° glide; the glide starts at the last waypoint")
+    touchdown = np.array([goal[0], goal[1], goal_ground])
+    # The goal waypoint (the last item) is where the route meets the ground: the glide replaces it.
+    items.pop()
+    if replace_goal:
+        if firmware == "px4":
+            items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                     {"doJumpId": len(items) + 1}))
+        else:
+            add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
+        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), approach[0], approach[1], approach[2], approach_ground)
+    else:
+        last = items.pop()
+        if firmware == "px4":
+            items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                     {"doJumpId": len(items) + 1}))
+        else:
+            add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
+        last.extra["doJumpId"] = len(items) + 1
+        items.append(last)
     add(NAV_LAND, (0.0, 0.0, 0.0, yaw), goal[0], goal[1], goal_ground, goal_ground)
-    glide_deg = math.degrees(math.atan2(height, distance))
-    notes = [f"ending: landing under the goal at {goal_ground:.1f} m AMSL; DO_LAND_START and an approach waypoint "
-             f"{distance:.0f} m back along the last leg at {height:.0f} m above the touchdown, glide "
-             f"{glide_deg:.1f}° (≤ {MAX_GLIDE_DEG:.0f}°)"]
-    # Terrain under the outbound leg (goal → approach, level) and the glide (approach → touchdown).
-    for name, a, b, tail in (("approach leg", goal, approach, 0.0), ("glide", approach, touchdown, 0.1)):
-        s, _, _, alt, ground = _sample_leg(terrain, a, b, step_m)
-        keep = s <= s[-1] * (1.0 - tail)  # the glide meets the ground at touchdown by design
-        clearance = alt[keep] - ground[keep]
-        k = int(np.argmin(clearance))
-        text = f"{name}: lowest terrain clearance {clearance[k]:.0f} m at {s[keep][k]:.0f} m from its start"
-        notes.append(("WARNING: " + text + " (below ground: choose another ending)") if clearance[k] <= 0 else text)
-    legs.extend([(goal, approach), (approach, touchdown)])
+    glide_deg = math.degrees(math.atan2(float(approach[2] - goal_ground), distance))
+    notes.insert(0, f"ending: landing under the goal at {goal_ground:.1f} m AMSL; DO_LAND_START and the glide from "
+                 f"{distance:.0f} m before it on the last leg, {approach[2] - goal_ground:.0f} m above the "
+                 f"touchdown, glide {glide_deg:.1f}° (≤ {MAX_GLIDE_DEG:.0f}° for PX4)")
+    if glide_deg > MAX_GLIDE_DEG and firmware == "px4":
+        notes.append(f"WARNING: the glide of {glide_deg:.1f}° is steeper than PX4's {MAX_GLIDE_DEG:g}° FW_LND_ANG")
+    legs[-1] = (previous, approach)
+    legs.append((approach, touchdown))
     return notes
+
+
+def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw) -> list[str]:
+    """The planned return before the RTL item: a loiter at the goal up to the return altitude
+    (NAV_LOITER_TO_ALT, radius of the turn), then the straight line home at that altitude, so that the
+    RTL that follows starts at home instead of flying home at RTL_ALTITUDE through whatever lies
+    between. The return altitude is the highest ground under the line home (and under the loiter)
+    plus min_clearance_m and a margin of one DEM cell's worth of slope, never below the goal's."""
+    vehicle = scenario.vehicle
+    goal = route[-1]
+    home = np.array([route[0][0], route[0][1], home_ground])
+    radius = float(math.ceil(vehicle.turn_radius_m))
+    _, _, _, _, ground = _sample_leg(terrain, goal, home, step_m)
+    ring = [_offset(goal[0], goal[1], radius * math.cos(a), radius * math.sin(a))
+            for a in np.linspace(0, 2 * math.pi, 36, endpoint=False)]
+    ring_ground = _ground(terrain, [p[0] for p in ring], [p[1] for p in ring])
+    margin = max(5.0, 0.1 * float(vehicle.min_clearance_m))
+    z_ret = max(float(np.nanmax(ground)), float(np.nanmax(ring_ground))) + float(vehicle.min_clearance_m) + margin
+    z_ret = max(math.ceil(z_ret), float(goal[2]))
+    goal_ground = float(_ground(terrain, goal[0], goal[1])[0])
+    add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), goal[0], goal[1], z_ret, goal_ground)
+    add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), home[0], home[1], z_ret, home_ground)
+    return [f"ending: a loiter at the goal up to {z_ret:.0f} m AMSL (radius {radius:.0f} m), then home in a straight "
+            f"line at that altitude ({z_ret - home_ground:.0f} m above home, clear of the highest ground under the "
+            f"line by ≥ {vehicle.min_clearance_m + margin:.0f} m), then RTL: the aircraft circles home at its "
+            f"RTL altitude"]
+
+
+def _bearing(a: np.ndarray, b: np.ndarray) -> float:
+    east, north = _east_north(a, b)
+    return math.degrees(math.atan2(east, north)) % 360
+
+
+def _takeoff_position(scenario, terrain, start, first, home_ground: float, heading_deg: float | None):
+    """lat, lon and ground of where the takeoff climb ends (see `build_mission`)."""
+    from mission_planner.flight import takeoff_climb_end
+
+    heading_deg = _bearing(start, first) if heading_deg is None else float(heading_deg)
+    h = math.radians(heading_deg)
+    end = takeoff_climb_end(np.array([0.0, 0.0, home_ground]), np.array([math.sin(h), math.cos(h)]),
+                            float(start[2]), scenario.vehicle)
+    lat, lon = _offset(start[0], start[1], float(end[0]), float(end[1]))
+    return lat, lon, float(_ground(terrain, lat, lon)[0])
 
 
 def _terrain_frame_note(terrain, legs, step_m) -> str:

@@ -1,0 +1,551 @@
+"""The flown path: what ArduPlane and PX4 fly for a mission, sampled at DEM resolution (SPEC.md §6).
+
+A mission file lists positions; the aircraft does not fly the polyline between them. This module
+turns a sequence of `Stop`s (home, takeoff, waypoints, loiters, a landing, an RTL) into the path the
+firmware flies, each sample with the height above the DEM it must keep (`FlownPath.floor_m`). It is
+the one home of that model: `checks` judges it, `plan` gates on it, `profile` draws it, and the
+failsafe coverage below flies from every point of it.
+
+How each piece is flown, from the firmware sources:
+
+- **Takeoff** (ArduPlane `commands_logic.cpp` `Plane::verify_takeoff`; PX4
+  `FixedWingModeManager::control_auto_takeoff`). ArduPlane holds the course it has at launch
+  (`steer_state.hold_course_cd`) and climbs until the altitude above home exceeds the NAV_TAKEOFF
+  altitude; then `next_WP_loc = prev_WP_loc = current_loc` and the next leg starts from where the
+  climb ended, without cross-tracking. PX4 follows the bearing from the launch point to the takeoff
+  waypoint ("followed until the clearance altitude is exceeded"), or the launch yaw when the takeoff
+  waypoint is at the launch point. Both: a straight climb on the launch heading at the flight-path
+  angle min(takeoff pitch, max_climb_deg) (the shallower, so the longer, climb), then a turn of the
+  vehicle's radius toward the next waypoint and a straight line to it.
+- **Legs** between waypoints: straight, altitude linear from waypoint to waypoint (ArduPlane
+  `setup_glide_slope` / `set_offset_altitude_location`); between two terrain-frame items the
+  altitude is the DEM under the aircraft plus the height above ground interpolated linearly
+  (ArduPlane terrain following, `set_target_altitude_location` with `terrain_alt`). At each turn the
+  arc of radius R = V²/(g·tan β) tangent to both legs (corner cut) is flown, and both the straight
+  corner and the arc are judged.
+- **Landing** (NAV_LAND). ArduPlane (`AP_Landing_Slope::setup_landing_glide_slope`): a straight
+  glide from the previous waypoint's altitude to an aim point `flare_distance` before the land point
+  and `aim_height` above it (LAND_FLARE_SEC 2 s, LAND_FLARE_ALT 3 m, TECS_LAND_SINK 0.25 m/s), then
+  the flare to touchdown at the land point. PX4 (`FixedWingModeManager::control_auto_landing_straight`):
+  level at the previous waypoint's altitude until the FW_LND_ANG (5°) glide slope to the land point
+  is met, then down the slope.
+- **Loiters** (NAV_LOITER_UNLIM/TURNS/TIME/TO_ALT): the circle of the item's radius (at least the
+  turn radius, ArduPlane WP_LOITER_RAD 60 m where the item gives none) around the point, judged at
+  the lower of the arrival and the loiter altitude; the next leg starts at the centre (the circle
+  covers the exit).
+- **RTL** (NAV_RETURN_TO_LAUNCH, and every failsafe): ArduPlane `Plane::do_RTL` flies straight to
+  home at `RTL_ALTITUDE` above home (default 100 m); `setup_glide_slope` for RTL "glides down slowly if
+  above target altitude, but ascends more rapidly if below it": modelled as a climb at max_climb_deg
+  until RTL_ALTITUDE, or a straight glide to it over the whole return, then the loiter at home at
+  RTL_ALTITUDE (radius max(WP_LOITER_RAD, R)). PX4 RTL_TYPE 0 (`RtlDirect`) returns at
+  max(RTL_RETURN_ALT 60 m, current altitude); it climbs before heading home, which keeps it over
+  ground it has already cleared, so climbing on the way home (the model) is the lower path. It then
+  loiters at home at RTL_DESCEND_ALT (30 m), judged as the approach to a landing.
+
+**Terminal** samples are only those genuinely near the ground: from the launch until the climb-out
+is either `min_clearance_m` above the ground under it or `min_clearance_m` above the launch point,
+and, before touchdown, the glide from where it last was both. There the path must keep
+min(`vertical_error_m`, half its height above the launch / touchdown point) above the DEM: the DEM's
+vertical error where the aircraft is high enough for it to matter, and never a lower ground than
+half the height it has. Every other sample is judged against `min_clearance_m`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# Firmware defaults used where the mission file does not say (cited in the module docstring).
+ARDUPLANE_RTL_ALTITUDE_M = 100.0  # RTL_ALTITUDE (ArduPlane Parameters.cpp)
+PX4_RTL_RETURN_ALT_M = 60.0  # RTL_RETURN_ALT (PX4 navigator rtl_params.c)
+PX4_RTL_DESCEND_ALT_M = 30.0  # RTL_DESCEND_ALT
+ARDUPLANE_WP_LOITER_RAD_M = 60.0  # WP_LOITER_RAD
+PX4_NAV_LOITER_RAD_M = 80.0  # NAV_LOITER_RAD
+LAND_FLARE_SEC = 2.0  # ArduPlane LAND_FLARE_SEC
+LAND_FLARE_ALT_M = 3.0  # ArduPlane LAND_FLARE_ALT
+TECS_LAND_SINK_MS = 0.25  # ArduPlane TECS_LAND_SINK
+PX4_FW_LND_ANG_DEG = 5.0  # PX4 FW_LND_ANG
+MIN_TURN_DEG = 0.5  # heading changes below this need no turn arc
+DEFAULT_RTL_ALTITUDE_M = {"ardupilot": ARDUPLANE_RTL_ALTITUDE_M, "px4": PX4_RTL_RETURN_ALT_M}
+
+PHASES = ("cruise", "turn", "takeoff", "departure", "landing", "loiter", "rtl")
+CRUISE, TURN, TAKEOFF, DEPARTURE, LANDING, LOITER, RTL = range(len(PHASES))
+# Kinds of stop whose position is a corner the aircraft turns at (turn limits apply there).
+CORNERS = ("waypoint",)
+
+
+@dataclass
+class Stop:
+    """One place the aircraft is sent: `kind` is home, start, takeoff, waypoint, loiter, land or rtl;
+    `xyz` frame x, y and z AMSL (for rtl: home at the RTL altitude); `leg` the route leg ending here
+    (for messages); `agl_m` the height above ground of a terrain-frame item; `radius_m` a loiter's."""
+
+    kind: str
+    xyz: np.ndarray
+    label: str = ""
+    agl_m: float | None = None
+    radius_m: float = 0.0
+    item: int | None = None
+
+
+@dataclass
+class FlightModel:
+    """What the aircraft does that the mission file does not say."""
+
+    firmware: str = "ardupilot"
+    launch_heading_deg: float | None = None  # None: the bearing to the first waypoint after the takeoff
+    rtl_altitude_m: float | None = None  # above home; None: the firmware's default
+    vertical_error_m: float = 10.0
+
+    @property
+    def rtl_m(self) -> float:
+        return DEFAULT_RTL_ALTITUDE_M.get(self.firmware, ARDUPLANE_RTL_ALTITUDE_M) \
+            if self.rtl_altitude_m is None else float(self.rtl_altitude_m)
+
+    @classmethod
+    def of(cls, scenario, firmware: str | None = None, rtl_altitude_m: float | None = None) -> FlightModel:
+        """The model for a scenario's [mission] settings (overridden by the arguments given)."""
+        ms = scenario.mission
+        return cls(firmware=firmware or ms.firmware, launch_heading_deg=ms.takeoff_heading_deg,
+                   rtl_altitude_m=ms.rtl_altitude_m if rtl_altitude_m is None else rtl_altitude_m,
+                   vertical_error_m=scenario.vertical_error_m)
+
+
+@dataclass
+class FlownPath:
+    """Samples (n) of the flown path: frame x, y, z AMSL, the DEM under them (NaN on voids/outside),
+    horizontal distance along the path, the route leg and phase of each sample, the height it must
+    keep above the DEM, and whether it is terminal."""
+
+    xyz: np.ndarray
+    ground_m: np.ndarray
+    distance_m: np.ndarray
+    leg: np.ndarray
+    phase: np.ndarray
+    floor_m: np.ndarray
+    terminal: np.ndarray
+    stop_distance_m: np.ndarray  # distance along the path where each stop is reached
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def clearance_m(self) -> np.ndarray:
+        return self.xyz[:, 2] - self.ground_m
+
+    def terminal_segments(self, to_geodetic) -> list[dict[str, Any]]:
+        """Each contiguous terminal stretch: phase, length, lowest clearance and the floor there."""
+        out = []
+        idx = np.flatnonzero(self.terminal)
+        if idx.size == 0:
+            return out
+        breaks = np.flatnonzero(np.diff(idx) > 1)
+        for run in np.split(idx, breaks + 1):
+            c = self.clearance_m[run]
+            k = run[int(np.nanargmin(c))] if np.isfinite(c).any() else run[0]
+            lat, lon = to_geodetic(self.xyz[k, 0], self.xyz[k, 1])
+            out.append({"phase": PHASES[int(self.phase[run[0]])], "leg": int(self.leg[run[0]]),
+                        "length_m": round(float(self.distance_m[run[-1]] - self.distance_m[run[0]]), 1),
+                        "min_clearance_m": _round(self.clearance_m[k]), "floor_m": _round(self.floor_m[k]),
+                        "lat": round(lat, 7), "lon": round(lon, 7)})
+        return out
+
+
+def _round(v) -> float | None:
+    v = float(v)
+    return round(v, 2) if math.isfinite(v) else None
+
+
+# --------------------------------------------------------------------------------------------------
+def turn_angles_deg(points: np.ndarray) -> np.ndarray:
+    """Horizontal heading change at each point of a polyline (0 at the ends and at vertical legs)."""
+    n = len(points)
+    theta = np.zeros(n)
+    if n > 2:
+        d = np.diff(points[:, :2], axis=0)
+        a, b = d[:-1], d[1:]
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        dot = (a * b).sum(axis=1)
+        t = np.abs(np.degrees(np.arctan2(cross, dot)))
+        horiz = np.hypot(d[:, 0], d[:, 1])
+        t[(horiz[:-1] == 0) | (horiz[1:] == 0)] = 0.0
+        theta[1:-1] = t
+    return theta
+
+
+def turn_room_m(points: np.ndarray, corner: np.ndarray, theta_deg: np.ndarray, i: int) -> float:
+    """Straight length the turn at point i may use on each side: a whole adjoining leg where its other
+    end has no turn (an end, a non-corner stop, or a heading change below MIN_TURN_DEG), else half."""
+    horiz = np.hypot(*np.diff(points[:, :2], axis=0).T)
+    n = len(points)
+
+    def side(leg: int, other: int) -> float:
+        whole = other in (0, n - 1) or not corner[other] or theta_deg[other] < MIN_TURN_DEG
+        return float(horiz[leg]) if whole else float(horiz[leg]) / 2
+
+    return min(side(i - 1, i - 1), side(i, i + 1))
+
+
+def turn_arc(prev: np.ndarray, wp: np.ndarray, nxt: np.ndarray, theta_deg: float, radius: float,
+             room: float, step_m: float) -> np.ndarray | None:
+    """Points (n, 3) of the turn arc at `wp`: radius R tangent to both legs at R·tan(θ/2) from `wp`
+    (clamped to `room`, shrinking the radius), altitude blended between the two tangent points."""
+    half = math.radians(min(theta_deg, 179.0)) / 2
+    tan_half = math.tan(half)
+    if tan_half <= 0:
+        return None
+    dist = min(radius * tan_half, room)
+    r = dist / tan_half
+    l_in = max(float(np.linalg.norm(wp[:2] - prev[:2])), 1e-9)
+    l_out = max(float(np.linalg.norm(nxt[:2] - wp[:2])), 1e-9)
+    u_in = (wp[:2] - prev[:2]) / l_in
+    u_out = (nxt[:2] - wp[:2]) / l_out
+    t_in = wp[:2] - dist * u_in
+    t_out = wp[:2] + dist * u_out
+    z_in = wp[2] + (prev[2] - wp[2]) * dist / l_in
+    z_out = wp[2] + (nxt[2] - wp[2]) * dist / l_out
+    left = u_in[0] * u_out[1] - u_in[1] * u_out[0] > 0
+    normal = np.array([-u_in[1], u_in[0]]) if left else np.array([u_in[1], -u_in[0]])
+    centre = t_in + r * normal
+    sweep = 2 * half * (1 if left else -1)
+    start_angle = math.atan2(t_in[1] - centre[1], t_in[0] - centre[0])
+    count = max(3, int(math.ceil(abs(sweep) * r / step_m)) + 1)
+    f = np.linspace(0.0, 1.0, count)
+    ang = start_angle + f * sweep
+    xy = centre + r * np.column_stack([np.cos(ang), np.sin(ang)])
+    xy[-1] = t_out
+    return np.column_stack([xy, z_in + f * (z_out - z_in)])
+
+
+def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """Points from a to b (both included) about `step` apart horizontally; altitude linear."""
+    horiz = float(np.hypot(*(b[:2] - a[:2])))
+    t = np.linspace(0.0, 1.0, max(2, int(math.ceil(horiz / step)) + 1))
+    return a + t[:, None] * (b - a)
+
+
+def _circle(centre: np.ndarray, radius: float, z: float, step: float) -> np.ndarray:
+    count = max(8, int(math.ceil(2 * math.pi * radius / step)) + 1)
+    ang = np.linspace(0.0, 2 * math.pi, count)
+    return np.column_stack([centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang),
+                            np.full(count, z)])
+
+
+def departure(p: np.ndarray, heading: np.ndarray, target: np.ndarray, radius: float,
+              step: float) -> np.ndarray:
+    """From `p` (x, y, z) flying along the unit `heading`: the turn of `radius` toward `target` until
+    it points at it, then the straight line to it; altitude linear along the way (ArduPlane's first
+    leg after the takeoff). A target inside the turn circle is flown to straight."""
+    to = target[:2] - p[:2]
+    left = heading[0] * to[1] - heading[1] * to[0] > 0
+    normal = np.array([-heading[1], heading[0]]) if left else np.array([heading[1], -heading[0]])
+    centre = p[:2] + radius * normal
+    d = float(np.hypot(*(target[:2] - centre)))
+    if d <= radius * 1.0001 or float(np.dot(heading, to)) >= float(np.hypot(*to)) * math.cos(math.radians(0.5)):
+        return _line(p, target, step)
+    phi = math.atan2(target[1] - centre[1], target[0] - centre[0])
+    beta = math.acos(radius / d)
+    a0 = math.atan2(p[1] - centre[1], p[0] - centre[0])
+    a1 = phi - beta if left else phi + beta
+    sweep = (a1 - a0) % (2 * math.pi) if left else -((a0 - a1) % (2 * math.pi))
+    count = max(3, int(math.ceil(abs(sweep) * radius / step)) + 1)
+    ang = a0 + np.linspace(0.0, 1.0, count) * sweep
+    arc = centre + radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    tangent = arc[-1]
+    straight_n = max(2, int(math.ceil(float(np.hypot(*(target[:2] - tangent))) / step)) + 1)
+    t = np.linspace(0.0, 1.0, straight_n)[1:]
+    line = tangent + t[:, None] * (target[:2] - tangent)
+    xy = np.vstack([arc, line])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    z = p[2] + (target[2] - p[2]) * (s / s[-1] if s[-1] > 0 else 0.0)
+    return np.column_stack([xy, z])
+
+
+def rtl_path(start: np.ndarray, home: np.ndarray, z_rtl: float, climb_deg: float, step: float) -> np.ndarray:
+    """The straight return from `start` to `home` (x, y) at RTL altitude `z_rtl` (AMSL): climbing at
+    `climb_deg` until z_rtl when below it, gliding straight down to it over the return when above."""
+    pts = _line(np.array([start[0], start[1], 0.0]), np.array([home[0], home[1], 0.0]), step)
+    s = np.hypot(pts[:, 0] - start[0], pts[:, 1] - start[1])
+    if start[2] <= z_rtl:
+        pts[:, 2] = np.minimum(z_rtl, start[2] + s * math.tan(math.radians(climb_deg)))
+    else:
+        pts[:, 2] = start[2] + (z_rtl - start[2]) * (s / s[-1] if s[-1] > 0 else 1.0)
+    return pts
+
+
+# --------------------------------------------------------------------------------------------------
+def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) -> FlownPath:
+    """The path flown through `stops` (see the module docstring), sampled at the DEM's resolution."""
+    model = model or FlightModel()
+    v = scenario.vehicle
+    terrain = scenario.terrain
+    step = float(terrain.resolution_m)
+    radius = v.turn_radius_m
+    pieces: list[tuple[np.ndarray, int, int, np.ndarray | None]] = []  # points, phase, leg, agl or None
+    notes: list[str] = []
+    # The route polyline (what turn/climb limits are judged on): every stop but the RTL.
+    route = [s for s in stops if s.kind != "rtl"]
+    pts = np.array([s.xyz for s in route], dtype=float)
+    corner = np.array([s.kind in CORNERS for s in route])
+    theta = turn_angles_deg(pts)
+    home = stops[0].xyz
+    launch_z = float(home[2])
+    stop_at: list[int] = [0]  # sample count at which each route stop is reached
+
+    def add(p: np.ndarray, phase: int, leg: int, agl: np.ndarray | None = None) -> None:
+        pieces.append((p, phase, leg, agl))
+
+    k = 1
+    while k < len(route):
+        a, b = route[k - 1], route[k]
+        if b.kind == "takeoff" and a.kind == "home":
+            # `b.xyz` is where the climb ends (`takeoff_stop`); the climb runs straight there.
+            add(_line(a.xyz, b.xyz, step), TAKEOFF, k)
+            stop_at.append(sum(len(p[0]) for p in pieces))
+            if k + 1 < len(route) and float(np.hypot(*(b.xyz[:2] - a.xyz[:2]))) > 0:
+                heading = (b.xyz[:2] - a.xyz[:2]) / float(np.hypot(*(b.xyz[:2] - a.xyz[:2])))
+                add(departure(b.xyz, heading, route[k + 1].xyz, radius, step), DEPARTURE, k + 1)
+                stop_at.append(sum(len(p[0]) for p in pieces))
+                k += 2
+                continue
+            k += 1
+            continue
+        if b.kind == "land":
+            add(_landing(a.xyz, b.xyz, model, v, step), LANDING, k)
+        elif a.agl_m is not None and b.agl_m is not None:
+            line = _line(a.xyz, b.xyz, step)
+            add(line, CRUISE, k, a.agl_m + np.linspace(0.0, 1.0, len(line)) * (b.agl_m - a.agl_m))
+        else:
+            add(_line(a.xyz, b.xyz, step), CRUISE, k)
+        if b.kind == "loiter":
+            r = max(b.radius_m, radius)
+            add(_circle(b.xyz, r, min(float(a.xyz[2]), float(b.xyz[2])), step), LOITER, k)
+        stop_at.append(sum(len(p[0]) for p in pieces))
+        k += 1
+
+    # Turn arcs at the corners (flown instead of the corner; both are judged).
+    arcs = []
+    for i in range(1, len(route) - 1):
+        if not corner[i] or theta[i] < MIN_TURN_DEG:
+            continue
+        arc = turn_arc(pts[i - 1], pts[i], pts[i + 1], theta[i], radius, turn_room_m(pts, corner, theta, i), step)
+        if arc is not None:
+            arcs.append((arc, i))
+
+    rtl = [s for s in stops if s.kind == "rtl"]
+    if rtl:
+        last = route[-1].xyz
+        ret = rtl_path(last, home, float(rtl[0].xyz[2]), v.max_climb_deg, step)
+        add(ret, RTL, len(route))
+        if model.firmware == "px4":
+            z_home_loiter = launch_z + PX4_RTL_DESCEND_ALT_M
+            add(_circle(home, max(PX4_NAV_LOITER_RAD_M, radius), z_home_loiter, step), LANDING, len(route))
+            notes.append(f"RTL (PX4 RTL_TYPE 0): home at {rtl[0].xyz[2]:.0f} m AMSL, then a loiter at "
+                         f"RTL_DESCEND_ALT {PX4_RTL_DESCEND_ALT_M:g} m above home")
+        else:
+            add(_circle(home, max(ARDUPLANE_WP_LOITER_RAD_M, radius), float(rtl[0].xyz[2]), step), RTL,
+                len(route))
+            notes.append(f"RTL: straight home at RTL_ALTITUDE {rtl[0].xyz[2] - launch_z:.0f} m above home "
+                         f"({rtl[0].xyz[2]:.0f} m AMSL), then a loiter there")
+
+    return _assemble(scenario, pieces, arcs, stop_at, launch_z, model, notes)
+
+
+def launch_heading(home: np.ndarray, takeoff: np.ndarray, nxt: np.ndarray | None,
+                   model: FlightModel) -> np.ndarray:
+    """Unit vector (east, north) of the launch course: toward the NAV_TAKEOFF item's position when it
+    is more than 10 m from home (PX4 follows that bearing; for ArduPlane, which ignores the position
+    and holds the course it is launched on, this project writes the launch heading there), else the
+    model's `launch_heading_deg`, else the bearing from home to the next position."""
+    d = takeoff[:2] - home[:2]
+    if float(np.hypot(*d)) > 10.0:
+        return d / float(np.hypot(*d))
+    if model.launch_heading_deg is not None:
+        h = math.radians(model.launch_heading_deg)
+        return np.array([math.sin(h), math.cos(h)])
+    if nxt is not None:
+        d = nxt[:2] - home[:2]
+        if float(np.hypot(*d)) > 1.0:
+            return d / float(np.hypot(*d))
+    return np.array([0.0, 1.0])
+
+
+def takeoff_climb_end(home: np.ndarray, heading: np.ndarray, altitude_m: float, vehicle) -> np.ndarray:
+    """Where the takeoff climb from `home` (on the ground) on `heading` reaches `altitude_m` AMSL: the
+    flight-path angle is min(takeoff_pitch_deg, max_climb_deg), the shallower and so longer climb."""
+    pitch = vehicle.takeoff_pitch_deg if vehicle.takeoff_pitch_deg > 0 else vehicle.max_climb_deg
+    climb = math.radians(min(pitch, vehicle.max_climb_deg))
+    run = max(0.0, float(altitude_m - home[2])) / math.tan(climb)
+    return np.array([home[0] + heading[0] * run, home[1] + heading[1] * run, float(altitude_m)])
+
+
+def _landing(a: np.ndarray, land: np.ndarray, model: FlightModel, v, step: float) -> np.ndarray:
+    """The approach from the previous stop `a` to touchdown at `land` (see the module docstring)."""
+    pts = _line(a, land, step)
+    total = float(np.hypot(*(land[:2] - a[:2])))
+    s = np.hypot(pts[:, 0] - a[0], pts[:, 1] - a[1])
+    remaining = total - s
+    if model.firmware == "px4":
+        pts[:, 2] = np.minimum(a[2], land[2] + remaining * math.tan(math.radians(PX4_FW_LND_ANG_DEG)))
+        return pts
+    # ArduPlane AP_Landing_Slope::setup_landing_glide_slope: aim point and flare distance.
+    sink_height = float(a[2] - land[2])
+    speed = max(v.airspeed_ms, 0.5)
+    sink_rate = sink_height / max(total / speed, 0.5)
+    aim = LAND_FLARE_SEC * sink_rate
+    if aim <= 0:
+        aim = LAND_FLARE_ALT_M
+    aim = min(aim, 2 * LAND_FLARE_ALT_M)
+    flare_distance = min(speed * aim / TECS_LAND_SINK_MS, total / 2)
+    s_aim = total - flare_distance
+    z_aim = land[2] + aim
+    glide = a[2] + (z_aim - a[2]) * np.clip(s / max(s_aim, 1e-9), 0.0, 1.0)
+    flare = z_aim + (land[2] - z_aim) * np.clip((s - s_aim) / max(flare_distance, 1e-9), 0.0, 1.0)
+    pts[:, 2] = np.where(s <= s_aim, glide, flare)
+    return pts
+
+
+def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightModel, notes) -> FlownPath:
+    """Concatenate pieces (and arcs), read the DEM under them, and set each sample's floor."""
+    v = scenario.vehicle
+    terrain = scenario.terrain
+    xyz = np.vstack([p[0] for p in pieces]) if pieces else np.zeros((0, 3))
+    phase = np.concatenate([np.full(len(p[0]), p[1]) for p in pieces]) if pieces else np.zeros(0, int)
+    leg = np.concatenate([np.full(len(p[0]), p[2]) for p in pieces]) if pieces else np.zeros(0, int)
+    agl = np.concatenate([p[3] if p[3] is not None else np.full(len(p[0]), np.nan) for p in pieces]) \
+        if pieces else np.zeros(0)
+    seg = np.hypot(*np.diff(xyz[:, :2], axis=0).T) if len(xyz) > 1 else np.zeros(0)
+    distance = np.concatenate([[0.0], np.cumsum(seg)]) if len(xyz) else np.zeros(0)
+    stop_distance = distance[np.clip(np.asarray(stop_at) - 1, 0, max(len(xyz) - 1, 0))] if len(xyz) else \
+        np.zeros(len(stop_at))
+    if arcs:
+        # Arcs sit at the distance of their corner (for plots); they are judged like any sample.
+        arc_xyz = np.vstack([a for a, _ in arcs])
+        arc_leg = np.concatenate([np.full(len(a), i) for a, i in arcs])
+        arc_d = np.concatenate([np.full(len(a), stop_distance[i]) for a, i in arcs])
+        xyz = np.vstack([xyz, arc_xyz])
+        phase = np.concatenate([phase, np.full(len(arc_xyz), TURN)])
+        leg = np.concatenate([leg, arc_leg])
+        agl = np.concatenate([agl, np.full(len(arc_xyz), np.nan)])
+        distance = np.concatenate([distance, arc_d])
+    ground = np.asarray(terrain.elevation(xyz[:, 0], xyz[:, 1], strict=False), dtype=float) if len(xyz) \
+        else np.zeros(0)
+    follow = np.isfinite(agl)
+    if follow.any():
+        xyz = xyz.copy()
+        xyz[follow, 2] = ground[follow] + agl[follow]
+    clearance = xyz[:, 2] - ground
+    floor = np.full(len(xyz), float(v.min_clearance_m))
+    terminal = np.zeros(len(xyz), bool)
+    d_safe = float(v.min_clearance_m)
+    err = float(model.vertical_error_m)
+
+    def near_ground(idx: np.ndarray, z_ref: float) -> np.ndarray:
+        """The leading run of `idx` (in flight order) still near the ground: below D_safe both above
+        the DEM and above the reference (launch / touchdown) point."""
+        low = (np.nan_to_num(clearance[idx], nan=-np.inf) < d_safe) & (xyz[idx, 2] - z_ref < d_safe)
+        stop = np.flatnonzero(~low)
+        return idx[: stop[0]] if stop.size else idx
+
+    main = np.flatnonzero(phase != TURN)
+    takeoff = main[np.isin(phase[main], (TAKEOFF, DEPARTURE))]
+    if takeoff.size and phase[takeoff[0]] == TAKEOFF:
+        head = near_ground(takeoff, launch_z)
+        terminal[head] = True
+        floor[head] = np.clip(np.minimum(err, 0.5 * (xyz[head, 2] - launch_z)), 0.0, None)
+    for piece_leg in np.unique(leg[main][phase[main] == LANDING]):
+        idx = main[(phase[main] == LANDING) & (leg[main] == piece_leg)]
+        # The touchdown (a NAV_LAND's last sample), or home for PX4's loiter before landing there.
+        z_ref = min(float(xyz[idx[-1], 2]), launch_z)
+        tail = near_ground(idx[::-1], z_ref)[::-1]
+        terminal[tail] = True
+        floor[tail] = np.clip(np.minimum(err, 0.5 * (xyz[tail, 2] - z_ref)), 0.0, None)
+    return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes)
+
+
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class FailsafeCoverage:
+    """Link-loss RTL from every point of the route: the share of the route length from which the
+    straight return at the RTL altitude keeps `min_clearance_m`, the RTL altitude (above home) that
+    makes it 100 % (None where no altitude can: the climb from there is too steep for the terrain
+    ahead), and the worst starting point."""
+
+    rtl_altitude_m: float
+    share_safe: float
+    needed_rtl_altitude_m: float | None
+    points: int
+    unsafe_from: tuple[float, float] | None
+    climb_limited: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rtl_altitude_m": round(self.rtl_altitude_m, 1), "share_safe": round(self.share_safe, 4),
+                "needed_rtl_altitude_m": None if self.needed_rtl_altitude_m is None
+                else round(self.needed_rtl_altitude_m, 1),
+                "points": self.points, "climb_limited_points": self.climb_limited,
+                "first_unsafe_lat": None if self.unsafe_from is None else round(self.unsafe_from[0], 7),
+                "first_unsafe_lon": None if self.unsafe_from is None else round(self.unsafe_from[1], 7)}
+
+
+def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: FlightModel,
+                      spacing_m: float = 200.0) -> FailsafeCoverage:
+    """Fly the RTL (`rtl_path`) from points `spacing_m` apart along the flown path (terminal samples
+    and turn arcs excluded) and judge each return, and the loiter at home, against min_clearance_m."""
+    v = scenario.vehicle
+    terrain = scenario.terrain
+    step = float(terrain.resolution_m)
+    d_safe = float(v.min_clearance_m)
+    launch_z = float(home[2])
+    z_rtl = launch_z + model.rtl_m
+    usable = np.flatnonzero(~path.terminal & (path.phase != TURN) & (path.phase != RTL))
+    if usable.size == 0:
+        return FailsafeCoverage(model.rtl_m, 1.0, model.rtl_m, 0, None, 0)
+    d = path.distance_m[usable]
+    pick = usable[np.unique(np.searchsorted(d, np.arange(d[0], d[-1] + spacing_m, spacing_m)).clip(0, d.size - 1))]
+    tan_c = math.tan(math.radians(v.max_climb_deg))
+    loiter = _circle(home, max(ARDUPLANE_WP_LOITER_RAD_M, v.turn_radius_m), 0.0, step)
+    loiter_need = float(np.nanmax(terrain.elevation(loiter[:, 0], loiter[:, 1], strict=False))) + d_safe
+    safe = np.zeros(pick.size, bool)
+    need = np.full(pick.size, -np.inf)
+    limited = np.zeros(pick.size, bool)
+    for j, k in enumerate(pick):
+        p = path.xyz[k]
+        line = _line(np.array([p[0], p[1], 0.0]), np.array([home[0], home[1], 0.0]), step)
+        g = np.asarray(terrain.elevation(line[:, 0], line[:, 1], strict=False), dtype=float)
+        s = np.hypot(line[:, 0] - p[0], line[:, 1] - p[1])
+        g = np.where(np.isfinite(g), g, np.inf)
+        # Climb-limited: even the steepest climb from p meets the ground + D_safe somewhere.
+        limited[j] = bool(np.any(p[2] + s * tan_c < g + d_safe - 1e-6))
+        need[j] = max(float(np.max(g)) + d_safe, loiter_need)
+        z = rtl_path(p, home, z_rtl, v.max_climb_deg, step)[:, 2]
+        safe[j] = bool(np.all(z - g >= d_safe)) and z_rtl >= loiter_need
+    # Each point stands for the route length up to the next one.
+    weight = np.diff(np.concatenate([path.distance_m[pick], [path.distance_m[usable[-1]]]]))
+    weight = np.where(weight > 0, weight, spacing_m)
+    share = float(weight[safe].sum() / weight.sum())
+    needed = None if limited.any() else max(0.0, float(np.max(need)) - launch_z)
+    first = None
+    if not safe.all():
+        q = path.xyz[pick[int(np.flatnonzero(~safe)[0])]]
+        lat, lon = scenario.frame.to_geodetic(np.array([q[0]]), np.array([q[1]]))
+        first = (float(np.ravel(lat)[0]), float(np.ravel(lon)[0]))
+    return FailsafeCoverage(model.rtl_m, share, needed, int(pick.size), first, int(limited.sum()))
+
+
+def choose_launch_heading(scenario, home: np.ndarray, takeoff_alt_m: float, first: np.ndarray,
+                          model: FlightModel, step_deg: float = 10.0) -> float | None:
+    """The launch heading (deg true) closest to the bearing from `home` to `first` whose takeoff climb
+    and turn toward `first` keep their floors everywhere, or None when no heading does."""
+    d = first[:2] - home[:2]
+    bearing0 = math.degrees(math.atan2(d[0], d[1])) % 360
+    deltas = [0.0] + [s * k * step_deg for k in range(1, int(180 / step_deg) + 1) for s in (1, -1)]
+    for delta in deltas:
+        h = (bearing0 + delta) % 360
+        vec = np.array([math.sin(math.radians(h)), math.cos(math.radians(h))])
+        end = takeoff_climb_end(home, vec, takeoff_alt_m, scenario.vehicle)
+        path = flown_path(scenario, [Stop("home", home), Stop("takeoff", end), Stop("waypoint", first)], model)
+        c = path.clearance_m
+        if np.isfinite(c).all() and bool(np.all(c >= path.floor_m - 1e-3)):
+            return h
+    return None
