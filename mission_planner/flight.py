@@ -43,8 +43,9 @@ How each piece is flown, from the firmware sources:
   loiters at home at RTL_DESCEND_ALT (30 m), judged as the approach to a landing.
 
 **Terminal** samples are only those genuinely near the ground: from the launch until the climb-out
-is either `min_clearance_m` above the ground under it or `min_clearance_m` above the launch point,
-and, before touchdown, the glide from where it last was both. There the path must keep
+first reaches `min_clearance_m` above the ground under it — at the latest where the takeoff climb
+ends, so the turn after it and every later leg are judged in full — and, before touchdown, the
+landing glide from where it last was `min_clearance_m` above the ground. There the path must keep
 min(`vertical_error_m`, half its height above the launch / touchdown point) above the DEM: the DEM's
 vertical error where the aircraft is high enough for it to matter, and never a lower ground than
 half the height it has. Every other sample is judged against `min_clearance_m`.
@@ -406,10 +407,68 @@ def _landing(a: np.ndarray, land: np.ndarray, model: FlightModel, v, step: float
     return pts
 
 
+def exact_minimum_points(terrain, p: np.ndarray) -> np.ndarray:
+    """`p` (n, 3) with points added on each chord where its clearance over the bilinear DEM can be
+    least: where the chord crosses a row or a column of the DEM's posts and, between two crossings
+    (where the ground along a straight chord is a quadratic and the altitude linear), at the
+    clearance's vertex. The minimum clearance over these points is the chord's exact minimum (to the
+    accuracy of the frame-to-pixel map), not a sample of it."""
+    if len(p) < 2:
+        return p
+    if not hasattr(terrain, "pixel"):
+        return p
+    col, row = terrain.pixel(p[:, 0], p[:, 1])
+    ts: list[list[float]] = []
+    for k in range(len(p) - 1):
+        cut = [0.0, 1.0]
+        for q0, q1 in ((col[k], col[k + 1]), (row[k], row[k + 1])):
+            if q0 < 0 or q1 < 0 or q0 == q1:
+                continue
+            lo, hi = (q0, q1) if q0 < q1 else (q1, q0)
+            cut.extend((m - q0) / (q1 - q0) for m in range(math.floor(lo) + 1, math.ceil(hi)))
+        cut = sorted(set(cut))
+        # Each sub-interval's midpoint, to find the quadratic's vertex from three values.
+        ts.append(cut + [0.5 * (a + b) for a, b in zip(cut[:-1], cut[1:], strict=False)])
+    chord = np.concatenate([np.full(len(t), k) for k, t in enumerate(ts)])
+    tt = np.concatenate([np.asarray(t) for t in ts])
+    q = p[chord] + tt[:, None] * (p[chord + 1] - p[chord])
+    clr = q[:, 2] - np.asarray(terrain.elevation(q[:, 0], q[:, 1], strict=False), dtype=float)
+    extra_t, extra_k = [], []
+    pos = 0
+    for k, t in enumerate(ts):
+        m = (len(t) + 1) // 2  # the cuts, then the midpoints
+        cuts, mids = t[:m], t[m:]
+        for j, tm in enumerate(mids):
+            ya, yb, ym = clr[pos + j], clr[pos + j + 1], clr[pos + m + j]
+            d2 = ya - 2 * ym + yb
+            if np.isfinite(d2) and d2 > 1e-12:
+                h = 0.5 * (cuts[j + 1] - cuts[j])
+                vert = tm + h * (ya - yb) / (2 * d2)
+                if cuts[j] < vert < cuts[j + 1]:
+                    extra_t.append(vert)
+                    extra_k.append(k)
+        pos += len(t)
+    keep = (tt > 0) & (tt < 1)
+    chord = np.concatenate([chord[keep], np.asarray(extra_k, dtype=int), np.arange(len(p) - 1)])
+    tt = np.concatenate([tt[keep], np.asarray(extra_t, dtype=float), np.zeros(len(p) - 1)])
+    order = np.lexsort((tt, chord))
+    chord, tt = chord[order], tt[order]
+    out = p[chord] + tt[:, None] * (p[chord + 1] - p[chord])
+    return np.vstack([out, p[-1:]])
+
+
 def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightModel, notes) -> FlownPath:
     """Concatenate pieces (and arcs), read the DEM under them, and set each sample's floor."""
     v = scenario.vehicle
     terrain = scenario.terrain
+    # Exact clearance minima along every chord (terrain-following pieces keep their samples: their
+    # clearance is the interpolated height above ground, linear along the chord).
+    count0 = [len(pc[0]) for pc in pieces]
+    pieces = [(exact_minimum_points(terrain, pc[0]), pc[1], pc[2], None) if pc[3] is None else pc for pc in pieces]
+    grown = np.cumsum([0] + [len(pc[0]) for pc in pieces])
+    starts = np.cumsum([0] + count0)
+    stop_at = [int(grown[np.searchsorted(starts, n, side="left")]) if n in starts else n for n in stop_at]
+    arcs = [(exact_minimum_points(terrain, a), i) for a, i in arcs]
     xyz = np.vstack([p[0] for p in pieces]) if pieces else np.zeros((0, 3))
     phase = np.concatenate([np.full(len(p[0]), p[1]) for p in pieces]) if pieces else np.zeros(0, int)
     leg = np.concatenate([np.full(len(p[0]), p[2]) for p in pieces]) if pieces else np.zeros(0, int)
@@ -441,24 +500,23 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
     d_safe = float(v.min_clearance_m)
     err = float(model.vertical_error_m)
 
-    def near_ground(idx: np.ndarray, z_ref: float) -> np.ndarray:
-        """The leading run of `idx` (in flight order) still near the ground: below D_safe both above
-        the DEM and above the reference (launch / touchdown) point."""
-        low = (np.nan_to_num(clearance[idx], nan=-np.inf) < d_safe) & (xyz[idx, 2] - z_ref < d_safe)
+    def near_ground(idx: np.ndarray) -> np.ndarray:
+        """The leading run of `idx` (in flight order) still below D_safe above the DEM."""
+        low = np.nan_to_num(clearance[idx], nan=-np.inf) < d_safe
         stop = np.flatnonzero(~low)
         return idx[: stop[0]] if stop.size else idx
 
     main = np.flatnonzero(phase != TURN)
-    takeoff = main[np.isin(phase[main], (TAKEOFF, DEPARTURE))]
-    if takeoff.size and phase[takeoff[0]] == TAKEOFF:
-        head = near_ground(takeoff, launch_z)
+    takeoff = main[phase[main] == TAKEOFF]  # the climb itself: the turn after it is never terminal
+    if takeoff.size:
+        head = near_ground(takeoff)
         terminal[head] = True
         floor[head] = np.clip(np.minimum(err, 0.5 * (xyz[head, 2] - launch_z)), 0.0, None)
     for piece_leg in np.unique(leg[main][phase[main] == LANDING]):
         idx = main[(phase[main] == LANDING) & (leg[main] == piece_leg)]
         # The touchdown (a NAV_LAND's last sample), or home for PX4's loiter before landing there.
         z_ref = min(float(xyz[idx[-1], 2]), launch_z)
-        tail = near_ground(idx[::-1], z_ref)[::-1]
+        tail = near_ground(idx[::-1])[::-1]
         terminal[tail] = True
         floor[tail] = np.clip(np.minimum(err, 0.5 * (xyz[tail, 2] - z_ref)), 0.0, None)
     return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes)
@@ -533,19 +591,33 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
     return FailsafeCoverage(model.rtl_m, share, needed, int(pick.size), first, int(limited.sum()))
 
 
-def choose_launch_heading(scenario, home: np.ndarray, takeoff_alt_m: float, first: np.ndarray,
-                          model: FlightModel, step_deg: float = 10.0) -> float | None:
-    """The launch heading (deg true) closest to the bearing from `home` to `first` whose takeoff climb
-    and turn toward `first` keep their floors everywhere, or None when no heading does."""
+def choose_takeoff(scenario, home: np.ndarray, takeoff_alt_m: float, first: np.ndarray, model: FlightModel,
+                   heading_deg: float | None = None, step_deg: float = 10.0,
+                   step_m: float = 10.0) -> tuple[float, float] | None:
+    """A launch heading (deg true) and takeoff altitude (AMSL) whose climb and turn toward `first`
+    keep their floors, and whose leg from the climb's end to `first` is within the climb and dive
+    limits: the heading closest to the bearing to `first` (or `heading_deg` only, where given) and
+    the highest altitude from `takeoff_alt_m` down to min_clearance_m above home, in that order of
+    preference. None when nothing works."""
+    v = scenario.vehicle
     d = first[:2] - home[:2]
     bearing0 = math.degrees(math.atan2(d[0], d[1])) % 360
-    deltas = [0.0] + [s * k * step_deg for k in range(1, int(180 / step_deg) + 1) for s in (1, -1)]
-    for delta in deltas:
-        h = (bearing0 + delta) % 360
-        vec = np.array([math.sin(math.radians(h)), math.cos(math.radians(h))])
-        end = takeoff_climb_end(home, vec, takeoff_alt_m, scenario.vehicle)
-        path = flown_path(scenario, [Stop("home", home), Stop("takeoff", end), Stop("waypoint", first)], model)
-        c = path.clearance_m
-        if np.isfinite(c).all() and bool(np.all(c >= path.floor_m - 1e-3)):
-            return h
+    if heading_deg is not None:
+        headings = [float(heading_deg) % 360]
+    else:
+        headings = [(bearing0 + s * k * step_deg) % 360 for k in range(int(180 / step_deg) + 1) for s in (1, -1)][1:]
+    lowest = float(home[2]) + v.min_clearance_m
+    alts = [float(takeoff_alt_m)] + [float(a) for a in np.arange(takeoff_alt_m - step_m, lowest - 1e-9, -step_m)]
+    for alt in alts:
+        for h in headings:
+            vec = np.array([math.sin(math.radians(h)), math.cos(math.radians(h))])
+            end = takeoff_climb_end(home, vec, alt, v)
+            horiz = float(np.hypot(*(first[:2] - end[:2])))
+            phi = math.degrees(math.atan2(float(first[2] - end[2]), max(horiz, 1e-9)))
+            if phi > v.max_climb_deg or -phi > v.max_dive_deg:
+                continue
+            path = flown_path(scenario, [Stop("home", home), Stop("takeoff", end), Stop("waypoint", first)], model)
+            c = path.clearance_m
+            if np.isfinite(c).all() and bool(np.all(c >= path.floor_m - 1e-3)):
+                return h, alt
     return None

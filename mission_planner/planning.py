@@ -62,13 +62,64 @@ def drop_close_waypoints(points, min_distance_m: float):
     return points[keep], len(points) - len(keep)
 
 
+def drop_climb_out_waypoints(points, home: np.ndarray, vehicle):
+    """The route without its leading waypoints inside the takeoff climb-out: closer to home than the
+    run of the climb from the ground to the start's altitude (`flight.takeoff_climb_end`) plus two
+    turn radii. The aircraft is still climbing there; the turn after the climb goes to the next one."""
+    from mission_planner.flight import takeoff_climb_end
+
+    if not np.isfinite(home[2]):
+        return points, 0
+    end = takeoff_climb_end(home, np.array([1.0, 0.0]), float(points[0, 2]), vehicle)
+    reach = float(end[0] - home[0]) + 2.0 * vehicle.turn_radius_m
+    k = 1
+    while k < len(points) - 1 and float(np.hypot(*(points[k, :2] - home[:2]))) < reach:
+        k += 1
+    return np.vstack([points[:1], points[k:]]), k - 1
+
+
+REPAIR_ROUNDS = 4
+
+
+def clearance_repair(points: np.ndarray, check) -> np.ndarray | None:
+    """The route with the waypoints at both ends of every cruise leg (and at every turn) the proof
+    found too low raised by the deficit plus a metre; None when no such violation is there."""
+    raised = points.copy()
+    n = len(points)
+    changed = False
+    for v in check.violations:
+        if v.kind != "clearance" or not math.isfinite(v.value):
+            continue
+        lift = float(v.limit - v.value) + 1.0
+        ends = [v.index] if v.element == "waypoint" else [v.index - 1, v.index]
+        for k in ends:
+            # mission stops → route points: the route's interior waypoints only (not S, T)
+            j = _route_index(check, k)
+            if j is not None and 0 < j < n - 1:
+                raised[j, 2] += lift
+                changed = True
+    return raised if changed else None
+
+
+def _route_index(check, stop: int) -> int | None:
+    """The route point behind mission stop `stop` (by its label "item K WAYPOINT": item K - 1 is route
+    point K, the takeoff being item 0), or None for home, the takeoff and the ending's stops."""
+    labels = check.labels or []
+    if not 0 <= stop < len(labels):
+        return None
+    parts = labels[stop].split()
+    if len(parts) == 3 and parts[0] == "item" and parts[2] == "WAYPOINT":
+        return int(parts[1])
+    return None
+
+
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
-               paper_collision: bool = False, callback=None) -> PlanResult:
+               paper_collision: bool = False, callback=None, repair: bool = True) -> PlanResult:
     """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module)."""
     from mission_planner.checks import check_mission, check_route
     from mission_planner.cost import Problem
     from mission_planner.export import build_mission
-    from mission_planner.flight import FlightModel, choose_launch_heading
+    from mission_planner.flight import FlightModel, choose_takeoff
     from mission_planner.optimizers import run_optimizer
 
     pl = scenario.planner
@@ -80,23 +131,47 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
     points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
-    route_lla = scenario.to_geodetic(points)
     model = FlightModel.of(scenario, firmware=firmware)
     notes: list[str] = []
-
-    heading = scenario.mission.takeoff_heading_deg
     home = np.array([points[0, 0], points[0, 1],
                      float(scenario.terrain.elevation(points[:1, 0], points[:1, 1], strict=False)[0])])
-    if heading is None and np.isfinite(home[2]):
-        heading = choose_launch_heading(scenario, home, float(points[0, 2]), points[1], model)
-        if heading is None:
-            notes.append("takeoff: no launch heading gives a climb-out clear of the terrain; launching toward "
-                         "the first waypoint (see the violations)")
+    points, climbing = drop_climb_out_waypoints(points, home, scenario.vehicle)
+    if climbing:
+        notes.append(f"{climbing} waypoint(s) within the takeoff climb-out of home (the climb to the start's "
+                     "altitude and a turn) were dropped: the aircraft is still climbing there")
+    route_lla = scenario.to_geodetic(points)
+
+    heading = scenario.mission.takeoff_heading_deg
+    takeoff_alt = float(points[0, 2])
+    if np.isfinite(home[2]):
+        chosen = choose_takeoff(scenario, home, takeoff_alt, points[1], model, heading_deg=heading)
+        if chosen is None:
+            notes.append("takeoff: no launch heading and takeoff altitude give a climb-out clear of the terrain "
+                         "and a first leg within the climb/dive limits (see the violations)")
+        else:
+            heading, takeoff_alt = chosen
     try:
-        mission, build_notes = build_mission(scenario, route_lla, firmware=firmware, ending=ending,
-                                             altitude_frame=altitude_frame, launch_heading_deg=heading)
+        def build(pts):
+            lla = scenario.to_geodetic(pts)
+            m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
+                                 launch_heading_deg=heading, takeoff_alt_m=takeoff_alt)
+            return lla, m, n, check_mission(scenario, m, model)
+
+        route_lla, mission, build_notes, check = build(points)
+        if repair:
+            for _ in range(REPAIR_ROUNDS):
+                raised = clearance_repair(points, check)
+                if raised is None:
+                    break
+                trial = build(raised)
+                if len(trial[3].violations) >= len(check.violations) and trial[3].min_clearance_m <= \
+                        check.min_clearance_m:
+                    break
+                points = raised
+                route_lla, mission, build_notes, check = trial
+                notes.append("clearance repair: waypoints of legs the proof found low were raised by their "
+                             "deficit (plan --no-repair switches this off)")
         notes = build_notes + notes
-        check = check_mission(scenario, mission, model)
     except MissionFileError as exc:
         # An infeasible route the builder cannot turn into a mission (a waypoint under the ground).
         check = check_route(scenario, points)
@@ -130,6 +205,7 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         "check": check.to_dict(), "gc": result.gc, "history": result.history,
         "runtime_s": result.runtime_s, "evaluations": result.evaluations,
         "launch_heading_deg": None if heading is None else round(float(heading), 1),
+        "takeoff_alt_amsl_m": round(takeoff_alt, 2),
         "rtl_altitude_m": model.rtl_m,
         "waypoints": [{"lat": float(a), "lon": float(b), "alt_amsl_m": float(c)} for a, b, c in route_lla],
         "mission": {"firmware": firmware, "ending": ending or "default", "altitude_frame": altitude_frame,

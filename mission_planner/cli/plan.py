@@ -55,9 +55,11 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               help="Test only Nd dividing points per segment against the ground itself, as the paper does "
                    "(default: dividing points at DEM resolution against ground + 1.25 x min_clearance_m, so "
                    "that the route passes the checker).")
+@click.option("--repair/--no-repair", default=True, show_default=True,
+              help="Raise the waypoints of legs the proof finds too low by their deficit, and prove again.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
-         ending, altitude_frame, report_path, allow_infeasible, paper_collision, progress):
+         ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -97,7 +99,7 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     try:
         planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
                              altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
-                             callback=callback)
+                             callback=callback, repair=repair)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

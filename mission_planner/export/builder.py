@@ -79,11 +79,13 @@ def _check_choice(name: str, value: Any, choices) -> None:
 
 def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot", ending: str | None = None,
                   altitude_frame: str = "amsl", terrain: Any = None,
-                  launch_heading_deg: float | None = None) -> tuple[Mission, list[str]]:
+                  launch_heading_deg: float | None = None,
+                  takeoff_alt_m: float | None = None) -> tuple[Mission, list[str]]:
     """The fixed-wing mission flying `route_lla` ((N, 3) lat, lon, alt AMSL from S to T) and notes.
 
     The NAV_TAKEOFF is placed where its climb from home on `launch_heading_deg` (default: toward the
-    first waypoint) reaches the start's altitude (`flight.takeoff_climb_end`): PX4 climbs toward that
+    first waypoint) reaches `takeoff_alt_m` (AMSL; default: the start's altitude;
+    `flight.takeoff_climb_end`): PX4 climbs toward that
     position; ArduPlane ignores it and holds the course it is launched on, so the position records
     the heading to point the aircraft (`flight.launch_heading` reads it back).
 
@@ -145,10 +147,12 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     # PX4 takes a fixed-wing takeoff's pitch from FW_TKO_PITCH_MIN and stores no param1 (it comes
     # back 0 from PX4 1.16 SITL): write 0 there; the SITL parameter file sets FW_TKO_PITCH_MIN.
     pitch = 0.0 if firmware == "px4" else float(vehicle.takeoff_pitch_deg)
-    t_lat, t_lon, t_ground = _takeoff_position(scenario, terrain, start, route[1], home_ground, launch_heading_deg)
-    add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), t_lat, t_lon, start[2], t_ground, takeoff_frame)
+    takeoff_alt = float(start[2]) if takeoff_alt_m is None else float(takeoff_alt_m)
+    t_lat, t_lon, t_ground = _takeoff_position(scenario, terrain, start, route[1], home_ground, launch_heading_deg,
+                                               takeoff_alt)
+    add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), t_lat, t_lon, takeoff_alt, t_ground, takeoff_frame)
     notes.append(f"takeoff: launch on {_bearing(start, np.array([t_lat, t_lon, 0.0])):.0f}° true (point the "
-                 f"aircraft so), climb to {start[2]:.1f} m AMSL")
+                 f"aircraft so), climb to {takeoff_alt:.1f} m AMSL ({takeoff_alt - home_ground:.0f} m above home)")
     for point, ground in zip(route[1:], route_ground[1:], strict=True):
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
 
@@ -274,14 +278,15 @@ def _bearing(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.atan2(east, north)) % 360
 
 
-def _takeoff_position(scenario, terrain, start, first, home_ground: float, heading_deg: float | None):
+def _takeoff_position(scenario, terrain, start, first, home_ground: float, heading_deg: float | None,
+                      takeoff_alt: float):
     """lat, lon and ground of where the takeoff climb ends (see `build_mission`)."""
     from mission_planner.flight import takeoff_climb_end
 
     heading_deg = _bearing(start, first) if heading_deg is None else float(heading_deg)
     h = math.radians(heading_deg)
     end = takeoff_climb_end(np.array([0.0, 0.0, home_ground]), np.array([math.sin(h), math.cos(h)]),
-                            float(start[2]), scenario.vehicle)
+                            takeoff_alt, scenario.vehicle)
     lat, lon = _offset(start[0], start[1], float(end[0]), float(end[1]))
     return lat, lon, float(_ground(terrain, lat, lon)[0])
 

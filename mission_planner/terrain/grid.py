@@ -107,6 +107,10 @@ class Terrain:
         rows, cols = self._z.shape
         return (c >= 0) & (c <= cols - 1) & (r >= 0) & (r <= rows - 1)
 
+    def pixel(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """Fractional (column, row) of frame points among the DEM's posts (integers are posts)."""
+        return self._native_index(np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float)))
+
     def profile(self, a, b, step_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Terrain along the 3-D segment a→b at DEM resolution: (distance along the ground track m,
         points (n, 3) on the segment, ground AMSL (n,)). Raises outside the DEM or on nodata."""
