@@ -19,8 +19,9 @@ How each piece is flown, from the firmware sources:
   vehicle's radius toward the next waypoint and a straight line to it.
 - **Legs** between waypoints: straight, altitude linear from waypoint to waypoint (ArduPlane
   `setup_glide_slope` / `set_offset_altitude_location`); between two terrain-frame items the
-  altitude is the DEM under the aircraft plus the height above ground interpolated linearly
-  (ArduPlane terrain following, `set_target_altitude_location` with `terrain_alt`). At each turn the
+  target is the DEM under the aircraft plus the height above ground interpolated linearly
+  (ArduPlane terrain following, `set_target_altitude_location` with `terrain_alt`), flown within the
+  climb and sink limits with ArduPlane's look-ahead for rising ground (`terrain_following`). At each turn the
   arc of radius R = V²/(g·tan β) tangent to both legs (corner cut) is flown, and both the straight
   corner and the arc are judged.
 - **Landing** (NAV_LAND). ArduPlane (`AP_Landing_Slope::setup_landing_glide_slope`): a straight
@@ -130,6 +131,7 @@ class FlownPath:
     terminal: np.ndarray
     stop_distance_m: np.ndarray  # distance along the path where each stop is reached
     notes: list[str] = field(default_factory=list)
+    following: np.ndarray | None = None  # samples flown by terrain following (terrain-frame legs)
 
     @property
     def clearance_m(self) -> np.ndarray:
@@ -321,7 +323,8 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
             add(_line(a.xyz, b.xyz, step), CRUISE, k)
         if b.kind == "loiter":
             r = max(b.radius_m, radius)
-            add(_circle(b.xyz, r, min(float(a.xyz[2]), float(b.xyz[2])), step), LOITER, k)
+            circle = _circle(b.xyz, r, min(float(a.xyz[2]), float(b.xyz[2])), step)
+            add(circle, LOITER, k, None if b.agl_m is None else np.full(len(circle), b.agl_m))
         stop_at.append(sum(len(p[0]) for p in pieces))
         k += 1
 
@@ -457,6 +460,34 @@ def exact_minimum_points(terrain, p: np.ndarray) -> np.ndarray:
     return np.vstack([out, p[-1:]])
 
 
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    """Index runs of consecutive True values."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def terrain_following(target: np.ndarray, distance_m: np.ndarray, vehicle) -> np.ndarray:
+    """The altitude flown when tracking `target` (ground + height above ground) along a path:
+    ArduPlane looks ahead for rising ground (`Plane::lookahead_adjustment`, TERRAIN_LOOKAHD) and
+    climbs early, at most at max_climb_deg; it sinks at most at max_dive_deg. Modelled as the lowest
+    profile within those angles that is never below the target ahead, starting at the target: where
+    the ground rises too steeply right from the start the flown altitude falls below the target."""
+    target = np.where(np.isfinite(target), target, -np.inf)
+    ds = np.abs(np.diff(distance_m))
+    up = ds * math.tan(math.radians(vehicle.max_climb_deg))
+    down = ds * math.tan(math.radians(vehicle.max_dive_deg))
+    need = target.copy()
+    for i in range(len(need) - 2, -1, -1):  # climb early for what lies ahead
+        need[i] = max(need[i], need[i + 1] - up[i])
+    z = np.empty_like(need)
+    z[0] = target[0]
+    for i in range(1, len(z)):
+        z[i] = min(max(need[i], z[i - 1] - down[i - 1]), z[i - 1] + up[i - 1])
+    return z
+
+
 def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightModel, notes) -> FlownPath:
     """Concatenate pieces (and arcs), read the DEM under them, and set each sample's floor."""
     v = scenario.vehicle
@@ -493,7 +524,8 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
     follow = np.isfinite(agl)
     if follow.any():
         xyz = xyz.copy()
-        xyz[follow, 2] = ground[follow] + agl[follow]
+        for run in _runs(follow):
+            xyz[run, 2] = terrain_following(ground[run] + agl[run], distance[run], v)
     clearance = xyz[:, 2] - ground
     floor = np.full(len(xyz), float(v.min_clearance_m))
     terminal = np.zeros(len(xyz), bool)
@@ -519,7 +551,7 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
         tail = near_ground(idx[::-1])[::-1]
         terminal[tail] = True
         floor[tail] = np.clip(np.minimum(err, 0.5 * (xyz[tail, 2] - z_ref)), 0.0, None)
-    return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes)
+    return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes, follow)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -273,7 +273,7 @@ def test_mission_frames_and_takeoff(scenario) -> None:
     assert any("DO" in n or "command 178" in n for n in report.notes)
     # Only the climb-out near the ground is terminal, and it is short: the rest of leg 1 is judged.
     (takeoff,) = [t for t in report.terminal if t["phase"] == "takeoff"]
-    assert takeoff["leg"] == 1 and 0 < takeoff["length_m"] <= 40.0 / math.tan(climb) + 1
+    assert takeoff["leg"] == 1 and 0 < takeoff["length_m"] <= run + 1
     judged = ~report.flown.terminal & (report.flown.leg == 1)
     assert judged.any()
 

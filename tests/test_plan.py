@@ -119,13 +119,13 @@ def test_infeasible_route_is_not_written_without_allow(tmp_path):
     # One iteration of a tiny swarm cannot clear the ridges: the checker refuses the route (seed 2 leaves
     # every waypoint above the ground, so --allow-infeasible can still build the mission).
     res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
-                             "astar=false")
+                             "astar=false", "--no-repair")
     assert res.exit_code == 1
     assert "violation" in res.output
     assert not out.exists()
     assert json.loads(report.read_text())["feasible"] is False
     res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
-                          "astar=false", "--allow-infeasible")
+                          "astar=false", "--allow-infeasible", "--no-repair")
     assert res2.exit_code == 1 and out2.exists()
 
 
@@ -157,6 +157,6 @@ def test_show_draws_png_and_html(tmp_path):
 def test_route_under_the_ground_is_never_written(tmp_path):
     # Seed 3 leaves a waypoint under the ground: no mission is built even with --allow-infeasible.
     res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
-                             "astar=false", "--allow-infeasible")
+                             "astar=false", "--allow-infeasible", "--no-repair")
     assert res.exit_code == 1 and not out.exists()
     assert "no mission can be built" in res.output
