@@ -160,8 +160,9 @@ def test_planted_ridges_are_found_every_time(jacksboro, planned) -> None:
             report = check_mission(faulty, res.mission, model, failsafe=False)
             cases += 1
             hit = [v for v in report.violations if v.kind == "clearance"]
+            cell = jacksboro.terrain.resolution_m
             near = [v for v in hit if v.where is not None and
-                    np.hypot(*(faulty.to_local([[*v.where, 0.0]])[0, :2] - (x, y))) < 3 * jacksboro.terrain.resolution_m]
+                    np.hypot(*(faulty.to_local([[*v.where, 0.0]])[0, :2] - (x, y))) < 3 * cell]
             found += bool(near)
             legs_hit.add((id(res), leg))
     assert cases >= 180
