@@ -34,9 +34,22 @@ _heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=click.Float
 @click.option("--via", type=click.Choice(["pymavlink", "mavsdk"]), default="pymavlink", show_default=True)
 @_timeout
 @_heartbeat
+@click.option("--home-tolerance", "home_tolerance_m", type=click.FloatRange(min=0.0, max=1000.0), default=10.0,
+              show_default=True, help="refuse when the vehicle's HOME_POSITION altitude differs from the plan's "
+              "home by more than this, m (a quarter of the default 40 m min_clearance_m)")
+@click.option("--allow-missing-terrain", is_flag=True,
+              help="upload terrain-frame items even where the vehicle reports no terrain data (TERRAIN_CHECK)")
+@click.option("--set-rtl-altitude", "rtl_altitude_m", type=click.FloatRange(min=0.0, max=10000.0), default=None,
+              help="set the vehicle's RTL altitude above home, m (ArduPlane RTL_ALTITUDE, PX4 RTL_RETURN_ALT) and "
+              "read it back; `plan` says the altitude a safe failsafe return needs")
 def upload(plan: str, url: str, baud: int | None, target_system: int | None, verify: bool,
-           signing_key: str | None, allow_unsigned: bool, via: str, timeout_s: float, heartbeat_s: float) -> None:
-    """Upload PLAN (.plan or .waypoints) to the autopilot at --connect and prove it arrived."""
+           signing_key: str | None, allow_unsigned: bool, via: str, timeout_s: float, heartbeat_s: float,
+           home_tolerance_m: float, allow_missing_terrain: bool, rtl_altitude_m: float | None) -> None:
+    """Upload PLAN (.plan or .waypoints) to the autopilot at --connect and prove it arrived.
+
+    Before sending: the vehicle's home altitude is compared with the plan's, and every terrain-frame
+    item is checked for terrain data on the vehicle (TERRAIN_CHECK); either refuses with exit 1.
+    """
     from mission_planner import export
     from mission_planner.mavlink import upload as do_upload
 
@@ -48,7 +61,8 @@ def upload(plan: str, url: str, baud: int | None, target_system: int | None, ver
     mission = read_mission(plan)
     result = do_upload(mission, url, baud=baud, target_system=target_system, verify=verify,
                        signing_key=signing_key, allow_unsigned=allow_unsigned, via=via, timeout_s=timeout_s,
-                       heartbeat_timeout_s=heartbeat_s)
+                       heartbeat_timeout_s=heartbeat_s, home_tolerance_m=home_tolerance_m,
+                       allow_missing_terrain=allow_missing_terrain, rtl_altitude_m=rtl_altitude_m)
     for note in result.notes:
         click.echo(f"note: {note}", err=True)
     click.echo(result.summary())

@@ -150,6 +150,11 @@ def _frame_alt_mode(items: list[MissionItem]) -> int:
     return modes.pop() if len(modes) == 1 else (ALT_MODE_RELATIVE if not modes else ALT_MODE_MIXED)
 
 
+def _speed(value, default: float, where: str) -> int:
+    v = json_number(value if value is not None else default, where)
+    return int(round(v)) if v is not None else int(default)
+
+
 def _item_to_json(item: MissionItem, jump_id: int, home, where: str) -> dict[str, Any]:
     obj: dict[str, Any] = {
         "autoContinue": bool(item.autocontinue),
@@ -160,11 +165,20 @@ def _item_to_json(item: MissionItem, jump_id: int, home, where: str) -> dict[str
         "type": "SimpleItem",
     }
     extra = item.extra
-    if all(k in extra for k in ALTITUDE_KEYS):
+    if all(k in extra for k in ALTITUDE_KEYS) and _is_number(extra["Altitude"]):
         obj["AltitudeMode"] = extra["AltitudeMode"]
         for key in ("Altitude", "AMSLAltAboveTerrain"):
             value = extra[key]
             obj[key] = json_number(value, f"{where} {key}") if _is_number(value) else value
+    elif all(k in extra for k in ALTITUDE_KEYS) and _is_number(item.z):
+        # QGroundControl refuses a whole file with "Altitude": null ("Incorrect value type"): write
+        # the item's own altitude (param7) where the file had none.
+        obj["AltitudeMode"] = extra["AltitudeMode"]
+        obj["Altitude"] = json_number(item.z, f"{where} Altitude")
+        value = extra["AMSLAltAboveTerrain"]
+        obj["AMSLAltAboveTerrain"] = json_number(value, f"{where} AMSLAltAboveTerrain") if _is_number(value) else None
+    elif all(k in extra for k in ALTITUDE_KEYS):
+        pass  # no altitude known at all: QGroundControl reads param7 instead of a null Altitude
     elif specifies_altitude(item):
         obj["AltitudeMode"] = ALT_MODE_OF_FRAME[item.frame]
         obj["Altitude"] = json_number(item.z, f"{where} Altitude")
@@ -262,12 +276,12 @@ def plan_dict(mission: Mission) -> dict[str, Any]:
         "geoFence": {"circles": circles, "polygons": polygons, "version": GEOFENCE_VERSION},
         "groundStation": GROUND_STATION,
         "mission": {
-            "cruiseSpeed": json_number(mission.cruise_speed_ms if mission.cruise_speed_ms is not None
-                                       else QGC_DEFAULT_CRUISE_SPEED_MS, "cruiseSpeed"),
+            # Whole numbers, as QGroundControl writes them: Mission Planner's .plan reader parses
+            # them as integers (QGC uses them for time estimates only).
+            "cruiseSpeed": _speed(mission.cruise_speed_ms, QGC_DEFAULT_CRUISE_SPEED_MS, "cruiseSpeed"),
             "firmwareType": firmware_type,
             "globalPlanAltitudeMode": _frame_alt_mode(mission.items),
-            "hoverSpeed": json_number(mission.hover_speed_ms if mission.hover_speed_ms is not None
-                                      else QGC_DEFAULT_HOVER_SPEED_MS, "hoverSpeed"),
+            "hoverSpeed": _speed(mission.hover_speed_ms, QGC_DEFAULT_HOVER_SPEED_MS, "hoverSpeed"),
             "items": items_json,
             "plannedHomePosition": home_json,
             "vehicleType": int(mission.vehicle_type),

@@ -8,6 +8,14 @@ from dataclasses import dataclass, field
 
 from mission_planner.errors import MavlinkError, MissionPlannerError
 from mission_planner.mavlink.connection import Link, load_signing_key, open_link
+from mission_planner.mavlink.preflight import (
+    DEFAULT_HOME_TOLERANCE_M,
+    PreflightRefused,
+    check_home,
+    check_terrain,
+    set_rtl_altitude,
+    terrain_items,
+)
 from mission_planner.mavlink.protocol import MissionClient, Notices, TransferCancelled
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
@@ -114,28 +122,64 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
            target_component: int | None = None, verify: bool = True, signing_key: bytes | str | None = None,
            allow_unsigned: bool = False, via: str = "pymavlink", timeout_s: float = 120.0,
            heartbeat_timeout_s: float = 10.0, item_timeout_s: float = 0.5, retries: int = 5,
-           refusal_wait_s: float = 1.0) -> UploadResult:
+           refusal_wait_s: float = 1.0, home_tolerance_m: float | None = DEFAULT_HOME_TOLERANCE_M,
+           allow_missing_terrain: bool = False, rtl_altitude_m: float | None = None) -> UploadResult:
     """Upload `mission` (items, and fence/rally where present) and, with `verify`, prove it arrived.
 
-    Raises MavlinkError (exit 1) unless the vehicle accepted every list, the download matches item by
-    item, any opaque_id checksum agrees, and no refusal was seen on STATUSTEXT / PX4 events.
+    First (`preflight`): the vehicle's home altitude against the plan's (`home_tolerance_m`, None
+    skips), terrain data at every terrain-frame item (unless `allow_missing_terrain`), and the RTL
+    altitude set and read back where `rtl_altitude_m` is given. Raises MavlinkError (exit 1) unless
+    the vehicle accepted every list, the download matches item by item, any opaque_id checksum
+    agrees, and no refusal was seen on STATUSTEXT / PX4 events.
     """
     if via == "mavsdk":
         if signing_key is not None:
             raise MissionPlannerError("--signing-key is not available with --via mavsdk (MAVSDK does not sign)")
+        if rtl_altitude_m is not None:
+            raise MissionPlannerError("--set-rtl-altitude is not available with --via mavsdk")
+        if terrain_items(mission) and not allow_missing_terrain:
+            raise PreflightRefused("terrain frame: through --via mavsdk the vehicle's terrain data cannot be asked "
+                                   "(TERRAIN_CHECK); use --via pymavlink, or --allow-missing-terrain")
         from mission_planner.mavlink.via_mavsdk import upload_mavsdk
 
-        return upload_mavsdk(mission, url, baud=baud, target_system=target_system, verify=verify,
-                             timeout_s=timeout_s, heartbeat_timeout_s=heartbeat_timeout_s)
+        result = upload_mavsdk(mission, url, baud=baud, target_system=target_system, verify=verify,
+                               timeout_s=timeout_s, heartbeat_timeout_s=heartbeat_timeout_s)
+        result.notes.append("home altitude not compared (--via mavsdk)")
+        return result
     if via != "pymavlink":
         raise MissionPlannerError(f"--via {via!r}: expected pymavlink or mavsdk")
     key = _key(signing_key)
     start = time.monotonic()
     link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
     try:
-        return _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
+        notes = preflight(link, mission, home_tolerance_m, allow_missing_terrain, rtl_altitude_m)
+        result = _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
+        result.notes[:0] = notes
+        return result
     finally:
         link.close()
+
+
+def preflight(link: Link, mission: Mission, home_tolerance_m: float | None, allow_missing_terrain: bool,
+              rtl_altitude_m: float | None) -> list[str]:
+    """The checks of `mavlink.preflight` before anything is sent; their notes."""
+    notes = []
+    if home_tolerance_m is not None:
+        home = check_home(link, mission, home_tolerance_m)
+        if home.difference_m is not None:
+            notes.append(f"home altitude: vehicle {home.vehicle_alt_m:.1f} m AMSL, planned {home.planned_alt_m:.1f} m "
+                         f"({home.difference_m:+.1f} m, within {home_tolerance_m:g} m)")
+        elif home.planned_alt_m is not None:
+            notes.append("home altitude not compared: the vehicle reported no HOME_POSITION (no home yet?)")
+    if terrain_items(mission):
+        if allow_missing_terrain:
+            notes.append("terrain frame: not asked (--allow-missing-terrain): where the vehicle has no terrain data "
+                         "ArduPlane flies these items as heights above home")
+        else:
+            notes.extend(check_terrain(link, mission))
+    if rtl_altitude_m is not None:
+        notes.append(set_rtl_altitude(link, rtl_altitude_m))
+    return notes
 
 
 def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout_s: float,
