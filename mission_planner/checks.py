@@ -269,8 +269,10 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
                     f"{_label(labels, i)} needs {need:.1f} m of straight leg on each side (R = {radius:.1f} m); "
                     f"only {room:.1f} m available", lla(*pts[i, :2]))
 
+    judged_legs = np.ones(nlegs, bool)
     for leg in range(1, nlegs + 1):
-        if route_stops[leg].kind == "loiter" and horiz[leg - 1] <= max(route_stops[leg].radius_m, radius):
+        if route_stops[leg].kind == "loiter" and horiz[leg - 1] <= max(route_stops[leg].radius_m, radius) + 1.0:
+            judged_legs[leg - 1] = False
             continue  # the altitude change is flown on the loiter circle, climbing or sinking as it can
         phi = phi_deg[leg - 1]
         limit = max(v.max_climb_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.max_climb_deg
@@ -317,7 +319,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
         min_clearance_m=best[0], min_clearance_where=None if best[1] is None else lla(*best[1]),
         min_clearance_leg=best[2],
         max_turn_deg=turn_max, max_turn_index=int(np.argmax(theta_deg)) if turn_max > 0 else None,
-        max_climb_deg=float(max(0.0, phi_deg.max())), max_dive_deg=float(max(0.0, -phi_deg.min())),
+        max_climb_deg=float(max(0.0, phi_deg[judged_legs].max(initial=0.0))),
+        max_dive_deg=float(max(0.0, -phi_deg[judged_legs].min(initial=0.0))),
         turn_radius_m=radius,
         limits={"max_turn_deg": v.max_turn_deg, "max_climb_deg": v.max_climb_deg,
                 "max_dive_deg": v.max_dive_deg, "min_clearance_m": v.min_clearance_m,

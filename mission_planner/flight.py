@@ -30,10 +30,10 @@ How each piece is flown, from the firmware sources:
   the flare to touchdown at the land point. PX4 (`FixedWingModeManager::control_auto_landing_straight`):
   level at the previous waypoint's altitude until the FW_LND_ANG (5°) glide slope to the land point
   is met, then down the slope.
-- **Loiters** (NAV_LOITER_UNLIM/TURNS/TIME/TO_ALT): the circle of the item's radius (at least the
-  turn radius, ArduPlane WP_LOITER_RAD 60 m where the item gives none) around the point, judged at
-  the lower of the arrival and the loiter altitude; the next leg starts at the centre (the circle
-  covers the exit).
+- **Loiters** (NAV_LOITER_UNLIM/TURNS/TIME/TO_ALT): the leg to a loiter above climbs at most at
+  max_climb_deg; then the circle of the item's radius (at least the turn radius) around the point,
+  judged at the lower of the arrival and the loiter altitude; the next leg starts at the centre at
+  the loiter altitude (the circle covers the exit).
 - **RTL** (NAV_RETURN_TO_LAUNCH, and every failsafe): ArduPlane `Plane::do_RTL` flies straight to
   home at `RTL_ALTITUDE` above home (default 100 m); `setup_glide_slope` for RTL "glides down slowly if
   above target altitude, but ascends more rapidly if below it": modelled as a climb at max_climb_deg
@@ -319,11 +319,19 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
         elif a.agl_m is not None and b.agl_m is not None:
             line = _line(a.xyz, b.xyz, step)
             add(line, CRUISE, k, a.agl_m + np.linspace(0.0, 1.0, len(line)) * (b.agl_m - a.agl_m))
+        elif b.kind == "loiter" and b.xyz[2] > a.xyz[2]:
+            # To a loiter above: the glide-slope target climbs linearly, the aircraft at most at
+            # max_climb_deg; it circles up to the rest (ArduPlane LOITER_TO_ALT).
+            line = _line(a.xyz, b.xyz, step)
+            s_h = np.hypot(line[:, 0] - a.xyz[0], line[:, 1] - a.xyz[1])
+            line[:, 2] = np.minimum(line[:, 2], a.xyz[2] + s_h * math.tan(math.radians(v.max_climb_deg)))
+            add(line, CRUISE, k)
         else:
             add(_line(a.xyz, b.xyz, step), CRUISE, k)
         if b.kind == "loiter":
             r = max(b.radius_m, radius)
-            circle = _circle(b.xyz, r, min(float(a.xyz[2]), float(b.xyz[2])), step)
+            arrival = float(pieces[-1][0][-1, 2])
+            circle = _circle(b.xyz, r, min(arrival, float(b.xyz[2])), step)
             add(circle, LOITER, k, None if b.agl_m is None else np.full(len(circle), b.agl_m))
         stop_at.append(sum(len(p[0]) for p in pieces))
         k += 1

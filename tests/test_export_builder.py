@@ -85,7 +85,12 @@ def test_ardupilot_default_mission() -> None:
                                                     rel=1e-3)
     assert math.degrees(math.atan2(east, north)) == pytest.approx(math.degrees(math.atan2(*to_w1)), abs=0.01)
     loiter, home_wp = mission.items[4], mission.items[5]
-    assert (loiter.x, loiter.y) == tuple(ROUTE[-1][:2]) and loiter.params[1] >= 33.0
+    # One loiter radius (≥ 60 m, ≥ 1.5 R) beyond the goal on the last leg's course: ArduPlane ends a
+    # LOITER_TO_ALT at the previous waypoint's own position at once (its glide-slope target).
+    beyond = _en(ROUTE[-1][:2], (loiter.x, loiter.y))
+    leg = _en(ROUTE[-2][:2], ROUTE[-1][:2])
+    assert loiter.params[1] >= 60.0 and math.hypot(*beyond) == pytest.approx(loiter.params[1], rel=1e-3)
+    assert np.dot(beyond, leg) / (np.linalg.norm(beyond) * np.linalg.norm(leg)) == pytest.approx(1.0, abs=1e-6)
     assert (home_wp.x, home_wp.y) == (47.0, 8.5) and home_wp.z == loiter.z
     # The return altitude clears the highest ground under the line home (the goal end, 300 + 0.002 × 8.9 km).
     assert loiter.z >= ground(*ROUTE[-1][:2]) + 40.0 and loiter.z >= ROUTE[-1][2]

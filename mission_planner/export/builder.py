@@ -163,9 +163,9 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         items.append(MissionItem(NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
                                  {"doJumpId": len(items) + 1}))
     elif ending == "loiter":
-        radius = float(math.ceil(vehicle.turn_radius_m))
+        radius = loiter_radius_m(vehicle)
         add(NAV_LOITER_UNLIM, (0.0, 0.0, radius, 0.0), goal[0], goal[1], goal[2], goal_ground)
-        notes.append(f"ending: unlimited loiter at the goal, radius {radius:.0f} m (the turn radius)")
+        notes.append(f"ending: unlimited loiter at the goal, radius {radius:.0f} m")
     else:
         notes.extend(_add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw,
                                   items))
@@ -248,29 +248,45 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
 
 
 def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw) -> list[str]:
-    """The planned return before the RTL item: a loiter at the goal up to the return altitude
-    (NAV_LOITER_TO_ALT, radius of the turn), then the straight line home at that altitude, so that the
-    RTL that follows starts at home instead of flying home at RTL_ALTITUDE through whatever lies
-    between. The return altitude is the highest ground under the line home (and under the loiter)
-    plus min_clearance_m and a margin of one DEM cell's worth of slope, never below the goal's."""
+    """The planned return before the RTL item: a loiter up to the return altitude (NAV_LOITER_TO_ALT)
+    one loiter radius beyond the goal, then the straight line home at that altitude, so that the RTL
+    that follows starts at home instead of flying home at RTL_ALTITUDE through whatever lies between.
+
+    Not at the goal itself: ArduPlane counts a LOITER_TO_ALT as done when the aircraft is within 5 m
+    of its *glide-slope* target (`Plane::update_loiter`, navigation.cpp), and over a zero-length leg
+    from the goal that target is the goal's own altitude, so it would leave at once (seen in SITL:
+    the climb then happened on the way home, 105 m below the planned line). One radius on, the target
+    is the return altitude when the aircraft gets there, and it circles up to it. The return altitude
+    is the highest ground under the line home and under the loiter, plus min_clearance_m and a margin,
+    never below the goal's."""
     vehicle = scenario.vehicle
-    goal = route[-1]
+    goal, previous = route[-1], route[-2]
     home = np.array([route[0][0], route[0][1], home_ground])
-    radius = float(math.ceil(vehicle.turn_radius_m))
-    _, _, _, _, ground = _sample_leg(terrain, goal, home, step_m)
-    ring = [_offset(goal[0], goal[1], radius * math.cos(a), radius * math.sin(a))
-            for a in np.linspace(0, 2 * math.pi, 36, endpoint=False)]
+    radius = loiter_radius_m(vehicle)
+    east, north = _east_north(previous, goal)
+    length = max(math.hypot(east, north), 1e-9)
+    lat_l, lon_l = _offset(goal[0], goal[1], east / length * radius, north / length * radius)
+    centre = np.array([lat_l, lon_l, goal[2]])
+    _, _, _, _, ground = _sample_leg(terrain, centre, home, step_m)
+    ring = [_offset(lat_l, lon_l, radius * math.cos(a), radius * math.sin(a))
+            for a in np.linspace(0, 2 * math.pi, 72, endpoint=False)]
     ring_ground = _ground(terrain, [p[0] for p in ring], [p[1] for p in ring])
     margin = max(5.0, 0.1 * float(vehicle.min_clearance_m))
     z_ret = max(float(np.nanmax(ground)), float(np.nanmax(ring_ground))) + float(vehicle.min_clearance_m) + margin
     z_ret = max(math.ceil(z_ret), float(goal[2]))
-    goal_ground = float(_ground(terrain, goal[0], goal[1])[0])
-    add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), goal[0], goal[1], z_ret, goal_ground)
+    add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), lat_l, lon_l, z_ret, float(_ground(terrain, lat_l, lon_l)[0]))
     add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), home[0], home[1], z_ret, home_ground)
-    return [f"ending: a loiter at the goal up to {z_ret:.0f} m AMSL (radius {radius:.0f} m), then home in a straight "
+    return [f"ending: a loiter {radius:.0f} m beyond the goal up to {z_ret:.0f} m AMSL, then home in a straight "
             f"line at that altitude ({z_ret - home_ground:.0f} m above home, clear of the highest ground under the "
             f"line by ≥ {vehicle.min_clearance_m + margin:.0f} m), then RTL: the aircraft circles home at its "
             f"RTL altitude"]
+
+
+def loiter_radius_m(vehicle) -> float:
+    """A loiter radius the aircraft holds without its bank limit: 1.5 turn radii (a circle at exactly
+    R needs the full bank all the way round, and the controller overshoots it: 50° against a 45° limit
+    seen in ArduPlane SITL), at least ArduPlane's WP_LOITER_RAD default of 60 m."""
+    return float(math.ceil(max(60.0, 1.5 * vehicle.turn_radius_m)))
 
 
 def _bearing(a: np.ndarray, b: np.ndarray) -> float:
