@@ -468,6 +468,14 @@ def exact_minimum_points(terrain, p: np.ndarray) -> np.ndarray:
     return np.vstack([out, p[-1:]])
 
 
+def leading_run_below(clearance: np.ndarray, d_safe: float) -> int:
+    """How many samples, from the first, are below `d_safe` above the DEM before one is not (NaN
+    counts as below): the near-ground run of a climb-out, or of a landing read backwards."""
+    low = np.nan_to_num(np.asarray(clearance, float), nan=-np.inf) < d_safe
+    stop = np.flatnonzero(~low)
+    return int(stop[0]) if stop.size else int(low.size)
+
+
 def _runs(mask: np.ndarray) -> list[np.ndarray]:
     """Index runs of consecutive True values."""
     idx = np.flatnonzero(mask)
@@ -541,10 +549,7 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
     err = float(model.vertical_error_m)
 
     def near_ground(idx: np.ndarray) -> np.ndarray:
-        """The leading run of `idx` (in flight order) still below D_safe above the DEM."""
-        low = np.nan_to_num(clearance[idx], nan=-np.inf) < d_safe
-        stop = np.flatnonzero(~low)
-        return idx[: stop[0]] if stop.size else idx
+        return idx[: leading_run_below(clearance[idx], d_safe)]
 
     main = np.flatnonzero(phase != TURN)
     takeoff = main[phase[main] == TAKEOFF]  # the climb itself: the turn after it is never terminal

@@ -90,7 +90,9 @@ def test_px4_inferred_waypoint(logname, jb_scenario):
     got = [legs[k]["min_clearance_m"] for k in [(0, 1), (1, 2), (2, 3), (3, 4), (4, 6)]]
     assert got == pytest.approx([268.8, 177.9, 252.3, 434.8, 111.9], abs=3.0)
     assert legs[(6, 7)].get("terminal")
-    assert r["min_clearance_m"] == pytest.approx(111.9, abs=3.0)
+    # Only the glide below min_clearance_m is terminal now: the approach above it is judged, so the
+    # judged minimum is on the landing leg, at or above 40 m and no higher than the approach's 111.9 m.
+    assert 40.0 <= r["min_clearance_m"] <= 111.9 + 3.0
     assert r["terminal"]["min_clearance_m"] < 0  # SIH flat runway vs the DEM rising north of home
     assert r["verdict"] == "pass", r["reasons"]
 

@@ -15,7 +15,10 @@ segment; altitude error is against the straight-line altitude profile between th
 Clearance (with a scenario): flown altitude minus DEM ground. Samples of the takeoff (before the
 takeoff item is reached), of the landing (from the leg ending at NAV_LAND on) and within
 `terminal_radius_m` of home, of the track's first/last armed positions or of a NAV_LAND item are
-`terminal`: reported apart and not judged (SITL's ground is flat at home, the DEM is not).
+`terminal` — with a scenario, only while the flight is also genuinely near the ground there (the
+climb-out until it is first min_clearance_m above the DEM, the landing after it last was; the
+same rule as the proof, `flight.leading_run_below`): reported apart and not judged (SITL's ground is
+flat at home, the DEM is not).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import math
 import numpy as np
 
 from mission_planner.errors import MissionPlannerError
+from mission_planner.flight import leading_run_below
 from mission_planner.logs.readers import MULTICOPTER_TYPES, FlightLog, LogError
 from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, Mission, positions_amsl
 
@@ -248,6 +252,19 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
     for la, lo in centres:
         cx, cy = _xy(la, lo, lat0, lon0)
         terminal |= np.hypot(fx - cx, fy - cy) <= terminal_radius_m
+    if ground is not None and scenario is not None:
+        # Over a DEM only the flight genuinely near the ground is terminal, as in the proof
+        # (`flight`): the climb-out until it first is min_clearance_m above the DEM, the landing
+        # after it last was. The rest of the takeoff and landing legs, and any pass near home, is judged.
+        d_safe = float(scenario.vehicle.min_clearance_m)
+        near = np.zeros(len(ft), bool)
+        clear_all = falt - ground
+        near[: leading_run_below(clear_all, d_safe)] = True
+        if land_seqs:
+            tail = leading_run_below(clear_all[::-1], d_safe)
+            if tail:
+                near[len(ft) - tail:] = True
+        terminal &= near
 
     report: dict = {
         "log": log.path, "log_format": log.format, "autopilot": log.autopilot, "vehicle_type": log.vehicle_type,
