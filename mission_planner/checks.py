@@ -570,5 +570,15 @@ def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True)
     report.notes.extend(route.notes)
     if failsafe and mission.home is not None and report.flown is not None:
         home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
-        report.failsafe = failsafe_coverage(scenario, report.flown, home, model)
+        report.failsafe = failsafe_coverage(scenario, report.flown, home, model, rally_points(scenario, mission))
     return report
+
+
+def rally_points(scenario, mission: Mission) -> np.ndarray | None:
+    """The mission's rally points as frame x, y, z AMSL (None where it has none)."""
+    rows = []
+    for k, item in enumerate(mission.rally):
+        if not (math.isfinite(item.x) and math.isfinite(item.y)):
+            raise MissionFileError(f"rally point {k} has no position ({item.x}, {item.y})")
+        rows.append((item.x, item.y, _amsl(scenario, mission, item, item.x, item.y, k, "RALLY_POINT")))
+    return scenario.to_local(np.array(rows)) if rows else None

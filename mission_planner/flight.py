@@ -35,7 +35,9 @@ How each piece is flown, from the firmware sources:
   judged at the lower of the arrival and the loiter altitude; the next leg starts at the centre at
   the loiter altitude (the circle covers the exit).
 - **RTL** (NAV_RETURN_TO_LAUNCH, and every failsafe): ArduPlane `Plane::do_RTL` flies straight to
-  home at `RTL_ALTITUDE` above home (default 100 m); `setup_glide_slope` for RTL "glides down slowly if
+  home — or to the nearest rally point where one is nearer (`AP_Rally::
+  calc_best_rally_or_home_location`), at its altitude — at `RTL_ALTITUDE` above home (default
+  100 m); `setup_glide_slope` for RTL "glides down slowly if
   above target altitude, but ascends more rapidly if below it": modelled as a climb at max_climb_deg
   until RTL_ALTITUDE, or a straight glide to it over the whole return, then the loiter at home at
   RTL_ALTITUDE (radius max(WP_LOITER_RAD, R)). PX4 RTL_TYPE 0 (`RtlDirect`) returns at
@@ -571,9 +573,9 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
 @dataclass
 class FailsafeCoverage:
     """Link-loss RTL from every point of the route: the share of the route length from which the
-    straight return at the RTL altitude keeps `min_clearance_m`, the RTL altitude (above home) that
-    makes it 100 % (None where no altitude can: the climb from there is too steep for the terrain
-    ahead), and the worst starting point."""
+    return keeps `min_clearance_m`, the RTL altitude (above home) that makes the straight return
+    home 100 % (None where no altitude can: the climb from there is too steep for the terrain
+    ahead), the rally points used, and the first unsafe starting point."""
 
     rtl_altitude_m: float
     share_safe: float
@@ -581,34 +583,77 @@ class FailsafeCoverage:
     points: int
     unsafe_from: tuple[float, float] | None
     climb_limited: int
+    rally_points: int = 0
+    starts: np.ndarray | None = None  # (points, 3) frame positions the RTL was flown from
+    safe: np.ndarray | None = None  # per start
+    need_m: np.ndarray | None = None  # per start: the RTL altitude AMSL its straight return home needs
+    limited: np.ndarray | None = None  # per start: no RTL altitude makes the return home safe
+
+    def rtl_altitude_for_coverable(self, home_alt_m: float) -> float | None:
+        """The RTL altitude above home that makes every start that any altitude can cover safe."""
+        if self.need_m is None or self.limited is None or self.limited.all():
+            return None
+        return max(0.0, float(np.max(self.need_m[~self.limited])) - home_alt_m)
 
     def to_dict(self) -> dict[str, Any]:
         return {"rtl_altitude_m": round(self.rtl_altitude_m, 1), "share_safe": round(self.share_safe, 4),
                 "needed_rtl_altitude_m": None if self.needed_rtl_altitude_m is None
                 else round(self.needed_rtl_altitude_m, 1),
                 "points": self.points, "climb_limited_points": self.climb_limited,
+                "rally_points": self.rally_points,
                 "first_unsafe_lat": None if self.unsafe_from is None else round(self.unsafe_from[0], 7),
                 "first_unsafe_lon": None if self.unsafe_from is None else round(self.unsafe_from[1], 7)}
 
 
+def loiter_floor_m(scenario, centre: np.ndarray, radius: float) -> float:
+    """The lowest altitude AMSL at which a loiter circle around `centre` keeps min_clearance_m."""
+    ring = _circle(centre, radius, 0.0, float(scenario.terrain.resolution_m))
+    return float(np.nanmax(scenario.terrain.elevation(ring[:, 0], ring[:, 1], strict=False))) + \
+        float(scenario.vehicle.min_clearance_m)
+
+
+def return_is_safe(scenario, start: np.ndarray, dest: np.ndarray, radius: float,
+                   loiter_floor: float | None = None) -> bool:
+    """The RTL from `start` to `dest` (x, y, altitude AMSL; `rtl_path`) and the loiter there keep
+    min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known)."""
+    v = scenario.vehicle
+    step = float(scenario.terrain.resolution_m)
+    ret = rtl_path(start, dest, float(dest[2]), v.max_climb_deg, step)
+    g = np.asarray(scenario.terrain.elevation(ret[:, 0], ret[:, 1], strict=False), dtype=float)
+    if not np.all(np.nan_to_num(ret[:, 2] - g, nan=-np.inf) >= v.min_clearance_m - 1e-3):
+        return False
+    arrival = float(ret[-1, 2])
+    floor = loiter_floor_m(scenario, dest, radius) if loiter_floor is None else loiter_floor
+    return min(arrival, float(dest[2])) >= floor - 1e-3
+
+
 def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: FlightModel,
-                      spacing_m: float = 200.0) -> FailsafeCoverage:
-    """Fly the RTL (`rtl_path`) from points `spacing_m` apart along the flown path (terminal samples
-    and turn arcs excluded) and judge each return, and the loiter at home, against min_clearance_m."""
+                      rally: np.ndarray | None = None, spacing_m: float = 200.0) -> FailsafeCoverage:
+    """Fly the RTL from points `spacing_m` apart along the flown path (terminal samples and turn
+    arcs excluded) and judge each return and the loiter at its end against min_clearance_m.
+
+    The destination is home at the RTL altitude, or for ArduPilot the nearest of home and the rally
+    points (`rally`, frame x, y, z AMSL), as `AP_Rally::calc_best_rally_or_home_location` picks it;
+    PX4's default RTL_TYPE 0 returns home only."""
     v = scenario.vehicle
     terrain = scenario.terrain
     step = float(terrain.resolution_m)
     d_safe = float(v.min_clearance_m)
     launch_z = float(home[2])
     z_rtl = launch_z + model.rtl_m
+    radius = max(ARDUPLANE_WP_LOITER_RAD_M, v.turn_radius_m)
     usable = np.flatnonzero(~path.terminal & (path.phase != TURN) & (path.phase != RTL))
     if usable.size == 0:
         return FailsafeCoverage(model.rtl_m, 1.0, model.rtl_m, 0, None, 0)
     d = path.distance_m[usable]
     pick = usable[np.unique(np.searchsorted(d, np.arange(d[0], d[-1] + spacing_m, spacing_m)).clip(0, d.size - 1))]
     tan_c = math.tan(math.radians(v.max_climb_deg))
-    loiter = _circle(home, max(ARDUPLANE_WP_LOITER_RAD_M, v.turn_radius_m), 0.0, step)
-    loiter_need = float(np.nanmax(terrain.elevation(loiter[:, 0], loiter[:, 1], strict=False))) + d_safe
+    loiter_need = loiter_floor_m(scenario, home, radius)
+    dests = [np.array([home[0], home[1], z_rtl])]
+    if rally is not None and model.firmware != "px4":
+        dests += [np.asarray(r, dtype=float) for r in rally]
+    dest_xy = np.array([q[:2] for q in dests])
+    dest_floor = [loiter_floor_m(scenario, q, radius) for q in dests]
     safe = np.zeros(pick.size, bool)
     need = np.full(pick.size, -np.inf)
     limited = np.zeros(pick.size, bool)
@@ -618,11 +663,11 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
         g = np.asarray(terrain.elevation(line[:, 0], line[:, 1], strict=False), dtype=float)
         s = np.hypot(line[:, 0] - p[0], line[:, 1] - p[1])
         g = np.where(np.isfinite(g), g, np.inf)
-        # Climb-limited: even the steepest climb from p meets the ground + D_safe somewhere.
+        # Climb-limited: even the steepest climb from p meets the ground + D_safe on the way home.
         limited[j] = bool(np.any(p[2] + s * tan_c < g + d_safe - 1e-6))
         need[j] = max(float(np.max(g)) + d_safe, loiter_need)
-        z = rtl_path(p, home, z_rtl, v.max_climb_deg, step)[:, 2]
-        safe[j] = bool(np.all(z - g >= d_safe)) and z_rtl >= loiter_need
+        nearest = int(np.argmin(np.hypot(dest_xy[:, 0] - p[0], dest_xy[:, 1] - p[1])))
+        safe[j] = return_is_safe(scenario, p, dests[nearest], radius, dest_floor[nearest])
     # Each point stands for the route length up to the next one.
     weight = np.diff(np.concatenate([path.distance_m[pick], [path.distance_m[usable[-1]]]]))
     weight = np.where(weight > 0, weight, spacing_m)
@@ -633,7 +678,71 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
         q = path.xyz[pick[int(np.flatnonzero(~safe)[0])]]
         lat, lon = scenario.frame.to_geodetic(np.array([q[0]]), np.array([q[1]]))
         first = (float(np.ravel(lat)[0]), float(np.ravel(lon)[0]))
-    return FailsafeCoverage(model.rtl_m, share, needed, int(pick.size), first, int(limited.sum()))
+    return FailsafeCoverage(model.rtl_m, share, needed, int(pick.size), first, int(limited.sum()),
+                            len(dests) - 1, path.xyz[pick], safe, need, limited)
+
+
+def propose_rally_points(scenario, path: FlownPath, home: np.ndarray, model: FlightModel,
+                         most: int = 10, reach: int = 10) -> tuple[np.ndarray, FailsafeCoverage]:
+    """Rally points (frame x, y, z AMSL) that make the failsafe return safe from where the RTL home
+    is not. Greedy: for the first start not yet covered, each route point within `reach` starts of
+    it whose loiter circle keeps min_clearance_m at the route's altitude there is a candidate rally
+    point (at that altitude); the one that makes the most starts safe is kept; until every start is
+    covered, no candidate helps, or `most` are placed (ArduPlane's RALLY_TOTAL is often 10 or fewer).
+    Returns them and the coverage they give."""
+    cover = failsafe_coverage(scenario, path, home, model)
+    if model.firmware == "px4" or cover.safe is None:
+        return np.zeros((0, 3)), cover  # PX4's default RTL_TYPE 0 ignores rally points
+    radius = max(ARDUPLANE_WP_LOITER_RAD_M, scenario.vehicle.turn_radius_m)
+    starts, safe = cover.starts, cover.safe.copy()
+    n = len(starts)
+    cache: dict[tuple[int, int], bool] = {}
+    floors = {}
+
+    def safe_to(j: int, r: int) -> bool:
+        if (j, r) not in cache:
+            if r not in floors:
+                floors[r] = loiter_floor_m(scenario, starts[r], radius)
+            cache[(j, r)] = return_is_safe(scenario, starts[j], targets[r], radius, floors[r])
+        return cache[(j, r)]
+
+    # A rally point flies at the RTL altitude where that is above the route there: the starts it
+    # captures (all nearer to it than to home) then climb to it as they would have for home.
+    z_rtl = float(home[2]) + model.rtl_m
+    starts = starts.copy()
+    rally_z = np.maximum(starts[:, 2], z_rtl)
+    targets = np.column_stack([starts[:, :2], rally_z])
+    rally: list[int] = []
+    skipped: set[int] = set()
+    while not safe.all() and len(rally) < most:
+        todo = [int(j) for j in np.flatnonzero(~safe) if int(j) not in skipped]
+        if not todo:
+            break
+        j = todo[0]
+        best, best_gain = None, 0
+        for r in range(max(0, j - reach), min(n, j + reach + 1)):
+            if r not in floors:
+                floors[r] = loiter_floor_m(scenario, starts[r], radius)
+            if floors[r] > starts[r][2]:
+                continue
+            # Starts nearer to r than to home and every rally point kept so far go to r.
+            dest = np.vstack([home[:2]] + [starts[q][:2] for q in rally])
+            d_now = np.min(np.hypot(starts[:, None, 0] - dest[None, :, 0], starts[:, None, 1] - dest[None, :, 1]),
+                           axis=1)
+            d_r = np.hypot(starts[:, 0] - starts[r][0], starts[:, 1] - starts[r][1])
+            moved = np.flatnonzero(d_r < d_now)
+            gain = sum(1 for q in moved if not safe[q] and safe_to(int(q), r)) - \
+                sum(1 for q in moved if safe[q] and not safe_to(int(q), r))
+            if j in moved and safe_to(j, r) and gain > best_gain:
+                best, best_gain = r, gain
+        if best is None:
+            skipped.add(j)
+            continue
+        rally.append(best)
+        points = np.array([targets[q] for q in rally])
+        cover = failsafe_coverage(scenario, path, home, model, points)
+        safe = cover.safe.copy()
+    return np.array([targets[q] for q in rally]).reshape(-1, 3), cover
 
 
 def choose_takeoff(scenario, home: np.ndarray, takeoff_alt_m: float, first: np.ndarray, model: FlightModel,

@@ -24,6 +24,7 @@ NAV_LOITER_TO_ALT = 31
 DO_JUMP = 177
 DO_CHANGE_SPEED = 178
 DO_LAND_START = 189
+NAV_RALLY_POINT = 5100
 
 # Commands whose x/y/z are a position (lat, lon, alt).
 NAV_POSITION_COMMANDS = frozenset(

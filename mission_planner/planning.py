@@ -113,6 +113,51 @@ def _route_index(check, stop: int) -> int | None:
     return None
 
 
+def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str]]:
+    """Make a link-loss RTL safe from the whole route where the planner can: the RTL altitude the
+    straight returns home need (unless the scenario fixes `rtl_altitude_m`), then rally points
+    (ArduPilot) where the terrain toward home rises faster than the aircraft climbs. The rally points
+    go into the mission; `check.failsafe` is replaced by the coverage they give. Returns the RTL
+    altitude to set on the vehicle and notes."""
+    import dataclasses
+
+    from mission_planner.flight import failsafe_coverage, propose_rally_points
+    from mission_planner.mission import FRAME_GLOBAL_RELATIVE_ALT, NAV_RALLY_POINT, MissionItem
+
+    home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
+    before = check.failsafe
+    notes = []
+    rtl_m = model.rtl_m
+    if scenario.mission.rtl_altitude_m is None:
+        wanted = before.rtl_altitude_for_coverable(float(home[2]))
+        if wanted is not None and wanted > rtl_m:
+            rtl_m = float(math.ceil(wanted / 10.0) * 10.0)
+            model = dataclasses.replace(model, rtl_altitude_m=rtl_m)
+    rally, cover = propose_rally_points(scenario, check.flown, home, model)
+    for p in scenario.to_geodetic(rally) if len(rally) else []:
+        mission.rally.append(MissionItem(NAV_RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0),
+                                         round(float(p[0]), 7), round(float(p[1]), 7),
+                                         round(float(p[2]) - float(home[2]), 2), True, {}))
+    check.failsafe = failsafe_coverage(scenario, check.flown, home, model,
+                                       scenario.to_local(rally_lla(mission)) if mission.rally else None)
+    fs = check.failsafe
+    notes.append(f"failsafe: a link-loss RTL at {before.rtl_altitude_m:.0f} m above home was safe from "
+                 f"{100 * before.share_safe:.1f} % of the route; with RTL altitude {rtl_m:.0f} m"
+                 + (f" and {len(rally)} rally point(s) in the mission" if len(rally) else "")
+                 + f": {100 * fs.share_safe:.1f} %. Set the vehicle's RTL altitude: upload --set-rtl-altitude "
+                 f"{rtl_m:.0f} (and check --rtl-altitude {rtl_m:.0f})")
+    if fs.share_safe < 1.0:
+        notes.append(f"failsafe: from {100 * (1 - fs.share_safe):.1f} % of the route (first at "
+                     f"{fs.unsafe_from[0]:.5f}, {fs.unsafe_from[1]:.5f}) a link-loss return is not proven safe"
+                     + (": PX4's default RTL_TYPE 0 goes home only" if model.firmware == "px4" else ""))
+    return rtl_m, notes
+
+
+def rally_lla(mission) -> np.ndarray:
+    """Rally points as lat, lon, alt AMSL (relative altitudes over the planned home)."""
+    return np.array([[i.x, i.y, i.z + float(mission.home[2])] for i in mission.rally])
+
+
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
                paper_collision: bool = False, callback=None, repair: bool = True) -> PlanResult:
     """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module)."""
@@ -182,18 +227,10 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     if dropped:
         notes.append(f"{dropped} waypoint(s) within the acceptance radius ({scenario.vehicle.acceptance_radius_m:g} m)"
                      " of the previous one were dropped: an autopilot counts both as reached at once")
-    fs = check.failsafe
-    if fs is not None and fs.share_safe < 1.0:
-        if fs.needed_rtl_altitude_m is not None:
-            notes.append(f"failsafe: a link-loss RTL at {fs.rtl_altitude_m:.0f} m above home is safe from "
-                         f"{100 * fs.share_safe:.1f} % of the route; set the vehicle's RTL altitude to at least "
-                         f"{math.ceil(fs.needed_rtl_altitude_m):.0f} m (upload --set-rtl-altitude "
-                         f"{math.ceil(fs.needed_rtl_altitude_m):.0f}) for 100 %")
-        else:
-            notes.append(f"failsafe: a link-loss RTL at {fs.rtl_altitude_m:.0f} m above home is safe from "
-                         f"{100 * fs.share_safe:.1f} % of the route; from {fs.climb_limited} of {fs.points} points "
-                         "no RTL altitude helps (the terrain toward home rises faster than the aircraft climbs): "
-                         "give the vehicle rally points there")
+    rtl_m = model.rtl_m
+    if mission is not None and check.failsafe is not None and check.failsafe.share_safe < 1.0:
+        rtl_m, fs_notes = make_failsafe_safe(scenario, mission, check, model)
+        notes.extend(fs_notes)
     report = {
         "scenario": str(scenario.path), "algorithm": result.algorithm, "seed": pl.seed,
         "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
@@ -206,7 +243,8 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         "runtime_s": result.runtime_s, "evaluations": result.evaluations,
         "launch_heading_deg": None if heading is None else round(float(heading), 1),
         "takeoff_alt_amsl_m": round(takeoff_alt, 2),
-        "rtl_altitude_m": model.rtl_m,
+        "rtl_altitude_m": rtl_m,
+        "rally_points": [] if mission is None else [{"lat": i.x, "lon": i.y, "alt_rel_m": i.z} for i in mission.rally],
         "waypoints": [{"lat": float(a), "lon": float(b), "alt_amsl_m": float(c)} for a, b, c in route_lla],
         "mission": {"firmware": firmware, "ending": ending or "default", "altitude_frame": altitude_frame,
                     "items": len(mission.items) if mission else 0, "notes": notes},

@@ -11,14 +11,24 @@ import click
 from mission_planner.errors import MissionFileError
 
 
-def _load(scenario_path: str, mission_path: str):
+def _load(scenario_path: str, mission_path: str, rtl_altitude_m: float | None = None, firmware: str | None = None):
     from mission_planner.checks import check_mission
     from mission_planner.export import read_mission
+    from mission_planner.flight import FlightModel
     from mission_planner.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     mission = read_mission(mission_path)
-    return scenario, check_mission(scenario, mission)
+    known = mission.firmware if mission.firmware in ("ardupilot", "px4") else None
+    model = FlightModel.of(scenario, firmware=firmware or known, rtl_altitude_m=rtl_altitude_m)
+    return scenario, check_mission(scenario, mission, model)
+
+
+_rtl = click.option("--rtl-altitude", "rtl_altitude_m", type=click.FloatRange(min=0.0, max=10000.0), default=None,
+                    help="the vehicle's RTL altitude above home, m (default: [mission] rtl_altitude_m, else the "
+                         "firmware's: ArduPlane RTL_ALTITUDE 100 m, PX4 RTL_RETURN_ALT 60 m)")
+_firmware = click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,
+                         help="whose flying to model (default: the file's firmware, else [mission] firmware)")
 
 
 def violation_line(v) -> str:
@@ -35,13 +45,21 @@ def violation_line(v) -> str:
 @click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
 @click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
-def check(scenario_file: str, mission_file: str, as_json: bool) -> None:
-    """Check a mission (.plan or .waypoints) against the scenario's terrain, threats and fixed-wing limits.
+@_rtl
+@_firmware
+def check(scenario_file: str, mission_file: str, as_json: bool, rtl_altitude_m: float | None,
+          firmware: str | None) -> None:
+    """Check a mission (.plan or .waypoints) as the autopilot flies it against the scenario's terrain,
+    threats and fixed-wing limits.
 
-    One line per violation (kind, waypoint or leg, value, limit), then a summary. Exit status 0 when
-    the route is feasible, 1 when it breaks a limit, 2 on bad input.
+    The path judged is the flown one: the takeoff climb on the launch heading and the turn after it,
+    the turn arcs, the landing glide and flare, loiters, and the RTL at the vehicle's RTL altitude.
+    Every sample keeps min_clearance_m above the DEM except the climb-out and the glide near the
+    runway (reported as terminal segments, which keep a smaller floor). One line per violation (kind,
+    waypoint or leg, value, limit), then a summary with the failsafe RTL coverage. Exit status 0 when
+    the mission is feasible, 1 when it breaks a limit, 2 on bad input.
     """
-    _, report = _load(scenario_file, mission_file)
+    _, report = _load(scenario_file, mission_file, rtl_altitude_m, firmware)
     if as_json:
         click.echo(json.dumps(report.to_dict(), indent=2, allow_nan=False))
     else:
@@ -57,9 +75,13 @@ def check(scenario_file: str, mission_file: str, as_json: bool) -> None:
 @click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", default="profile.png", show_default=True, type=click.Path(dir_okay=False),
               help="Image to write (.png, .svg, .pdf).")
-def profile(scenario_file: str, mission_file: str, output: str) -> None:
-    """Draw the terrain profile along a mission: ground, flight altitude, clearance floor, violations."""
-    scenario, report = _load(scenario_file, mission_file)
+@_rtl
+@_firmware
+def profile(scenario_file: str, mission_file: str, output: str, rtl_altitude_m: float | None,
+            firmware: str | None) -> None:
+    """Draw the terrain profile along a mission as flown: ground, flight altitude, clearance floor,
+    terminal segments, violations."""
+    scenario, report = _load(scenario_file, mission_file, rtl_altitude_m, firmware)
     out = draw_profile(report, scenario.vehicle.min_clearance_m, output, title=Path(mission_file).name)
     click.echo(f"wrote {out} ({'feasible' if report.feasible else f'{len(report.violations)} violation(s)'})")
 
