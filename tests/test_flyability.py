@@ -260,3 +260,29 @@ def test_mission_route_stops_and_rtl(jacksboro, planned) -> None:
     assert mission_route(jacksboro, res.mission, model).stops[-1].xyz[2] == pytest.approx(home[2] + 250.0)
     with pytest.raises(Exception, match="no planned home"):
         mission_route(jacksboro, Mission(items=res.mission.items, home=None))
+
+
+def test_failsafe_rtl_is_made_safe_with_rtl_altitude_and_rally_points(jacksboro, tmp_path) -> None:
+    out = tmp_path / "jb.plan"
+    report = tmp_path / "r.json"
+    r = CliRunner().invoke(main, ["plan", str(JACKSBORO), "-o", str(out), "--report", str(report), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    import json
+
+    rep = json.loads(report.read_text())
+    fs = rep["check"]["failsafe"]
+    # The default 100 m RTL altitude covers a fraction of the route; the planned RTL altitude and the
+    # rally points in the mission cover nearly all of it (the rest is said, with its place).
+    assert fs["share_safe"] >= 0.99 and rep["rtl_altitude_m"] > 100.0
+    from mission_planner.export import read_mission
+
+    mission = read_mission(out)
+    assert len(mission.rally) == fs["rally_points"] == len(rep["rally_points"])
+    model = FlightModel.of(jacksboro, firmware="ardupilot", rtl_altitude_m=rep["rtl_altitude_m"])
+    again = check_mission(jacksboro, mission, model).failsafe
+    assert again.share_safe == pytest.approx(fs["share_safe"], abs=1e-4)
+    # Without them (no rally points, RTL_ALTITUDE left at ArduPlane's 100 m) most returns hit the ridges.
+    plain = check_mission(jacksboro, dataclasses.replace(mission, rally=[])).failsafe
+    assert plain.share_safe < 0.5
+    r = CliRunner().invoke(main, ["check", str(JACKSBORO), str(out), "--rtl-altitude", str(rep["rtl_altitude_m"])])
+    assert r.exit_code == 0 and "failsafe RTL at" in r.output
