@@ -286,3 +286,12 @@ def test_failsafe_rtl_is_made_safe_with_rtl_altitude_and_rally_points(jacksboro,
     assert plain.share_safe < 0.5
     r = CliRunner().invoke(main, ["check", str(JACKSBORO), str(out), "--rtl-altitude", str(rep["rtl_altitude_m"])])
     assert r.exit_code == 0 and "failsafe RTL at" in r.output
+
+
+@pytest.mark.parametrize("args", [["check", "--rtl-altitude", "nan"], ["check", "--rtl-altitude", "-5"],
+                                  ["upload", "--home-tolerance", "inf"], ["upload", "--set-rtl-altitude", "nan"]])
+def test_new_numeric_options_refuse_non_finite_values(args, tmp_path) -> None:
+    cmd = [args[0]] + ([str(JACKSBORO), str(tmp_path / "none.plan")] if args[0] == "check"
+                       else [str(tmp_path / "none.plan"), "--connect", "udpout:127.0.0.1:9"]) + args[1:]
+    r = CliRunner().invoke(main, cmd)
+    assert r.exit_code == 2 and "Invalid value" in r.output and "Traceback" not in r.output

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import FiniteRange
 from mission_planner.errors import MissionFileError
 
 
@@ -24,7 +25,7 @@ def _load(scenario_path: str, mission_path: str, rtl_altitude_m: float | None = 
     return scenario, check_mission(scenario, mission, model)
 
 
-_rtl = click.option("--rtl-altitude", "rtl_altitude_m", type=click.FloatRange(min=0.0, max=10000.0), default=None,
+_rtl = click.option("--rtl-altitude", "rtl_altitude_m", type=FiniteRange(min=0.0, max=10000.0), default=None,
                     help="the vehicle's RTL altitude above home, m (default: [mission] rtl_altitude_m, else the "
                          "firmware's: ArduPlane RTL_ALTITUDE 100 m, PX4 RTL_RETURN_ALT 60 m)")
 _firmware = click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import FiniteRange
 from mission_planner.errors import MissionFileError
 
 _connect = click.option("--connect", "url", required=True, metavar="URL",
@@ -34,12 +35,12 @@ _heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=click.Float
 @click.option("--via", type=click.Choice(["pymavlink", "mavsdk"]), default="pymavlink", show_default=True)
 @_timeout
 @_heartbeat
-@click.option("--home-tolerance", "home_tolerance_m", type=click.FloatRange(min=0.0, max=1000.0), default=10.0,
+@click.option("--home-tolerance", "home_tolerance_m", type=FiniteRange(min=0.0, max=1000.0), default=10.0,
               show_default=True, help="refuse when the vehicle's HOME_POSITION altitude differs from the plan's "
               "home by more than this, m (a quarter of the default 40 m min_clearance_m)")
 @click.option("--allow-missing-terrain", is_flag=True,
               help="upload terrain-frame items even where the vehicle reports no terrain data (TERRAIN_CHECK)")
-@click.option("--set-rtl-altitude", "rtl_altitude_m", type=click.FloatRange(min=0.0, max=10000.0), default=None,
+@click.option("--set-rtl-altitude", "rtl_altitude_m", type=FiniteRange(min=0.0, max=10000.0), default=None,
               help="set the vehicle's RTL altitude above home, m (ArduPlane RTL_ALTITUDE, PX4 RTL_RETURN_ALT) and "
               "read it back; `plan` says the altitude a safe failsafe return needs")
 def upload(plan: str, url: str, baud: int | None, target_system: int | None, verify: bool,
