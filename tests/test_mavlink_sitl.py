@@ -153,3 +153,58 @@ def test_px4_sitl_upload_verify_download(tmp_path):
              f"{shlex.quote(binary)} -d {shlex.quote(etc)} -w {shlex.quote(str(tmp_path / 'px4'))}")
     out = _run_in_netns(start, PX4_CLIENT, tmp_path)
     assert "PX4-SITL-OK" in out
+
+
+ARDUPILOT_PREFLIGHT_CLIENT = """
+    import time
+    from mission_planner.mavlink import upload
+    from mission_planner.mavlink.connection import open_link
+    from mission_planner.mavlink.preflight import PreflightRefused, vehicle_home
+    from mission_planner.mission import Mission, MissionItem
+
+    url = "tcp:127.0.0.1:5760"
+    link = open_link(url, heartbeat_timeout_s=90)
+    deadline = time.monotonic() + 120
+    home_alt = None
+    while time.monotonic() < deadline and home_alt is None:
+        home_alt = vehicle_home(link, 2.0)
+    link.close()
+    assert home_alt is not None and abs(home_alt - 584.0) < 1.0, home_alt
+    print("vehicle home", home_alt)
+    items = [MissionItem(16, 10, (0, 0, 0, 0), -35.357 + 1e-3 * i, 149.1643, 80.0) for i in range(3)]
+    # No GCS serves terrain here: ArduPlane's TERRAIN_REPORT says spacing 0 at every point.
+    try:
+        upload(Mission(items=items, home=(-35.363261, 149.165230, 584.0), firmware="ardupilot"), url,
+               heartbeat_timeout_s=30)
+        raise SystemExit("a terrain-frame mission without terrain data was uploaded")
+    except PreflightRefused as exc:
+        assert "reported no terrain data" in str(exc) and "0, 1, 2" in str(exc), exc
+        print("refused:", exc)
+    result = upload(Mission(items=items, home=(-35.363261, 149.165230, 584.0), firmware="ardupilot"), url,
+                    heartbeat_timeout_s=30, allow_missing_terrain=True)
+    assert result.verified
+    # A plan made for a home 50 m lower than the vehicle's is refused with both numbers.
+    relative = [MissionItem(16, 3, (0, 0, 0, 0), -35.357, 149.1643, 80.0)]
+    try:
+        upload(Mission(items=relative, home=(-35.363261, 149.165230, 534.0), firmware="ardupilot"), url,
+               heartbeat_timeout_s=30)
+        raise SystemExit("a plan for another home altitude was uploaded")
+    except PreflightRefused as exc:
+        assert "584." in str(exc) and "534.0 m" in str(exc) and "(+50." in str(exc), exc
+        print("refused:", exc)
+    print("ARDUPILOT-PREFLIGHT-OK")
+"""
+
+
+@pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
+                                                  "arduplane on PATH")
+def test_arduplane_sitl_refuses_terrain_frame_without_data_and_another_home(tmp_path):
+    reason = _netns_ok()
+    if reason:
+        pytest.skip(reason)
+    binary = shlex.quote(str(_arduplane()))
+    defaults = os.environ.get("ARDUPILOT_DEFAULTS")
+    extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
+    start = f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
+    out = _run_in_netns(start, ARDUPILOT_PREFLIGHT_CLIENT, tmp_path)
+    assert "ARDUPILOT-PREFLIGHT-OK" in out

@@ -45,6 +45,10 @@ def export(source: Path, fmt: str | None, output: Path | None, scenario: Path | 
         message = str(exc)
         raise MissionFileError(message if message.startswith(str(output)) else f"{source} → {output}: {message}") \
             from None
+    from mission_planner.export import format_warnings
+
+    for warning in format_warnings(mission, fmt):
+        click.echo(f"warning: {warning}", err=True)
     extra = f", {len(mission.fence)} fence, {len(mission.rally)} rally" if mission.fence or mission.rally else ""
     click.echo(f"wrote {output} ({fmt}: {len(mission.items)} mission items{extra})")
 

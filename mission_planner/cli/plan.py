@@ -111,6 +111,10 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     if mission is not None and (planned.feasible or allow_infeasible):
         write_mission(mission, output, fmt, threats_lla=scenario.threats_lla)
         written = True
+        from mission_planner.export import format_warnings
+
+        for warning in format_warnings(mission, fmt):
+            click.echo(f"warning: {warning}", err=True)
     report["mission"]["written"] = written
     report = {"scenario": str(scenario_path), **report}
     if report_path:

@@ -65,6 +65,19 @@ def mission_text(mission: Mission, fmt: str, *, threats_lla: Any = None, name: s
     return kml_text(mission, threats_lla, name=name)
 
 
+def format_warnings(mission: Mission, fmt: str) -> list[str]:
+    """What a reader of `fmt` will not take as this project means it."""
+    from mission_planner.mission import FRAME_FROM_INT, FRAME_GLOBAL_TERRAIN_ALT
+
+    terrain = [k for k, i in enumerate(mission.items)
+               if FRAME_FROM_INT.get(i.frame, i.frame) == FRAME_GLOBAL_TERRAIN_ALT]
+    if fmt == "waypoints" and terrain:
+        return [f"{len(terrain)} terrain-frame row(s) (frame 10): Mission Planner and ArduPilot fly them above the "
+                "terrain, but QGroundControl's .waypoints reader shows them as absolute altitudes — give QGC the "
+                ".plan (AltitudeMode 4 is kept there)"]
+    return []
+
+
 def write_mission(mission: Mission, path: str | os.PathLike, fmt: str | None = None, *,
                   threats_lla: Any = None) -> Path:
     """Write `mission` atomically in `fmt` (or the format of the suffix); threats only for GeoJSON/KML."""
