@@ -253,9 +253,10 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         cx, cy = _xy(la, lo, lat0, lon0)
         terminal |= np.hypot(fx - cx, fy - cy) <= terminal_radius_m
     if ground is not None and scenario is not None:
-        # Over a DEM only the flight genuinely near the ground is terminal, as in the proof
-        # (`flight`): the climb-out until it first is min_clearance_m above the DEM, the landing
-        # after it last was. The rest of the takeoff and landing legs, and any pass near home, is judged.
+        # Over a DEM only the flight genuinely near the ground is terminal for the clearance, as in
+        # the proof (`flight`): the climb-out until it first is min_clearance_m above the DEM, the
+        # landing after it last was. The rest of the takeoff and landing legs, and any pass near home,
+        # is judged for clearance (their bank and climb rates stay the takeoff's and landing's own).
         d_safe = float(scenario.vehicle.min_clearance_m)
         near = np.zeros(len(ft), bool)
         clear_all = falt - ground
@@ -264,7 +265,9 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
             tail = leading_run_below(clear_all[::-1], d_safe)
             if tail:
                 near[len(ft) - tail:] = True
-        terminal &= near
+        terminal_clearance = terminal & near
+    else:
+        terminal_clearance = terminal
 
     report: dict = {
         "log": log.path, "log_format": log.format, "autopilot": log.autopilot, "vehicle_type": log.vehicle_type,
@@ -288,14 +291,14 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         ok = np.isfinite(clear)
         if not ok.all():
             missing.append(f"DEM under {int((~ok).sum())} flown samples (outside the DEM)")
-        judged = ok & ~terminal
+        judged = ok & ~terminal_clearance
         if judged.any():
             k = int(np.flatnonzero(judged)[np.argmin(clear[judged])])
             report["min_clearance_m"] = _r(clear[k])
             report["min_clearance_at"] = _where(flat[k], flon[k], ft[k], falt[k], ground[k])
         else:
             report["min_clearance_m"] = None
-        term = ok & terminal
+        term = ok & terminal_clearance
         if term.any():
             k = int(np.flatnonzero(term)[np.argmin(clear[term])])
             report["terminal"] = {"samples": int(term.sum()), "min_clearance_m": _r(clear[k]),
