@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -162,3 +163,18 @@ def test_real_arduplane_download_verifies_against_its_upload():
     assert len(sent_list) == len(back_list) == 6
     assert compare_items(sent_list, back_list, ardupilot=True) == []
     assert compare_items(sent_list, back_list, ardupilot=False)  # the quirks are real
+
+
+def test_ardupilot_storage_of_altitudes_and_unstored_params() -> None:
+    """ArduPilot keeps altitudes in whole centimetres and sends back alt * 0.01f (seen on ArduPlane
+    SITL: 569.65 came back as 569.6499633789062); a NaN yaw it does not store comes back 0."""
+    from mission_planner.mavlink.wire import compare_items, encode_item
+    from mission_planner.mission import MissionItem as Item
+
+    home = encode_item(Item(16, 0, (0, 0, 0, 0), 36.6, -84.38, 471.0))
+    sent = [home, encode_item(Item(16, 0, (0.0, 33.0, 0.0, float("nan")), 36.61, -84.37, 569.65))]
+    back = [home, dataclasses.replace(sent[1], z=569.6499633789062, param4=0.0)]
+    assert compare_items(sent, back, ardupilot=True) == []
+    assert compare_items(sent, back, ardupilot=False) != []  # a generic vehicle must return it exactly
+    off = [home, dataclasses.replace(sent[1], z=569.63)]
+    assert compare_items(sent, off, ardupilot=True) == ["item 1: z is 569.63, sent " + repr(sent[1].z)]

@@ -138,9 +138,10 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
     """Differences between what was sent and what came back, one line each (empty = identical).
 
     With `ardupilot`, exactly ArduPilot's rewrites are allowed: INT frames returned as float frames
-    (6→3, 5→0, 11→10), RTL returned with frame 0, mission item 0 replaced by the vehicle's home, and
-    fence/rally points returned with autocontinue 0. With `px4`, exactly PX4's: position frames
-    returned as their INT twins (0→5, 3→6).
+    (6→3, 5→0, 11→10), RTL returned with frame 0, mission item 0 replaced by the vehicle's home,
+    fence/rally points returned with autocontinue 0, and what its storage does (`_ardupilot_stored`:
+    altitudes in whole centimetres, a NaN param it does not store returned as 0). With `px4`, exactly
+    PX4's: position frames returned as their INT twins (0→5, 3→6).
     """
     problems: list[str] = []
     if len(sent) != len(received):
@@ -154,9 +155,26 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
             expected = replace(expected, autocontinue=0)
         for name, want in expected.fields().items():
             got = getattr(b, name)
+            if ardupilot and _ardupilot_stored(name, want, got):
+                continue
             if not _same(want, got):
                 problems.append(f"item {seq}: {name} is {got!r}, sent {getattr(a, name)!r}")
     return problems
+
+
+ARDUPILOT_ALT_QUANTUM_M = 0.01
+
+
+def _ardupilot_stored(name: str, sent: Any, got: Any) -> bool:
+    """True where `got` is what ArduPilot's storage makes of `sent`: AP_Mission keeps a location's
+    altitude as whole centimetres (`Location::alt`, int32 cm) and sends back `alt * 0.01f`
+    (`AP_Mission::mission_cmd_to_mavlink_int`), one float step or a centimetre from what was sent; a
+    param it does not store (a plane's yaw, param4) comes back as 0 for the NaN that was sent."""
+    if name == "z" and isinstance(sent, float) and isinstance(got, float) and math.isfinite(sent):
+        return abs(sent - got) <= ARDUPILOT_ALT_QUANTUM_M + 1e-4
+    if name.startswith("param") and isinstance(sent, float) and math.isnan(sent):
+        return got == 0.0
+    return False
 
 
 def ardupilot_checksum(received: list[WireItem], mission_type: int = MISSION_TYPE_MISSION) -> int:

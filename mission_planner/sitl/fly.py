@@ -445,62 +445,14 @@ def _wait_standby(link: VehicleLink, timeout_s: float) -> None:
         time.sleep(0.1)
 
 
-@dataclass
-class _Verified:
-    """An upload the vehicle accepted whose strict verify was replaced by `ardupilot_storage_verify`."""
-
-    url: str
-    count: int
-    strict: str
-
-    @property
-    def notes(self) -> list[str]:
-        return [f"strict verify: {self.strict}"]
-
-    def summary(self) -> str:
-        return (f"uploaded {self.count} mission items to ardupilot on {self.url}: MAV_MISSION_ACCEPTED, verified "
-                "item by item within ArduPilot's storage precision")
-
-
-def ardupilot_storage_verify(mission: Mission, url: str) -> list[str]:
-    """Download the mission from `url` and compare it with `mission` allowing what ArduPilot's storage does to
-    an item besides what `mavlink.compare_items` allows: altitude kept in whole centimetres, and param4 (yaw)
-    of commands that do not store it returned as 0 for a NaN sent. Differences left, one line each."""
-    from dataclasses import replace
-
-    from mission_planner.mavlink.transfer import wire_items
-    from mission_planner.mavlink.wire import encode_item
-
-    sent = wire_items(mission, 0, True)
-    back = mp_mavlink.download(url, mission_types=(0,), timeout_s=60.0, heartbeat_timeout_s=30.0).mission
-    received = [sent[0]] + [encode_item(it) for it in back.items]
-    adjusted = [sent[0]]
-    for a, b in zip(sent[1:], received[1:], strict=False):
-        if abs(a.z - b.z) <= 0.011:
-            a = replace(a, z=b.z)
-        if math.isnan(a.param4) and b.param4 == 0.0:
-            a = replace(a, param4=0.0)
-        adjusted.append(a)
-    return mp_mavlink.compare_items(adjusted, received, ardupilot=True)
-
-
 def _upload_retrying(mission: Mission, url: str, echo, tries: int = 4):
-    """upload + verify; a SITL just booted may still refuse (no space before its storage is up): retry.
-
-    When the strict item-by-item verify of `mission_planner.mavlink` fails on ArduPilot, the mission is
-    downloaded again and compared within ArduPilot's storage precision (`ardupilot_storage_verify`)."""
+    """upload + verify (`mission_planner.mavlink.upload`: the one verify, ArduPilot's storage of
+    altitudes in centimetres included); a SITL just booted may still refuse (no space before its
+    storage is up): retry."""
     for attempt in range(tries):
         try:
             return mp_mavlink.upload(mission, url, timeout_s=60.0, heartbeat_timeout_s=30.0)
         except MavlinkError as exc:
-            if "verify failed" in str(exc) and mission.firmware != "px4":
-                left = ardupilot_storage_verify(mission, url)
-                if left:
-                    raise MavlinkError(f"{exc}; also outside ArduPilot's storage precision: {'; '.join(left[:5])}") \
-                        from None
-                echo("  verified within ArduPilot's storage precision (altitude in cm, param4 not stored) "
-                     f"after the strict verify reported: {exc}")
-                return _Verified(url, len(mission.items), str(exc))
             if attempt == tries - 1 or "NO_SPACE" not in str(exc):
                 raise
             echo(f"  upload refused ({exc}); retrying in 3 s")
