@@ -295,3 +295,12 @@ def test_new_numeric_options_refuse_non_finite_values(args, tmp_path) -> None:
                        else [str(tmp_path / "none.plan"), "--connect", "udpout:127.0.0.1:9"]) + args[1:]
     r = CliRunner().invoke(main, cmd)
     assert r.exit_code == 2 and "Invalid value" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("option", ["--max-cross-track", "--min-clearance", "--terminal-radius"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1"])
+def test_validate_thresholds_are_finite_and_in_range(option, value, tmp_path) -> None:
+    # NaN made every comparison false: a failing flight passed. Now it is a usage error, exit 2.
+    r = CliRunner().invoke(main, ["validate", "--plan", str(tmp_path / "p.plan"), "--log", str(tmp_path / "l.BIN"),
+                                  option, value])
+    assert r.exit_code == 2 and "Invalid value" in r.output

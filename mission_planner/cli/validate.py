@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from mission_planner.cli.options import FiniteRange
+
 
 @click.command("validate")
 @click.option("--plan", "plan", required=True, type=click.Path(dir_okay=False), help="mission (.plan or .waypoints)")
@@ -14,10 +16,12 @@ import click
 @click.option("--scenario", type=click.Path(dir_okay=False), default=None, help="scenario TOML (DEM, threats, vehicle)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as one JSON object")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="picture of the report (.png)")
-@click.option("--terminal-radius", type=float, default=300.0, show_default=True,
+@click.option("--terminal-radius", type=FiniteRange(min=0.0, max=5000.0), default=300.0, show_default=True,
               help="takeoff/landing area (m) reported apart, not judged for clearance")
-@click.option("--max-cross-track", type=float, default=150.0, show_default=True, help="fail above this (m)")
-@click.option("--min-clearance", type=float, default=None, help="fail below this (m); default the vehicle's")
+@click.option("--max-cross-track", type=FiniteRange(min=0.0, max=1e5), default=150.0, show_default=True,
+              help="fail above this (m)")
+@click.option("--min-clearance", type=FiniteRange(min=0.0, max=5000.0), default=None,
+              help="fail below this (m); default the vehicle's")
 def validate(plan, log_path, scenario, as_json, output, terminal_radius, max_cross_track, min_clearance):
     """Validate a flight log against the mission flown (exit 0 pass, 1 fail, 2 bad input)."""
     from mission_planner.export import read_mission
