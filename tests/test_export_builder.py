@@ -71,9 +71,10 @@ def test_ardupilot_default_mission() -> None:
     mission, notes = build_mission(stand_in(), ROUTE)
     assert mission.firmware == "ardupilot" and mission.cruise_speed_ms == 18.0
     assert mission.home == pytest.approx((47.0, 8.5, ground(47.0, 8.5)))
-    # The RTL ending is a planned return: a loiter up to the return altitude at the goal, home at it.
+    # The RTL ending is a planned return: a turn on a loiter beyond the goal, the route flown back.
     assert [i.command for i in mission.items] == [NAV_TAKEOFF, NAV_WAYPOINT, NAV_WAYPOINT, NAV_WAYPOINT,
-                                                  NAV_LOITER_TO_ALT, NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH]
+                                                  NAV_LOITER_TO_ALT, NAV_WAYPOINT, NAV_WAYPOINT, NAV_WAYPOINT,
+                                                  NAV_RETURN_TO_LAUNCH]
     takeoff = mission.items[0]
     # ArduPilot returns a NaN yaw as 0 (a plane ignores it): written as 0 so that a download verifies.
     assert takeoff.params == (12.0, 0.0, 0.0, 0.0)
@@ -84,16 +85,16 @@ def test_ardupilot_default_mission() -> None:
     assert math.hypot(east, north) == pytest.approx((380.0 - ground(47.0, 8.5)) / math.tan(math.radians(12.0)),
                                                     rel=1e-3)
     assert math.degrees(math.atan2(east, north)) == pytest.approx(math.degrees(math.atan2(*to_w1)), abs=0.01)
-    loiter, home_wp = mission.items[4], mission.items[5]
+    loiter, home_wp = mission.items[4], mission.items[7]
     # One loiter radius (≥ 60 m, ≥ 1.5 R) beyond the goal on the last leg's course: ArduPlane ends a
     # LOITER_TO_ALT at the previous waypoint's own position at once (its glide-slope target).
     beyond = _en(ROUTE[-1][:2], (loiter.x, loiter.y))
     leg = _en(ROUTE[-2][:2], ROUTE[-1][:2])
     assert loiter.params[1] >= 60.0 and math.hypot(*beyond) == pytest.approx(loiter.params[1], rel=1e-3)
     assert np.dot(beyond, leg) / (np.linalg.norm(beyond) * np.linalg.norm(leg)) == pytest.approx(1.0, abs=1e-6)
-    assert (home_wp.x, home_wp.y) == (47.0, 8.5) and home_wp.z == loiter.z
-    # The return altitude clears the highest ground under the line home (the goal end, 300 + 0.002 × 8.9 km).
-    assert loiter.z >= ground(*ROUTE[-1][:2]) + 40.0 and loiter.z >= ROUTE[-1][2]
+    assert (home_wp.x, home_wp.y, home_wp.z) == tuple(ROUTE[0]) and loiter.z == ROUTE[-1][2]
+    for item, point in zip(mission.items[5:8], ROUTE[-2::-1], strict=True):  # back at the same altitudes
+        assert (item.x, item.y, item.z) == tuple(point)
     for item, point in zip(mission.items[1:4], ROUTE[1:], strict=True):
         assert item.params == (0.0, 35.0, 0.0, 0.0) and item.frame == FRAME_GLOBAL
         assert (item.x, item.y, item.z) == tuple(point)

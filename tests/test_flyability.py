@@ -105,13 +105,17 @@ def test_the_readme_job_ends_in_a_planned_return(jacksboro, tmp_path) -> None:
 
     mission = read_mission(out)
     commands = [i.command for i in mission.items]
-    assert commands[0] == NAV_TAKEOFF and commands[-3:] == [NAV_LOITER_TO_ALT, NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH]
+    assert commands[0] == NAV_TAKEOFF and commands[-1] == NAV_RETURN_TO_LAUNCH and NAV_LOITER_TO_ALT in commands
+    turn = commands.index(NAV_LOITER_TO_ALT)
+    out_wps = [(i.x, i.y, i.z) for i in mission.items[1:turn]]
+    back_wps = [(i.x, i.y, i.z) for i in mission.items[turn + 1:-1]]
+    assert back_wps[:-1] == out_wps[-2::-1]  # the route flown back, then the start
     report = check_mission(jacksboro, mission)
     assert report.feasible and report.min_clearance_m >= 40.0
     r = CliRunner().invoke(main, ["check", str(JACKSBORO), str(out)])
     assert r.exit_code == 0, r.output
     # The same mission as the planner wrote it before: the route, then RTL straight home at 100 m.
-    old = dataclasses.replace(mission, items=mission.items[:-3] + mission.items[-1:])
+    old = dataclasses.replace(mission, items=mission.items[:turn] + mission.items[-1:])
     old_report = check_mission(jacksboro, old)
     rtl = [v for v in old_report.violations if v.label == "RTL"]
     assert rtl and rtl[0].value < -300  # through the Cumberland ridge, ~390 m below its crest

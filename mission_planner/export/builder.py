@@ -2,7 +2,7 @@
 
 Home is the start on the ground (DEM elevation under S). Items: NAV_TAKEOFF (pitch, S altitude, at
 the end of its climb on the launch heading), the free waypoints and T as NAV_WAYPOINT, then the
-ending: a planned return (loiter up to a safe altitude at the goal, home at that altitude) and RTL;
+ending: a planned return (the route flown back after a turn on a loiter beyond the goal) and RTL;
 an unlimited loiter at the goal; or DO_LAND_START + the glide from the last leg + NAV_LAND under the
 goal at ~4.5° (PX4 checks ≤ 5°).
 """
@@ -248,38 +248,29 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
 
 
 def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw) -> list[str]:
-    """The planned return before the RTL item: a loiter up to the return altitude (NAV_LOITER_TO_ALT)
-    one loiter radius beyond the goal, then the straight line home at that altitude, so that the RTL
-    that follows starts at home instead of flying home at RTL_ALTITUDE through whatever lies between.
-
-    Not at the goal itself: ArduPlane counts a LOITER_TO_ALT as done when the aircraft is within 5 m
-    of its *glide-slope* target (`Plane::update_loiter`, navigation.cpp), and over a zero-length leg
-    from the goal that target is the goal's own altitude, so it would leave at once (seen in SITL:
-    the climb then happened on the way home, 105 m below the planned line). One radius on, the target
-    is the return altitude when the aircraft gets there, and it circles up to it. The return altitude
-    is the highest ground under the line home and under the loiter, plus min_clearance_m and a margin,
-    never below the goal's."""
+    """The planned return before the RTL item: the outbound route flown back, waypoint by waypoint at
+    the same altitudes, so that the RTL that follows starts over home instead of flying home at
+    RTL_ALTITUDE through whatever lies between. The route's legs reversed keep their clearance,
+    their threat avoidance and their turn angles (climbs become dives of the same angle). The turn
+    back at the goal is a NAV_LOITER_TO_ALT one loiter radius beyond it at the goal's altitude: one
+    circle, then on toward the last waypoint (ArduPlane ends a loiter-to-altitude once it has turned
+    and is within 5 m of its target altitude, `Plane::verify_loiter_to_alt`)."""
     vehicle = scenario.vehicle
     goal, previous = route[-1], route[-2]
-    home = np.array([route[0][0], route[0][1], home_ground])
     radius = loiter_radius_m(vehicle)
     east, north = _east_north(previous, goal)
     length = max(math.hypot(east, north), 1e-9)
     lat_l, lon_l = _offset(goal[0], goal[1], east / length * radius, north / length * radius)
-    centre = np.array([lat_l, lon_l, goal[2]])
-    _, _, _, _, ground = _sample_leg(terrain, centre, home, step_m)
-    ring = [_offset(lat_l, lon_l, radius * math.cos(a), radius * math.sin(a))
-            for a in np.linspace(0, 2 * math.pi, 72, endpoint=False)]
-    ring_ground = _ground(terrain, [p[0] for p in ring], [p[1] for p in ring])
-    margin = max(5.0, 0.1 * float(vehicle.min_clearance_m))
-    z_ret = max(float(np.nanmax(ground)), float(np.nanmax(ring_ground))) + float(vehicle.min_clearance_m) + margin
-    z_ret = max(math.ceil(z_ret), float(goal[2]))
-    add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), lat_l, lon_l, z_ret, float(_ground(terrain, lat_l, lon_l)[0]))
-    add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), home[0], home[1], z_ret, home_ground)
-    return [f"ending: a loiter {radius:.0f} m beyond the goal up to {z_ret:.0f} m AMSL, then home in a straight "
-            f"line at that altitude ({z_ret - home_ground:.0f} m above home, clear of the highest ground under the "
-            f"line by ≥ {vehicle.min_clearance_m + margin:.0f} m), then RTL: the aircraft circles home at its "
-            f"RTL altitude"]
+    add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), lat_l, lon_l, float(goal[2]),
+        float(_ground(terrain, lat_l, lon_l)[0]))
+    back = route[-2::-1]  # W_n .. W_1, then the start
+    grounds = _ground(terrain, back[:, 0], back[:, 1])
+    for point, ground in zip(back, grounds, strict=True):
+        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], float(ground))
+    return [f"ending: the route flown back — a turn on a {radius:.0f} m loiter beyond the goal, the {len(back) - 1} "
+            f"waypoint(s) in reverse at their altitudes, the start at {route[0][2]:.0f} m AMSL "
+            f"({route[0][2] - home_ground:.0f} m above home) — then RTL: the aircraft circles home at its "
+            "RTL altitude"]
 
 
 def loiter_radius_m(vehicle) -> float:
