@@ -33,6 +33,17 @@ def _arduplane() -> str | None:
     return os.environ.get("ARDUPILOT_SITL") or shutil.which("arduplane")
 
 
+def _arduplane_start() -> str:
+    """The shell command that starts ArduPlane SITL at CMAC (skips where no namespace can be made)."""
+    reason = _netns_ok()
+    if reason:
+        pytest.skip(reason)
+    binary = shlex.quote(str(_arduplane()))
+    defaults = os.environ.get("ARDUPILOT_DEFAULTS")
+    extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
+    return f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
+
+
 def _run_in_netns(start_sitl: str, client: str, tmp_path: Path, timeout_s: float = 240) -> str:
     """Start SITL and then the client script inside one fresh network namespace; returns client output."""
     script = tmp_path / "client.py"
@@ -94,14 +105,7 @@ ARDUPILOT_CLIENT = """
 @pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
                                                   "arduplane on PATH")
 def test_arduplane_sitl_upload_verify_download_signing(tmp_path):
-    reason = _netns_ok()
-    if reason:
-        pytest.skip(reason)
-    binary = shlex.quote(str(_arduplane()))
-    defaults = os.environ.get("ARDUPILOT_DEFAULTS")
-    extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
-    start = f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
-    out = _run_in_netns(start, ARDUPILOT_CLIENT, tmp_path)
+    out = _run_in_netns(_arduplane_start(), ARDUPILOT_CLIENT, tmp_path)
     assert "ARDUPILOT-SITL-OK" in out
 
 
@@ -199,12 +203,5 @@ ARDUPILOT_PREFLIGHT_CLIENT = """
 @pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
                                                   "arduplane on PATH")
 def test_arduplane_sitl_refuses_terrain_frame_without_data_and_another_home(tmp_path):
-    reason = _netns_ok()
-    if reason:
-        pytest.skip(reason)
-    binary = shlex.quote(str(_arduplane()))
-    defaults = os.environ.get("ARDUPILOT_DEFAULTS")
-    extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
-    start = f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
-    out = _run_in_netns(start, ARDUPILOT_PREFLIGHT_CLIENT, tmp_path)
+    out = _run_in_netns(_arduplane_start(), ARDUPILOT_PREFLIGHT_CLIENT, tmp_path)
     assert "ARDUPILOT-PREFLIGHT-OK" in out
