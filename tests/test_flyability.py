@@ -32,7 +32,7 @@ from mission_planner.flight import (
     flown_path,
     rtl_path,
 )
-from mission_planner.mission import NAV_LOITER_TO_ALT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, Mission
+from mission_planner.mission import NAV_LOITER_TO_ALT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, Mission
 from mission_planner.planning import plan_route
 from mission_planner.scenario import load_scenario
 from tests.conftest import require_shared
