@@ -258,9 +258,7 @@ def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add
     vehicle = scenario.vehicle
     goal, previous = route[-1], route[-2]
     radius = loiter_radius_m(vehicle)
-    east, north = _east_north(previous, goal)
-    length = max(math.hypot(east, north), 1e-9)
-    lat_l, lon_l = _offset(goal[0], goal[1], east / length * radius, north / length * radius)
+    lat_l, lon_l = _turnaround(terrain, goal, previous, radius, float(vehicle.min_clearance_m), step_m)
     add(NAV_LOITER_TO_ALT, (0.0, radius, 0.0, 0.0), lat_l, lon_l, float(goal[2]),
         float(_ground(terrain, lat_l, lon_l)[0]))
     back = route[-2::-1]  # W_n .. W_1, then the start
@@ -271,6 +269,25 @@ def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add
             f"waypoint(s) in reverse at their altitudes, the start at {route[0][2]:.0f} m AMSL "
             f"({route[0][2] - home_ground:.0f} m above home) — then RTL: the aircraft circles home at its "
             "RTL altitude"]
+
+
+def _turnaround(terrain, goal, previous, radius: float, clearance_m: float, step_m: float) -> tuple[float, float]:
+    """Where to centre the turn-back loiter: one radius from the goal — beyond it on the last leg's
+    course if that circle and the legs to and from it keep `clearance_m` at the goal's altitude, else
+    the first such direction of 45° steps to either side, else beyond."""
+    east, north = _east_north(previous, goal)
+    course = math.atan2(east, north)
+    ring = np.linspace(0, 2 * math.pi, 72, endpoint=False)
+    for delta in (0, 45, -45, 90, -90, 135, -135, 180):
+        h = course + math.radians(delta)
+        lat_l, lon_l = _offset(goal[0], goal[1], radius * math.sin(h), radius * math.cos(h))
+        pts = [_offset(lat_l, lon_l, radius * math.sin(a), radius * math.cos(a)) for a in ring]
+        circle = _ground(terrain, [p[0] for p in pts], [p[1] for p in pts])
+        centre = np.array([lat_l, lon_l, goal[2]])
+        legs = [_sample_leg(terrain, goal, centre, step_m)[3:], _sample_leg(terrain, centre, previous, step_m)[3:]]
+        if np.nanmax(circle) + clearance_m <= goal[2] and all(np.all(alt - g >= clearance_m) for alt, g in legs):
+            return lat_l, lon_l
+    return _offset(goal[0], goal[1], radius * math.sin(course), radius * math.cos(course))
 
 
 def loiter_radius_m(vehicle) -> float:
