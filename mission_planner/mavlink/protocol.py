@@ -186,38 +186,44 @@ class MissionClient:
         """Fetch all items of `mission_type` (MISSION_REQUEST_LIST); returns (items, opaque_id of COUNT).
 
         A vehicle that gives up on us mid-way (MAVSDK does after 5 sends of one item) is asked again
-        from MISSION_REQUEST_LIST, up to `restarts` times.
+        from MISSION_REQUEST_LIST until the deadline, and the download resumes from the items already
+        received when the vehicle reports the same count and opaque id (the same plan).
         """
         what = MISSION_TYPE_NAMES[mission_type]
         deadline = time.monotonic() + timeout_s
-        best = 0
-        for _attempt in range(self.restarts + 1):
+        received: dict[int, WireItem] = {}
+        known: tuple[int, int] | None = None
+        count = None
+        while True:
             try:
-                items, plan_id, got, count = self._download_once(mission_type, deadline)
+                items, plan_id, got, count = self._download_once(mission_type, deadline, received, known)
             except KeyboardInterrupt:
                 self._send_ack(OPERATION_CANCELLED, mission_type)
                 raise TransferCancelled(f"{what} download cancelled (Ctrl-C)") from None
             if items is not None:
                 return items, plan_id
-            best = max(best, got)
+            if count is not None:
+                known = (count, plan_id)
             if time.monotonic() >= deadline:
-                raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received {best} of "
+                raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received {len(received)} of "
                                    f"{count if count is not None else '?'} items")
-        raise MavlinkError(f"{what} download failed: no reply, received {best} of "
-                           f"{count if count is not None else '?'} items in {self.restarts + 1} attempts")
 
-    def _download_once(self, mission_type: int, deadline: float):
-        """One MISSION_REQUEST_LIST pass: (items, opaque_id, received, count); items None if it stalled."""
+    def _download_once(self, mission_type: int, deadline: float, received: dict[int, WireItem],
+                       known: tuple[int, int] | None):
+        """One MISSION_REQUEST_LIST pass: (items, opaque_id, received, count); items None if it stalled.
+        `received` (items 0..k-1 of the plan `known` = (count, opaque id)) is kept and continued when
+        the vehicle reports that same plan again, and emptied otherwise."""
         what = MISSION_TYPE_NAMES[mission_type]
         ts, tc = self.link.target_system, self.link.target_component
         mav = self.link.conn.mav
         count: int | None = None
         plan_id = 0
-        received: dict[int, WireItem] = {}
         resend = lambda: mav.mission_request_list_send(ts, tc, mission_type)  # noqa: E731
         resend()
         last_activity = time.monotonic()
         misses = 0
+        cursor = 0  # the item asked for next
+        resumed = False
         while True:
             if count is not None and len(received) == count:
                 self._send_ack(ACCEPTED, mission_type)
@@ -229,16 +235,23 @@ class MissionClient:
             if msg is not None and self._mine(msg, mission_type):
                 if kind == "MISSION_COUNT" and count is None:
                     count, plan_id = msg.count, opaque_id(msg)
-                    if count:
-                        resend = self._request_item_fn(0, mission_type)
+                    if known != (count, plan_id):
+                        received.clear()  # another plan (or the first pass): from item 0
+                    cursor = len(received)
+                    resumed = cursor > 0
+                    if count and cursor < count:
+                        resend = self._request_item_fn(cursor, mission_type)
                         resend()
                     last_activity, misses = time.monotonic(), 0
                     continue
                 if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and count is not None:
-                    if msg.seq < count and msg.seq == len(received):
-                        received[msg.seq] = decode_message(msg)
+                    if msg.seq < count and msg.seq == cursor:
+                        if cursor == len(received):
+                            received[cursor] = decode_message(msg)
+                        cursor += 1  # an item already held (a vehicle that serves in order only) is skipped
+                        resumed = False
                         if len(received) < count:
-                            resend = self._request_item_fn(len(received), mission_type)
+                            resend = self._request_item_fn(cursor, mission_type)
                             resend()
                         last_activity, misses = time.monotonic(), 0
                         continue
@@ -248,6 +261,11 @@ class MissionClient:
                                        f"after {len(received)} of {count if count is not None else '?'} items")
             if time.monotonic() - last_activity >= self.item_timeout_s:
                 misses += 1
+                if resumed and misses >= 2:
+                    # ArduPilot and PX4 answer a request for any item; MAVSDK's server serves items in
+                    # order only ("mission_request_int: sequence incorrect"): ask again from item 0.
+                    cursor, resumed = 0, False
+                    resend = self._request_item_fn(0, mission_type)
                 if misses > self.retries:
                     return None, plan_id, len(received), count
                 resend()
