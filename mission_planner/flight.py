@@ -305,7 +305,7 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
     while k < len(route):
         a, b = route[k - 1], route[k]
         if b.kind == "takeoff" and a.kind == "home":
-            # `b.xyz` is where the climb ends (`takeoff_stop`); the climb runs straight there.
+            # `b.xyz` is where the climb ends (`takeoff_climb_end`); the climb runs straight there.
             add(_line(a.xyz, b.xyz, step), TAKEOFF, k)
             stop_at.append(sum(len(p[0]) for p in pieces))
             if k + 1 < len(route) and float(np.hypot(*(b.xyz[:2] - a.xyz[:2]))) > 0:

@@ -67,7 +67,7 @@ class UploadOutcome:
 class MissionClient:
     """Runs the mission protocol over a Link with bounded per-message and total time."""
 
-    def __init__(self, link: Link, item_timeout_s: float = 0.5, retries: int = 5, restarts: int = 3,
+    def __init__(self, link: Link, item_timeout_s: float = 0.5, retries: int = 5,
                  notices: Notices | None = None, item_resend_s: float = 1.0) -> None:
         self.link = link
         self.item_timeout_s = item_timeout_s
@@ -75,7 +75,6 @@ class MissionClient:
         # itself (MAVSDK after 0.5 s, ArduPilot 1 s), and a duplicate item restarts MAVSDK's timer.
         self.item_resend_s = max(item_resend_s, item_timeout_s)
         self.retries = retries
-        self.restarts = restarts
         self.notices = notices if notices is not None else Notices()
 
     # -- helpers ---------------------------------------------------------------------------------
@@ -118,7 +117,9 @@ class MissionClient:
         best = 0  # most items the vehicle has had from us in any attempt
         retransmissions = 0
         last_reason = ""
-        for attempt in range(self.restarts + 1):
+        attempt = -1
+        while True:  # from MISSION_COUNT again until the deadline: no fixed count of restarts
+            attempt += 1
             sent: set[int] = set()
             self._send_count(n, mission_type)
             resend = lambda: self._send_count(n, mission_type)  # noqa: E731 - the "last message"
@@ -171,11 +172,9 @@ class MissionClient:
                 self._send_ack(OPERATION_CANCELLED, mission_type)
                 raise TransferCancelled(f"{what} upload cancelled (Ctrl-C) after sending {len(sent)} of {n} "
                                         "items; told the vehicle MAV_MISSION_OPERATION_CANCELLED") from None
-            if not last_reason:
+            if not last_reason or "stopped answering" in last_reason:
                 last_reason = (" (the vehicle stopped answering after "
                                f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
-        raise MavlinkError(f"{what} upload failed: sent {best} of {n} items, {self.restarts + 1} attempts"
-                           f"{last_reason}")
 
     def _is_upload_reply(self, msg: Any, mission_type: int) -> bool:
         return (msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
