@@ -41,6 +41,7 @@ class Faults:
     cut_after: int | None = None
     seed: int = 1
     tamper: Callable[[int, bytes], bytes] | None = None  # (direction 0 = to vehicle, datagram) → datagram
+    drop_if: Callable[[int, bytes], bool] | None = None  # targeted drops: (direction, datagram) → drop it
 
 
 @dataclass
@@ -112,7 +113,7 @@ class FaultyRelay:
         if f.cut_after is not None and c.seen > f.cut_after:
             c.cut += 1
             return
-        if self.rng.random() < f.drop:
+        if self.rng.random() < f.drop or (f.drop_if is not None and f.drop_if(direction, data)):
             c.dropped += 1
             return
         if f.tamper is not None:

@@ -197,3 +197,19 @@ def test_ctrl_c_cancels_with_mission_ack(lossy_vehicle):
     acks = [d for d in relay.to_vehicle if d[0] == 0xFD and d[7:10] == b"\x2f\x00\x00"]
     payloads = [d[10:10 + d[1]].ljust(4, b"\0") for d in acks]
     assert any(struct.unpack_from("<BBBB", p)[2] == 15 for p in payloads)  # MAV_MISSION_OPERATION_CANCELLED
+
+
+def _is_mission_ack(direction: int, data: bytes) -> bool:
+    """A MISSION_ACK (id 47) from the vehicle (MAVLink 2 frame)."""
+    return direction == 1 and len(data) > 10 and data[0] == 0xFD and int.from_bytes(data[7:10], "little") == 47
+
+
+def test_lost_final_ack_is_not_a_false_failure(lossy_vehicle):
+    # Every MISSION_ACK the vehicle sends is dropped: the upload cannot see its end. The vehicle holds
+    # the mission; a download and compare proves it, and the result says so instead of failing.
+    mission = Mission(items=waypoints(10, alt0=300.0))
+    with FaultyRelay(lossy_vehicle.port, Faults(drop_if=_is_mission_ack)) as relay:
+        result = upload(mission, relay.url, item_timeout_s=0.2, timeout_s=60)
+    assert result.verified and relay.counters.dropped >= 1
+    assert any("final MISSION_ACK never came" in n for n in result.notes)
+    assert [round(i.z, 3) for i in lossy_vehicle.incoming[-1][1]] == [300.0 + i for i in range(10)]

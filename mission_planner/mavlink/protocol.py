@@ -62,6 +62,7 @@ class UploadOutcome:
     retransmissions: int
     restarts: int
     ack_time: float
+    ack_lost: bool = False  # no final ACK came; a download showed the vehicle holds exactly the items
 
 
 class MissionClient:
@@ -137,6 +138,11 @@ class MissionClient:
                         if time.monotonic() - last_activity >= wait:
                             misses += 1
                             if misses > (self.retries if not sent else max(2, self.retries // 2)):
+                                if len(sent) == n and self._holds(items, mission_type, deadline):
+                                    # Every item went out and no final ACK came: the end is ambiguous.
+                                    # The vehicle holds exactly what was sent, so it was stored.
+                                    return UploadOutcome(ACCEPTED, 0, n, retransmissions, attempt,
+                                                         time.monotonic(), ack_lost=True)
                                 break  # start again from MISSION_COUNT
                             retransmissions += 1
                             resend()
@@ -175,6 +181,21 @@ class MissionClient:
             if not last_reason or "stopped answering" in last_reason:
                 last_reason = (" (the vehicle stopped answering after "
                                f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
+
+    def _holds(self, items: list[WireItem], mission_type: int, deadline: float) -> bool:
+        """Download `mission_type` and compare it with `items` (as `compare_items` allows for the
+        firmware): True when the vehicle holds exactly them."""
+        from mission_planner.mavlink.wire import compare_items
+
+        left = deadline - time.monotonic()
+        if left < 1.0:
+            return False
+        try:
+            back, _ = self.download(mission_type, min(left, 30.0))
+        except MavlinkError:
+            return False
+        return not compare_items(items, back, ardupilot=self.link.is_ardupilot, mission_type=mission_type,
+                                 px4=self.link.is_px4)
 
     def _is_upload_reply(self, msg: Any, mission_type: int) -> bool:
         return (msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")

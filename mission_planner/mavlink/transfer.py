@@ -191,6 +191,7 @@ def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout
     sent: dict[int, list[WireItem]] = {}
     ack_ids: dict[int, int] = {}
     retrans = restarts = 0
+    lost: list[str] = []
     first_ack = None
     for mtype in types:
         items = wire_items(mission, mtype, link.is_ardupilot)
@@ -199,7 +200,10 @@ def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout
         retrans += outcome.retransmissions
         restarts += outcome.restarts
         first_ack = first_ack or outcome.ack_time
-    notes: list[str] = []
+        if outcome.ack_lost:
+            lost.append(f"{MISSION_TYPE_NAMES[mtype]}: the final MISSION_ACK never came; downloaded and compared, "
+                        f"the vehicle holds exactly the {len(items)} items sent")
+    notes: list[str] = list(lost)
     if verify:
         for mtype in types:
             back, count_id = client.download(mtype, max(0.1, deadline - time.monotonic()))
