@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass, field
 
 from mission_planner.errors import MavlinkError, MissionPlannerError
 from mission_planner.mavlink.connection import Link, load_signing_key, open_link
@@ -17,15 +16,13 @@ from mission_planner.mavlink.preflight import (
     terrain_items,
 )
 from mission_planner.mavlink.protocol import MissionClient, Notices, TransferCancelled
+from mission_planner.mavlink.results import DownloadResult, UploadResult, mission_from_download, wire_items
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
     PX4_REFUSAL_BY_ID,
     WireItem,
     ardupilot_checksum,
     compare_items,
-    encode_item,
-    home_item,
-    wire_to_item,
 )
 from mission_planner.mission import (
     MISSION_TYPE_FENCE,
@@ -41,51 +38,6 @@ MAV_SEVERITY_WARNING = 4
 _ABOUT_PLAN = re.compile(r"mission|waypoint|\bwp\b|fence|rally|flight plan|landing|takeoff", re.I)
 _REFUSAL = re.compile(r"reject|refus|denied|invalid|requir|unsupported|not supported|fail|error|violation|"
                       r"breach|too (far|low|steep|short)", re.I)
-
-
-@dataclass
-class UploadResult:
-    """What an accepted (and, with verify, proven) upload did."""
-
-    url: str
-    autopilot: str
-    target: tuple[int, int]
-    counts: dict[str, int]
-    verified: bool
-    via: str
-    elapsed_s: float
-    retransmissions: int = 0
-    restarts: int = 0
-    opaque_ids: dict[str, int] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    def summary(self) -> str:
-        """One line for the user."""
-        parts = ", ".join(f"{n} {kind} items" for kind, n in self.counts.items())
-        proof = "verified item by item" if self.verified else "not verified (--no-verify)"
-        extra = f", {self.retransmissions} retransmissions" if self.retransmissions else ""
-        extra += f", {self.restarts} restarts" if self.restarts else ""
-        return (f"uploaded {parts} to {self.autopilot} {self.target[0]}/{self.target[1]} on {self.url} in "
-                f"{self.elapsed_s:.1f} s via {self.via}: MAV_MISSION_ACCEPTED, {proof}{extra}")
-
-
-@dataclass
-class DownloadResult:
-    """A downloaded mission with where it came from."""
-
-    mission: Mission
-    url: str
-    autopilot: str
-    target: tuple[int, int]
-    counts: dict[str, int]
-
-
-def wire_items(mission: Mission, mission_type: int, ardupilot: bool) -> list[WireItem]:
-    """The items of one mission type as sent; ArduPilot's missions get the planned home as item 0."""
-    items = [encode_item(item) for item in mission.of_type(mission_type)]
-    if ardupilot and mission_type == MISSION_TYPE_MISSION:
-        items.insert(0, encode_item(home_item(mission.home)))
-    return items
 
 
 def _key(signing_key: bytes | str | None) -> bytes | None:
@@ -235,18 +187,6 @@ def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout
     return UploadResult(link.spec.url, link.firmware_name, (link.target_system, link.target_component), counts,
                         verify, "pymavlink", time.monotonic() - start, retrans, restarts,
                         {MISSION_TYPE_NAMES[t]: v for t, v in ack_ids.items() if v}, notes)
-
-
-def mission_from_download(lists: dict[int, list[WireItem]], ardupilot: bool, firmware: str) -> Mission:
-    """A Mission from downloaded lists; ArduPilot's item 0 becomes the home."""
-    items = [wire_to_item(w) for w in lists.get(MISSION_TYPE_MISSION, [])]
-    home = None
-    if ardupilot and items:
-        first = items.pop(0)
-        home = (first.x, first.y, first.z)
-    return Mission(items=items, home=home, firmware=firmware if firmware != "generic" else None,
-                   fence=[wire_to_item(w) for w in lists.get(MISSION_TYPE_FENCE, [])],
-                   rally=[wire_to_item(w) for w in lists.get(MISSION_TYPE_RALLY, [])])
 
 
 def download(url: str, *, baud: int | None = None, target_system: int | None = None,

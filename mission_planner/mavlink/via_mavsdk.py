@@ -68,7 +68,7 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
     """upload() through MAVSDK MissionRaw; the same checks and result as the pymavlink path."""
     from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError
 
-    from mission_planner.mavlink.transfer import UploadResult, wire_items
+    from mission_planner.mavlink.results import UploadResult, wire_items
 
     start = time.monotonic()
     spec, sdk, system, firmware = _open(url, baud, target_system, heartbeat_timeout_s)
@@ -111,7 +111,7 @@ def download_mavsdk(url: str, *, baud: int | None = None, target_system: int | N
     """download() through MAVSDK MissionRaw."""
     from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError
 
-    from mission_planner.mavlink.transfer import DownloadResult, mission_from_download
+    from mission_planner.mavlink.results import DownloadResult, mission_from_download
 
     spec, sdk, system, firmware = _open(url, baud, target_system, heartbeat_timeout_s)
     try:
