@@ -36,7 +36,7 @@ def densified_recheck(scenario, mission, report) -> tuple[int, float, float]:
     from mission_planner.checks import mission_route
     from mission_planner.flight import TURN, FlightModel, flown_path
 
-    model = FlightModel.of(scenario, firmware=mission.firmware)
+    model = FlightModel.for_mission(scenario, mission)
     route = mission_route(scenario, mission, model)
     path = flown_path(scenario, route.stops, model)
     step = scenario.terrain.resolution_m / 4

@@ -441,8 +441,7 @@ def mission_route(scenario, mission: Mission, model=None) -> MissionRoute:
     """
     from mission_planner.flight import FlightModel, Stop
 
-    model = model or FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4")
-                                    else None)
+    model = model or FlightModel.for_mission(scenario, mission)
     home = mission.home
     lla_pts: list[tuple[float, float, float]] = []
     labels: list[str] = []
@@ -561,8 +560,7 @@ def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True)
     `failsafe`, the link-loss RTL from every point of it (`flight.failsafe_coverage`)."""
     from mission_planner.flight import FlightModel, failsafe_coverage
 
-    model = model or FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4")
-                                    else None)
+    model = model or FlightModel.for_mission(scenario, mission)
     route = mission_route(scenario, mission, model)
     if len(route.points) < 2:
         raise MissionFileError("the mission has one position item and an RTL; a route needs at least two points")

@@ -117,6 +117,14 @@ class FlightModel:
                    rtl_altitude_m=ms.rtl_altitude_m if rtl_altitude_m is None else rtl_altitude_m,
                    vertical_error_m=scenario.vertical_error_m)
 
+    @classmethod
+    def for_mission(cls, scenario, mission, firmware: str | None = None,
+                    rtl_altitude_m: float | None = None) -> FlightModel:
+        """The model for flying `mission`: its own firmware where the file names one (else the
+        scenario's), unless `firmware` is given."""
+        known = mission.firmware if mission.firmware in DEFAULT_RTL_ALTITUDE_M else None
+        return cls.of(scenario, firmware=firmware or known, rtl_altitude_m=rtl_altitude_m)
+
 
 @dataclass
 class FlownPath:

@@ -19,7 +19,7 @@ def mission_route_lla(scenario, mission) -> np.ndarray:
     from mission_planner.checks import mission_route
     from mission_planner.flight import TURN, FlightModel, flown_path
 
-    model = FlightModel.of(scenario, firmware=mission.firmware if mission.firmware in ("ardupilot", "px4") else None)
+    model = FlightModel.for_mission(scenario, mission)
     route = mission_route(scenario, mission, model)
     if len(route.points) < 2:
         raise MissionPlannerError("mission: fewer than two positions to draw")

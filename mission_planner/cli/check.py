@@ -20,8 +20,7 @@ def _load(scenario_path: str, mission_path: str, rtl_altitude_m: float | None = 
 
     scenario = load_scenario(scenario_path)
     mission = read_mission(mission_path)
-    known = mission.firmware if mission.firmware in ("ardupilot", "px4") else None
-    model = FlightModel.of(scenario, firmware=firmware or known, rtl_altitude_m=rtl_altitude_m)
+    model = FlightModel.for_mission(scenario, mission, firmware=firmware, rtl_altitude_m=rtl_altitude_m)
     return scenario, check_mission(scenario, mission, model)
 
 
