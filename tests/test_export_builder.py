@@ -255,3 +255,13 @@ def test_px4_landing_on_the_real_dem(jacksboro) -> None:
     report = check_mission(jacksboro, mission)
     landing = [t for t in report.terminal if t["phase"] == "landing"]
     assert landing and 0 < landing[0]["length_m"] < 2000
+
+
+@pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
+def test_landing_from_a_short_last_leg_starts_the_glide_at_the_last_waypoint(firmware: str) -> None:
+    route = np.array([[47.0, 8.50, 380.0], [47.03, 8.53, 450.0], [47.0805, 8.5995, 520.0], [47.08, 8.60, 520.0]])
+    mission, notes = build_mission(stand_in(), route, firmware=firmware, ending="land")
+    assert [i.command for i in mission.items] == [NAV_TAKEOFF, NAV_WAYPOINT, DO_LAND_START, NAV_WAYPOINT, NAV_LAND]
+    assert [i.extra["doJumpId"] for i in mission.items] == [1, 2, 3, 4, 5]
+    assert (mission.items[3].x, mission.items[3].y) == tuple(route[2][:2])  # the route's last waypoint
+    assert any("too short" in n for n in notes)

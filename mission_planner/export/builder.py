@@ -218,21 +218,18 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
                      f"{LANDING_GLIDE_DEG:g}° glide; the glide starts at the last waypoint")
     touchdown = np.array([goal[0], goal[1], goal_ground])
     # The goal waypoint (the last item) is where the route meets the ground: the glide replaces it.
+    # DO_LAND_START goes before the approach waypoint (where the last leg is too short, the route's
+    # last waypoint, taken out and put back after it).
     items.pop()
-    if replace_goal:
-        if firmware == "px4":
-            items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
-                                     {"doJumpId": len(items) + 1}))
-        else:
-            add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
+    last = None if replace_goal else items.pop()
+    if firmware == "px4":
+        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                 {"doJumpId": len(items) + 1}))
+    else:
+        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
+    if last is None:
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), approach[0], approach[1], approach[2], approach_ground)
     else:
-        last = items.pop()
-        if firmware == "px4":
-            items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
-                                     {"doJumpId": len(items) + 1}))
-        else:
-            add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
         last.extra["doJumpId"] = len(items) + 1
         items.append(last)
     add(NAV_LAND, (0.0, 0.0, 0.0, yaw), goal[0], goal[1], goal_ground, goal_ground)
