@@ -204,12 +204,19 @@ def _is_mission_ack(direction: int, data: bytes) -> bool:
     return direction == 1 and len(data) > 10 and data[0] == 0xFD and int.from_bytes(data[7:10], "little") == 47
 
 
-def test_lost_final_ack_is_not_a_false_failure(lossy_vehicle):
+def test_lost_final_ack_is_not_a_false_failure():
     # Every MISSION_ACK the vehicle sends is dropped: the upload cannot see its end. The vehicle holds
     # the mission; a download and compare proves it, and the result says so instead of failing.
-    mission = Mission(items=waypoints(10, alt0=300.0))
-    with FaultyRelay(lossy_vehicle.port, Faults(drop_if=_is_mission_ack)) as relay:
-        result = upload(mission, relay.url, item_timeout_s=0.2, timeout_s=60)
-    assert result.verified and relay.counters.dropped >= 1
-    assert any("final MISSION_ACK never came" in n for n in result.notes)
-    assert [round(i.z, 3) for i in lossy_vehicle.incoming[-1][1]] == [300.0 + i for i in range(10)]
+    # A fresh vehicle: one that already held these items (or was left mid-transfer by the Ctrl-C test)
+    # would let the compare pass without this upload having stored anything.
+    v = MavsdkVehicle()
+    try:
+        mission = Mission(items=waypoints(10, alt0=300.0))
+        with FaultyRelay(v.port, Faults(drop_if=_is_mission_ack)) as relay:
+            result = upload(mission, relay.url, item_timeout_s=0.2, timeout_s=60)
+        assert result.verified and relay.counters.dropped >= 1
+        assert any("final MISSION_ACK never came" in n for n in result.notes)
+        assert v.incoming and v.incoming[-1][0] == "SUCCESS"
+        assert [round(i.z, 3) for i in v.incoming[-1][1]] == [300.0 + i for i in range(10)]
+    finally:
+        v.close()
