@@ -177,7 +177,7 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         raise MissionPlannerError("the optimizer returned a non-finite route")
     points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
     model = FlightModel.of(scenario, firmware=firmware)
-    notes: list[str] = []
+    notes: list[str] = [f"terrain: {n}" for n in scenario.terrain.dem.notes]
     home = np.array([points[0, 0], points[0, 1],
                      float(scenario.terrain.elevation(points[:1, 0], points[:1, 1], strict=False)[0])])
     points, climbing = drop_climb_out_waypoints(points, home, scenario.vehicle)
@@ -231,8 +231,13 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     if mission is not None and check.failsafe is not None and check.failsafe.share_safe < 1.0:
         rtl_m, fs_notes = make_failsafe_safe(scenario, mission, check, model)
         notes.extend(fs_notes)
+    from mission_planner.terrain.datum import altitudes_note
+
+    dem = scenario.terrain.dem
     report = {
         "scenario": str(scenario.path), "algorithm": result.algorithm, "seed": pl.seed,
+        "terrain": {"dem": dem.source, "altitude_datum": dem.vertical_datum or "unknown",
+                    "altitude_datum_note": altitudes_note(dem.vertical_datum), "notes": list(dem.notes)},
         "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
         "divisions": pl.divisions, "collision_divisions": divisions_used, "collision_clearance_m": clearance,
         "params": result.params,

@@ -47,7 +47,16 @@ _POINT = {
 SCHEMA: dict[str, dict[str, Key]] = {
     "terrain": {
         "dem": Key((str, list), None, "DEM path (relative to the scenario file), list of adjoining tiles, "
-                   "or a built-in name such as \"builtin:jacksboro\""),
+                   "a built-in name such as \"builtin:jacksboro\", or \"copernicus:auto\" / \"srtm1:auto\" / "
+                   "\"srtm3:auto\": the tiles covering the scenario, fetched once into the cache (dem fetch)"),
+        "margin_km": Key(NUM, 5.0, "with a :auto DEM: the area read around start, goal and threats, km "
+                         "(ignored when [space] west/east/south/north crop it)", 0.5, 500),
+        "dem_datum": Key((str,), None, "vertical datum of the DEM's heights when the file does not say: "
+                         "egm96 (SRTM, DTED), egm2008 (Copernicus), wgs84 (ellipsoidal)",
+                         choices=("egm96", "egm2008", "wgs84")),
+        "vertical_datum": Key((str,), None, "datum to plan in (the mission's AMSL altitudes): egm96, egm2008, "
+                              "wgs84; converted with PROJ's geoid grids (default: the DEM's own)",
+                              choices=("egm96", "egm2008", "wgs84")),
         "fill": Key((str,), "none", "nodata handling: none (a route needing a void is refused), nearest, "
                     "interpolate", choices=("none", "nearest", "interpolate")),
         "vertical_error_m": Key(NUM, 10.0, "the DEM's vertical error, m: the least height above the DEM kept "
@@ -235,6 +244,11 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raise `ScenarioError` naming file, key and value."""
     path = Path(path)
+    return scenario_from_dict(_read_toml(path), path)
+
+
+def _read_toml(path: Path) -> dict:
+    """A scenario file's TOML table; ScenarioError naming the file when it cannot be read."""
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -251,7 +265,33 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, path)
+    return data
+
+
+def area_points(path: str | Path) -> list[tuple[float, float, float]]:
+    """(lat, lon, radius_m) of a scenario's start, goal (radius 0) and threats, read without opening
+    its DEM — the area `dem fetch --scenario` fetches."""
+    path = Path(path)
+    data = _read_toml(path)
+    out = []
+    for name in ("start", "goal"):
+        if name not in data:
+            raise ScenarioError(f"{path}: missing table [{name}]")
+        t = _check_table(path, name, data[name], SCHEMA[name])
+        for k in ("lat", "lon"):
+            if k not in t:
+                raise ScenarioError(f"{path}: [{name}] missing key {k!r}")
+        out.append((float(t["lat"]), float(t["lon"]), 0.0))
+    raw = data.get("threats", [])
+    if not isinstance(raw, list):
+        raise _fail(path, "", "threats", raw, "must be an array of tables ([[threats]])")
+    for i, th in enumerate(raw):
+        t = _check_table(path, "threats", th, SCHEMA["threats"], f"threats #{i + 1}")
+        for k in ("lat", "lon", "radius_m"):
+            if k not in t:
+                raise ScenarioError(f"{path}: [threats #{i + 1}] missing key {k!r}")
+        out.append((float(t["lat"]), float(t["lon"]), float(t["radius_m"])))
+    return out
 
 
 def scenario_from_dict(data: dict, path: str | Path = "<scenario>") -> Scenario:
@@ -327,7 +367,12 @@ def _resolve(data: dict, path: Path) -> Scenario:
     dem_list = dem_value if isinstance(dem_value, list) else [dem_value]
     if not dem_list or not all(isinstance(d, str) and d for d in dem_list):
         raise _fail(path, "terrain", "dem", dem_value, "must be a non-empty string or list of strings")
-    sources = [d if d.startswith("builtin:") else str(path.parent / d) for d in dem_list]
+    from mission_planner.terrain.fetch import AUTO_RE
+
+    auto = [d for d in dem_list if AUTO_RE.match(d)]
+    if auto and len(dem_list) > 1:
+        raise _fail(path, "terrain", "dem", dem_value, f"{auto[0]!r} stands alone: it already covers the scenario")
+    sources = [d if d.startswith("builtin:") or auto else str(path.parent / d) for d in dem_list]
     points = {}
     for name in ("start", "goal"):
         t = _check_table(path, name, data[name], SCHEMA[name])
@@ -366,9 +411,13 @@ def _resolve(data: dict, path: Path) -> Scenario:
 
     # Terrain, cropped to [space] west/east/south/north when given.
     fill = terrain_t.get("fill", "none")
-    dem = open_dem(sources if len(sources) > 1 else sources[0], fill=None if fill == "none" else fill)
-    west, south, east, north = dem.lonlat_bounds()
     crop = {k: space_t[k] for k in ("west", "east", "south", "north") if k in space_t}
+    if auto:
+        dem = _open_auto(path, auto[0], terrain_t, points, threats, crop, None if fill == "none" else fill)
+    else:
+        dem = open_dem(sources if len(sources) > 1 else sources[0], fill=None if fill == "none" else fill)
+    _set_datum(path, dem, terrain_t)
+    west, south, east, north = dem.lonlat_bounds()
     if crop:
         if len(crop) != 4:
             missing = [k for k in ("west", "east", "south", "north") if k not in crop]
@@ -450,6 +499,50 @@ def _resolve(data: dict, path: Path) -> Scenario:
     return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
                     tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
                     float(terrain_t.get("vertical_error_m", 10.0)))
+
+
+def _open_auto(path, spec: str, terrain_t: dict, points: dict, threats: list, crop: dict, fill):
+    """`copernicus:auto` & co: the tiles covering start, goal and threats (+ margin_km), or the [space]
+    crop, from the tile cache (fetched on first use; MISSION_PLANNER_OFFLINE=1 refuses to)."""
+    from mission_planner.terrain import open_dem
+    from mission_planner.terrain.fetch import bbox_around, fetch_area, scenario_bbox
+
+    source = spec.split(":")[0]
+    if len(crop) == 4:
+        s, w, n, e = crop["south"], crop["west"], crop["north"], crop["east"]
+        # a little more than the crop, so that it lies inside the DEM read
+        s, w, _, _ = bbox_around(s, w, 0.5)
+        _, _, n, e = bbox_around(n, e, 0.5)
+    else:
+        where = [(t["lat"], t["lon"], 0.0) for t in points.values()]
+        where += [(t["lat"], t["lon"], t["radius_m"]) for t in threats]
+        s, w, n, e = scenario_bbox(where, float(terrain_t.get("margin_km", 5.0)))
+    report = fetch_area(source, (s, w, n, e))
+    dem = open_dem(report.paths, fill=fill, bounds=(w, s, e, n))
+    dem.source = f"{spec} ({len(report.paths)} tile(s) in {report.cache})"
+    dem.notes.extend(report.notes)
+    for tile, state, _ in report.states:
+        if state == "fetched":
+            dem.notes.append(f"fetched {source} tile {tile} into {report.cache}")
+    return dem
+
+
+def _set_datum(path, dem, terrain_t: dict) -> None:
+    """[terrain] dem_datum declares the DEM's datum; vertical_datum converts the heights to another."""
+    from mission_planner.terrain.datum import convert
+
+    declared = terrain_t.get("dem_datum")
+    if declared is not None:
+        if dem.vertical_datum is not None and dem.vertical_datum != declared:
+            dem.notes.append(f"[terrain] dem_datum = {declared!r} overrides the {dem.vertical_datum} the DEM's "
+                             "source implies")
+        dem.vertical_datum = declared
+    target = terrain_t.get("vertical_datum")
+    if target is not None and target != dem.vertical_datum:
+        try:
+            convert(dem, target)
+        except MissionPlannerError as exc:
+            raise _fail(path, "terrain", "vertical_datum", target, str(exc)) from None
 
 
 def _check_algorithm_params(path, planner: PlannerSettings) -> None:

@@ -34,12 +34,22 @@ class _Group(click.Group):
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="mission-planner")
-def main() -> None:
+@click.option("--offline", is_flag=True, help="Never download DEM tiles: a scenario with dem = "
+              "\"copernicus:auto\" uses the tile cache and names the tiles missing from it "
+              "(also $MISSION_PLANNER_OFFLINE=1).")
+def main(offline: bool) -> None:
     """Terrain- and threat-aware route planning for fixed-wing UAVs (PX4, ArduPilot).
 
     Typical flow: `plan` a scenario into a QGroundControl .plan, `check` and `profile` it,
     `export` to other formats, `upload` it over MAVLink, `fly` it in SITL, `validate` the log.
+    Terrain for anywhere: `dem fetch` (or [terrain] dem = "copernicus:auto" in the scenario).
     """
+    if offline:
+        import os
+
+        from mission_planner.terrain.fetch import OFFLINE_ENV
+
+        os.environ[OFFLINE_ENV] = "1"
 
 
 for _name in COMMAND_MODULES:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,8 @@ class Dem:
     elevation: np.ndarray
     nodata_count: int  # nodata cells in the file (before any fill)
     filled: str | None = None
+    vertical_datum: str | None = None  # "egm96", "egm2008", "wgs84" or None (unknown): terrain/datum.py
+    notes: list[str] = field(default_factory=list)  # what opening it did (sea-level tiles, datum)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -63,11 +65,18 @@ class Dem:
         return float(min(rx, ry) * factor)
 
 
-def open_dem(source: str | Path | Sequence[str | Path], fill: str | None = None) -> Dem:
-    """Open a DEM (path, list of adjoining tiles, or "builtin:jacksboro"); `fill` fills nodata."""
+def open_dem(source: str | Path | Sequence[str | Path], fill: str | None = None,
+             bounds: tuple[float, float, float, float] | None = None) -> Dem:
+    """Open a DEM (path, list of adjoining tiles, or "builtin:jacksboro"); `fill` fills nodata.
+
+    `bounds` (west, south, east, north in the DEM's CRS) reads only that part of a path or mosaic.
+    """
     if fill is not None and fill not in FILL_MODES:
         raise DemError(f"unknown nodata fill {fill!r}: choose one of {', '.join(FILL_MODES)}")
-    if isinstance(source, (list, tuple)):
+    if bounds is not None:
+        paths = [str(s) for s in source] if isinstance(source, (list, tuple)) else [str(source)]
+        dem = _open_mosaic(paths, bounds)
+    elif isinstance(source, (list, tuple)):
         dem = _open_mosaic([str(s) for s in source]) if len(source) > 1 else _open_file(str(source[0]))
     elif str(source).startswith(BUILTIN_PREFIX):
         dem = _open_builtin(str(source)[len(BUILTIN_PREFIX):])
@@ -79,6 +88,45 @@ def open_dem(source: str | Path | Sequence[str | Path], fill: str | None = None)
         dem.elevation = _fill(dem.elevation, fill)
         dem.filled = fill
     return dem
+
+
+def native_bounds(path: str, lonlat: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """(west, south, east, north) in degrees → the same area in the CRS of the DEM file at `path`."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.warp import transform_bounds
+
+    if str(path).startswith(BUILTIN_PREFIX):
+        return lonlat
+    _check_path(str(path))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with rasterio.open(path) as ds:
+                crs = ds.crs
+    except RasterioIOError as exc:
+        raise DemError(f"{path}: not a raster rasterio can read ({exc})") from None
+    if crs is None:
+        raise DemError(f"{path}: the raster has no CRS")
+    return tuple(transform_bounds("EPSG:4326", crs, *lonlat, densify_pts=21))
+
+
+def cog_bytes(dem: Dem) -> bytes:
+    """`dem` as a cloud-optimised GeoTIFF (float32, DEFLATE, nodata −32768), its vertical datum in the
+    metadata tag terrain/datum.TAG — for `dem clip` / `dem mosaic`, other tools and SITL."""
+    from rasterio.io import MemoryFile
+
+    from mission_planner.terrain.datum import TAG
+
+    rows, cols = dem.shape
+    z = np.where(np.isfinite(dem.elevation), dem.elevation, -32768.0).astype(np.float32)
+    with MemoryFile() as mem:
+        with mem.open(driver="COG", width=cols, height=rows, count=1, dtype="float32", crs=dem.crs,
+                      transform=dem.transform, nodata=-32768.0, compress="deflate", predictor=3) as ds:
+            ds.write(z, 1)
+            if dem.vertical_datum is not None:
+                ds.update_tags(**{TAG: dem.vertical_datum})
+        return bytes(mem.read())
 
 
 def _open_builtin(name: str) -> Dem:
@@ -150,7 +198,7 @@ def _open_file(path: str) -> Dem:
             warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled below as "no CRS"
             with rasterio.open(path) as ds:
                 z, nodata = _read_dataset(ds, path)
-                return Dem(path, ds.driver, ds.crs, ds.transform, z, nodata)
+                return Dem(path, ds.driver, ds.crs, ds.transform, z, nodata, vertical_datum=detect_datum(path, ds))
     except RasterioIOError as exc:
         raise DemError(f"{path}: not a raster rasterio can read ({exc})") from None
     except DemError:
@@ -159,8 +207,32 @@ def _open_file(path: str) -> Dem:
         raise DemError(f"{path}: cannot read the raster ({type(exc).__name__}: {exc})") from None
 
 
-def _open_mosaic(paths: list[str]) -> Dem:
-    """Adjoining tiles as one raster (rasterio.merge); all tiles must share a CRS."""
+def detect_datum(path: str, ds) -> str | None:
+    """The vertical datum of a DEM file where it can be known: the tag `dem clip`/`dem mosaic` write,
+    a vertical CRS in the file, SRTM/DTED (EGM96) by driver, Copernicus (EGM2008) by its tile name."""
+    from mission_planner.terrain.datum import DATUMS, TAG, VERTICAL_EPSG
+
+    tagged = ds.tags().get(TAG)
+    if tagged in DATUMS:
+        return tagged
+    try:
+        from pyproj import CRS as ProjCRS
+
+        for sub in getattr(ProjCRS.from_user_input(ds.crs.to_wkt()), "sub_crs_list", []) or []:
+            if sub.is_vertical and sub.to_epsg() in VERTICAL_EPSG:
+                return VERTICAL_EPSG[sub.to_epsg()]
+    except Exception:  # a CRS pyproj cannot parse: no vertical information from it
+        pass
+    if ds.driver in ("SRTMHGT", "DTED"):
+        return "egm96"
+    if Path(path).name.startswith("Copernicus_DSM_"):
+        return "egm2008"
+    return None
+
+
+def _open_mosaic(paths: list[str], bounds: tuple[float, float, float, float] | None = None) -> Dem:
+    """Adjoining tiles as one raster (rasterio.merge); all tiles must share a CRS. `bounds`: only that
+    part (west, south, east, north in the tiles' CRS), read window by window."""
     import rasterio
     from rasterio.errors import RasterioIOError
     from rasterio.merge import merge
@@ -184,10 +256,15 @@ def _open_mosaic(paths: list[str]) -> Dem:
                 raise DemError(f"{p}: CRS {ds.crs} differs from {paths[0]}'s {datasets[0].crs}; "
                                "a mosaic needs tiles in one CRS")
             _check_vertical(ds.crs, p)
-        _check_adjoining(datasets, paths)
+        if bounds is None:
+            _check_adjoining(datasets, paths)
         nodata = datasets[0].nodata if datasets[0].nodata is not None else -32768
+        datums = {detect_datum(p, ds) for p, ds in zip(paths, datasets, strict=True)}
+        if len(datums) > 1:
+            raise DemError(f"{' + '.join(paths)}: the tiles' heights are in different vertical datums "
+                           f"({', '.join(sorted(str(d) for d in datums))}); a mosaic needs one")
         try:
-            mosaic, transform = merge(datasets, nodata=nodata)
+            mosaic, transform = merge(datasets, nodata=nodata, bounds=bounds)
         except Exception as exc:  # a tile whose header reads but whose data does not (truncated, corrupt)
             raise DemError(f"{' + '.join(paths)}: cannot read the mosaic's tiles "
                            f"({type(exc).__name__}: {exc})") from None
@@ -195,7 +272,8 @@ def _open_mosaic(paths: list[str]) -> Dem:
         bad = (z == nodata) | ~np.isfinite(z)
         z[bad] = np.nan
         # Cells outside every tile are not voids of the data, but they are unknown all the same.
-        return Dem("+".join(paths), datasets[0].driver, datasets[0].crs, transform, z, int(bad.sum()))
+        return Dem("+".join(paths), datasets[0].driver, datasets[0].crs, transform, z, int(bad.sum()),
+                   vertical_datum=datums.pop())
     finally:
         for ds in datasets:
             ds.close()
