@@ -128,7 +128,6 @@ def srtm1_zip(hgt: Path, name: str) -> bytes:
 def copernicus_cog(hgt: Path, lat: int, lon: int) -> bytes:
     """A GLO-30-like COG: 3600 × 3600 float32, pixel centres on whole arc-seconds from the north-west
     corner (the tile's south row and east column belong to its neighbours), EPSG:4326."""
-    import rasterio
     from affine import Affine
     from rasterio.io import MemoryFile
 

@@ -263,6 +263,8 @@ def _open_mosaic(paths: list[str], bounds: tuple[float, float, float, float] | N
         if len(datums) > 1:
             raise DemError(f"{' + '.join(paths)}: the tiles' heights are in different vertical datums "
                            f"({', '.join(sorted(str(d) for d in datums))}); a mosaic needs one")
+        if bounds is not None:
+            bounds = _snap_to_grid(datasets[0], bounds)
         try:
             mosaic, transform = merge(datasets, nodata=nodata, bounds=bounds)
         except Exception as exc:  # a tile whose header reads but whose data does not (truncated, corrupt)
@@ -277,6 +279,21 @@ def _open_mosaic(paths: list[str], bounds: tuple[float, float, float, float] | N
     finally:
         for ds in datasets:
             ds.close()
+
+
+def _snap_to_grid(ds, bounds):
+    """`bounds` grown outwards to whole pixels of `ds`'s grid, so that a part read is the file's own
+    cells, not a resampling of them shifted by a fraction of a cell."""
+    import math
+
+    t = ds.transform
+    rx, ry = t.a, -t.e
+    west, south, east, north = bounds
+    west = t.c + math.floor((west - t.c) / rx + 1e-9) * rx
+    east = t.c + math.ceil((east - t.c) / rx - 1e-9) * rx
+    north = t.f - math.floor((t.f - north) / ry + 1e-9) * ry
+    south = t.f - math.ceil((t.f - south) / ry - 1e-9) * ry
+    return west, south, east, north
 
 
 def _check_adjoining(datasets, paths: list[str]) -> None:

@@ -187,6 +187,7 @@ class TileCache:
         self.progress = progress
         self.timeout_s = timeout_s
         self.retries = retries
+        self._last_url: str | None = None
 
     # names ---------------------------------------------------------------------------------------
     def tile_path(self, tile: Tile) -> Path:
@@ -207,14 +208,25 @@ class TileCache:
         return [f"{self.base_url}/{c}/{tile.hgt_name}.hgt.zip" for c in _continents(tile)]
 
     def cached(self, tile: Tile) -> Path | None:
-        """The tile's file when the cache holds a sound one (a damaged one is removed)."""
+        """The tile's file when the cache holds a sound one (a damaged one is removed).
+
+        Each tile has a record beside it (`.<name>.json`: size and MD5 when it was checked): a tile of
+        another size is damaged. A tile without one (copied in by hand) is checked in full once.
+        """
         for path in (self.tile_path(tile), self.ocean_path(tile)):
-            if path.exists():
-                try:
-                    self._check_tile(path, tile, full=False)
-                    return path
-                except DemError:
-                    path.unlink(missing_ok=True)
+            if not path.exists():
+                continue
+            record = _read_record(path)
+            try:
+                if record is None:
+                    self._check_tile(path, tile, full=True)
+                    _write_record(path, None)
+                elif record.get("size") != path.stat().st_size:
+                    raise DemError(f"{path.name}: {path.stat().st_size} bytes, {record.get('size')} when fetched")
+                return path
+            except DemError:
+                path.unlink(missing_ok=True)
+                _record_path(path).unlink(missing_ok=True)
         return None
 
     # the fetch -----------------------------------------------------------------------------------
@@ -267,6 +279,7 @@ class TileCache:
     def _download_checked(self, url: str, tile: Tile, report: FetchReport) -> Path:
         """Download, check and move into place; a corrupt download is fetched once more from scratch."""
         part = self.dir / f".{Path(url).name}.part"
+        self._last_url = url
         last: DemError | None = None
         for attempt in range(2):
             md5 = self._download(url, part, report)
@@ -346,6 +359,7 @@ class TileCache:
         if self.source.name == "copernicus":
             self._check_tile(part, tile, full=True)
             os.replace(part, final)
+            _write_record(final, self._last_url)
             return final
         # SRTMHGT takes a tile's georeferencing from its file name: stage it under that name.
         staging = self.dir / f".staging.{os.getpid()}"
@@ -366,6 +380,7 @@ class TileCache:
                 raise DemError(f"{part.name}: not a readable zip ({exc})") from None
             self._check_tile(staged, tile, full=True)
             os.replace(staged, final)
+            _write_record(final, self._last_url)
         finally:
             staged.unlink(missing_ok=True)
             staging.rmdir()
@@ -430,7 +445,33 @@ class TileCache:
 
             ds.update_tags(**{TAG: self.source.datum, "MISSION_PLANNER_SEA_LEVEL": "1"})
         os.replace(tmp, final)
+        _write_record(final, None)
         return final
+
+
+def _record_path(tile_path: Path) -> Path:
+    return tile_path.with_name(f".{tile_path.name}.json")
+
+
+def _read_record(tile_path: Path) -> dict | None:
+    import json
+
+    try:
+        record = json.loads(_record_path(tile_path).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def _write_record(tile_path: Path, url: str | None) -> None:
+    """What the cache knows of a checked tile: its size and MD5, where it came from, when."""
+    import json
+
+    record = {"size": tile_path.stat().st_size, "md5": _md5(tile_path), "url": url,
+              "checked": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    tmp = _record_path(tile_path).with_suffix(".tmp")
+    tmp.write_text(json.dumps(record) + "\n")
+    os.replace(tmp, _record_path(tile_path))
 
 
 def _continents(tile: Tile) -> list[str]:
