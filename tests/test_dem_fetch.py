@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import rasterio
 from click.testing import CliRunner
-
 from conftest import require_shared
 from dem_server import TileServer, copernicus_cog, srtm1_zip, srtm3_zip
+
 from mission_planner.cli import main
 from mission_planner.terrain.fetch import Tile, TileCache, copernicus_width, tiles_for_bbox
 
