@@ -290,3 +290,37 @@ def test_scenario_vertical_datum_without_grid_is_a_scenario_error(tmp_path):
         pytest.skip("this machine has PROJ's EGM96 grid installed")
     assert r.exit_code == 2 and "[terrain] vertical_datum = 'wgs84'" in r.stderr and "us_nga_egm96_15.tif" in r.stderr
     assert not (tmp_path / "p.plan").exists()
+
+
+def test_progress_bar_on_a_terminal(server, tmp_path):
+    import pty
+
+    leader, follower = pty.openpty()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "mission_planner", "dem", "fetch", "--bbox", *BOX,
+                               "--cache", str(tmp_path), "--mirror", server.url],
+                              stdout=subprocess.PIPE, stderr=follower, timeout=120, check=False)
+        os.close(follower)
+        follower = -1
+        seen = b""
+        while True:
+            try:
+                chunk = os.read(leader, 65536)
+            except OSError:  # EIO: the terminal's other side is closed and drained
+                break
+            if not chunk:
+                break
+            seen += chunk
+    finally:
+        if follower >= 0:
+            os.close(follower)
+        os.close(leader)
+    assert proc.returncode == 0
+    text = seen.decode("utf-8", "replace")
+    import re
+
+    assert COP_NAME in text and "[" + "#" * 30 + "]" in text and re.search(r"/ \d+\.\d MB", text)
+    # Not a terminal (a pipe, a log file): no bar.
+    again = subprocess.run([sys.executable, "-m", "mission_planner", "dem", "fetch", "--bbox", *BOX, "--cache",
+                            str(tmp_path / "b"), "--mirror", server.url], capture_output=True, text=True, check=True)
+    assert "#" not in again.stderr

@@ -130,33 +130,41 @@ def elevation(dem_paths: tuple[str, ...], fill: str | None, datum: str | None, a
 
 # --- dem sources / fetch / mosaic / clip ------------------------------------------------------------
 def _area_options(f):
-    f = click.option("--bbox", nargs=4, type=FiniteRange(-180, 180), metavar="S W N E",
-                     help="Area: south, west, north, east, degrees.")(f)
-    f = click.option("--around", nargs=2, type=FiniteRange(-180, 180), metavar="LAT LON",
-                     help="Area: a circle around this point (with --radius).")(f)
-    f = click.option("--radius", "radius_km", type=FiniteRange(0.01, 2000), metavar="KM",
-                     help="Radius of --around, km.")(f)
-    f = click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False), metavar="FILE",
-                     help="Area: a scenario's start, goal and threats, plus --margin.")(f)
-    f = click.option("--margin", "margin_km", type=FiniteRange(0, 500), default=5.0, show_default=True,
-                     metavar="KM", help="With --scenario: the margin around its points, km.")(f)
+    options = [
+        click.option("--bbox", nargs=4, type=FiniteRange(-180, 180), metavar="S W N E",
+                     help="Area: south, west, north, east, degrees."),
+        click.option("--around", nargs=2, type=FiniteRange(-180, 180), metavar="LAT LON",
+                     help="Area: a circle around this point (with --radius)."),
+        click.option("--radius", "radius_km", type=FiniteRange(0.01, 2000), metavar="KM",
+                     help="Radius of --around, km."),
+        click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False), metavar="FILE",
+                     help="Area: a scenario's start, goal and threats, plus --margin."),
+        click.option("--margin", "margin_km", type=FiniteRange(0, 500), default=5.0, show_default=True,
+                     metavar="KM", help="With --scenario: the margin around its points, km."),
+    ]
+    for option in reversed(options):  # click lists options in the order the decorators are written
+        f = option(f)
     return f
 
 
 def _source_options(f):
     from mission_planner.terrain.fetch import SOURCES
 
-    f = click.option("--source", type=click.Choice(list(SOURCES)), default="copernicus", show_default=True,
-                     help="copernicus: GLO-30, 30 m, EGM2008; srtm1 / srtm3: SRTM 30 m / 90 m, EGM96.")(f)
-    f = click.option("--cache", "cache_dir", type=click.Path(file_okay=False), metavar="DIR",
+    options = [
+        click.option("--source", type=click.Choice(list(SOURCES)), default="copernicus", show_default=True,
+                     help="copernicus: GLO-30, 30 m, EGM2008; srtm1 / srtm3: SRTM 30 m / 90 m, EGM96."),
+        click.option("--cache", "cache_dir", type=click.Path(file_okay=False), metavar="DIR",
                      help="Tile cache folder (default: $MISSION_PLANNER_CACHE, else the platform cache "
-                     "folder, e.g. ~/.cache/mission_planner).")(f)
-    f = click.option("--mirror", metavar="URL",
+                     "folder, e.g. ~/.cache/mission_planner)."),
+        click.option("--mirror", metavar="URL",
                      help="A copy of the source laid out exactly like it (default: "
-                     "$MISSION_PLANNER_MIRROR_<SOURCE>, else the public source).")(f)
-    f = click.option("--offline", is_flag=True,
+                     "$MISSION_PLANNER_MIRROR_<SOURCE>, else the public source)."),
+        click.option("--offline", is_flag=True,
                      help="Never download: use the cache, and say which tiles are missing "
-                     "(also $MISSION_PLANNER_OFFLINE=1).")(f)
+                     "(also $MISSION_PLANNER_OFFLINE=1)."),
+    ]
+    for option in reversed(options):
+        f = option(f)
     return f
 
 

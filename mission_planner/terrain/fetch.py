@@ -23,6 +23,7 @@ its place and the fetch says so.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -220,7 +221,8 @@ class TileCache:
             try:
                 if record is None:
                     self._check_tile(path, tile, full=True)
-                    _write_record(path, None)
+                    with contextlib.suppress(OSError):  # a read-only cache is still a cache
+                        _write_record(path, None)
                 elif record.get("size") != path.stat().st_size:
                     raise DemError(f"{path.name}: {path.stat().st_size} bytes, {record.get('size')} when fetched")
                 return path
@@ -257,6 +259,13 @@ class TileCache:
         return report
 
     def _fetch(self, tile: Tile, report: FetchReport) -> Path:
+        try:
+            return self._fetch_locked(tile, report)
+        except OSError as exc:  # the cache folder: missing parent, read-only, full disk
+            raise DemError(f"tile cache {self.dir}: cannot write ({exc.strerror or exc}); choose another "
+                           f"folder with --cache or ${CACHE_ENV}") from None
+
+    def _fetch_locked(self, tile: Tile, report: FetchReport) -> Path:
         self.dir.mkdir(parents=True, exist_ok=True)
         with _Lock(self.dir / f".{tile.hgt_name}.lock"):
             path = self.cached(tile)  # another process may have fetched it meanwhile
@@ -347,8 +356,8 @@ class TileCache:
                 reason = getattr(exc, "reason", exc)
                 if failures > self.retries:
                     kept = part.stat().st_size if part.exists() else 0
-                    raise DemError(f"{url}: download failed {failures} times ({reason}); {kept} bytes kept in "
-                                   f"{part}, the next fetch resumes there") from None
+                    resume = (f"; {kept} bytes kept in {part}, the next fetch resumes there" if kept else "")
+                    raise DemError(f"{url}: download failed {failures} times ({reason}){resume}") from None
                 report.notes.append(f"{Path(url).name}: {reason}; resuming ({failures}/{self.retries})")
                 time.sleep(min(0.2 * 2 ** failures, 5.0))
 
