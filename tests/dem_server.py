@@ -20,6 +20,8 @@ class Faults:
     cut_once: set[str] = field(default_factory=set)  # paths whose first response stops half-way
     corrupt_once: set[str] = field(default_factory=set)  # paths whose first response is garbage
     corrupt_always: set[str] = field(default_factory=set)
+    truncate_always: set[str] = field(default_factory=set)  # served cut short, with a matching length
+    etag: bool = True  # send the S3-style MD5 ETag
 
 
 class TileServer:
@@ -48,6 +50,8 @@ class TileServer:
                 f = server.faults
                 if path in f.corrupt_always or (path in f.corrupt_once and n == 0):
                     body = bytes(np.random.default_rng(n).integers(0, 256, len(body), dtype=np.uint8))
+                if path in f.truncate_always:
+                    body = body[: len(body) * 2 // 3]
                 etag = hashlib.md5(server.files[path], usedforsecurity=False).hexdigest()
                 start = 0
                 rng = self.headers.get("Range")
@@ -63,7 +67,8 @@ class TileServer:
                 else:
                     self.send_response(200)
                 self.send_header("Content-Length", str(len(body) - start))
-                self.send_header("ETag", f'"{etag}"')
+                if f.etag:
+                    self.send_header("ETag", f'"{etag}"')
                 self.end_headers()
                 payload = body[start:]
                 if path in f.cut_once and n == 0:

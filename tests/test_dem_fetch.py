@@ -324,3 +324,30 @@ def test_progress_bar_on_a_terminal(server, tmp_path):
     again = subprocess.run([sys.executable, "-m", "mission_planner", "dem", "fetch", "--bbox", *BOX, "--cache",
                             str(tmp_path / "b"), "--mirror", server.url], capture_output=True, text=True, check=True)
     assert "#" not in again.stderr
+
+
+@pytest.mark.parametrize("source,path", [("copernicus", COP), ("srtm1", SRTM1)])
+def test_truncated_tile_without_a_checksum_is_refused_by_its_contents(server, tmp_path, source, path):
+    # No ETag and a Content-Length that matches the short body: only reading the tile can tell.
+    server.faults.etag = False
+    server.faults.truncate_always.add(path)
+    r = fetch(server, tmp_path, source=source)
+    assert r.exit_code == 2 and "corrupt" in r.stderr and "Traceback" not in r.output, r.output
+    assert _files(tmp_path) == []
+
+
+def test_two_fetches_at_once_download_the_tile_once(server, tmp_path):
+    import threading
+
+    results = []
+
+    def one():
+        results.append(TileCache("copernicus", cache=tmp_path, mirror=server.url).ensure([Tile(44, -72)]))
+
+    threads = [threading.Thread(target=one) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 3 and server.gets(COP_NAME) == 1
+    assert sorted(r.states[0][1] for r in results) == ["cached", "cached", "fetched"]
