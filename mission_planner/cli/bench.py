@@ -37,9 +37,10 @@ def _progress_reporter(total: int, skipped: int, bar: bool):
 @click.command()
 @click.option("--suite", type=click.Choice(["paper", "quick"]), default="quick", show_default=True,
               help="paper: Tables 1, 3, 5 of SPEC.md §7; quick: a small subset (under two minutes).")
-@click.option("--runs", type=int, default=None,
+@click.option("--runs", type=click.IntRange(1, 10000), default=None,
               help="Independent runs per configuration (seeds 0..runs-1; default 30 for paper, 3 for quick).")
-@click.option("--jobs", type=int, default=None, help="Local worker processes (default: the CPU count).")
+@click.option("--jobs", type=click.IntRange(1, 1024), default=None,
+              help="Local worker processes (default: the CPU count).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output directory (default bench-out/SUITE); an existing one is resumed.")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
@@ -50,7 +51,7 @@ def _progress_reporter(total: int, skipped: int, bar: bool):
               help="Also write this Markdown page (e.g. docs/benchmarks.md) with the figures beside it.")
 @click.option("--report/--no-report", default=True, show_default=True, help="Write tables.md and figures at the end.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
-@click.option("--max-iterations", type=click.IntRange(1), default=None, hidden=True,
+@click.option("--max-iterations", type=click.IntRange(1, 1000000), default=None, hidden=True,
               help="Cap t_max (tests of the machinery; not a paper result).")
 def bench(suite, runs, jobs, out_dir, executor, scheduler, docs_path, report, progress, max_iterations):
     """Run the paper's benchmark configurations and write results.csv, tables.md and figures.

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import FiniteRange
 from mission_planner.errors import MissionFileError, MissionPlannerError
 
 
@@ -22,11 +23,11 @@ from mission_planner.errors import MissionFileError, MissionPlannerError
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="output folder for flight.tlog, the autopilot's .BIN/.ulg, flight.json "
                    "(default: MISSION-SITL beside the current folder's files)")
-@click.option("--timeout", "timeout_s", type=click.FloatRange(min=10.0), default=900.0, show_default=True,
+@click.option("--timeout", "timeout_s", type=FiniteRange(min=10.0, max=86400.0), default=900.0, show_default=True,
               help="bound on the whole flight, wall-clock seconds")
-@click.option("--speedup", type=click.FloatRange(min=1.0, max=100.0), default=10.0, show_default=True,
+@click.option("--speedup", type=FiniteRange(min=1.0, max=100.0), default=10.0, show_default=True,
               help="simulation speed: ArduPlane SIM_SPEEDUP after arming, PX4_SIM_SPEED_FACTOR")
-@click.option("--arm-timeout", "arm_timeout_s", type=click.FloatRange(min=5.0), default=120.0, show_default=True,
+@click.option("--arm-timeout", "arm_timeout_s", type=FiniteRange(min=5.0, max=3600.0), default=120.0, show_default=True,
               help="how long to keep retrying to arm (pre-arm checks), seconds")
 @click.option("--progress/--no-progress", default=None, help="progress bar (default: on a terminal only)")
 def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_timeout_s, progress):

@@ -11,16 +11,19 @@ from mission_planner.errors import MissionFileError
 
 _connect = click.option("--connect", "url", required=True, metavar="URL",
                         help="udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:5760 or a serial device")
-_baud = click.option("--baud", type=int, default=None, help="serial baud rate (serial links only; default 57600)")
-_target = click.option("--target-system", type=int, default=None, help="autopilot system id (default: first seen)")
+_baud = click.option("--baud", type=click.IntRange(50, 20_000_000), default=None,
+                     help="serial baud rate (serial links only; default 57600)")
+_target = click.option("--target-system", type=click.IntRange(1, 255), default=None,
+                       help="autopilot system id, a MAVLink system id 1..255 (default: first seen)")
 _key = click.option("--signing-key", default=None, metavar="HEX|FILE",
                     help="MAVLink 2 signing key: 64 hex characters or a file holding them")
 _unsigned = click.option("--allow-unsigned", is_flag=True,
                          help="with --signing-key, also accept unsigned replies from the vehicle")
-_timeout = click.option("--timeout", "timeout_s", type=click.FloatRange(min=1.0), default=120.0, show_default=True,
-                        help="bound on the whole operation, seconds")
-_heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=click.FloatRange(min=0.1), default=10.0,
-                          show_default=True, help="how long to wait for the autopilot's HEARTBEAT, seconds")
+_timeout = click.option("--timeout", "timeout_s", type=FiniteRange(min=1.0, max=86400.0), default=120.0,
+                        show_default=True, help="bound on the whole operation, the HEARTBEAT wait included, seconds")
+_heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=FiniteRange(min=0.1, max=3600.0), default=10.0,
+                          show_default=True, help="how long to wait for the autopilot's HEARTBEAT, seconds "
+                          "(at most --timeout)")
 
 
 @click.command()

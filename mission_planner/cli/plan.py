@@ -36,7 +36,7 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Mission file to write: .plan (QGroundControl), .waypoints (Mission Planner), .geojson, .kml.")
 @click.option("--algorithm", help="Optimizer (default: the scenario's [planner] algorithm, dcastar-pso).")
-@click.option("--seed", type=click.IntRange(0), help="Random seed; the same seed gives the same route.")
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), help="Random seed; the same seed gives the same route.")
 @click.option("--waypoints", type=click.IntRange(1, 1000), help="Free waypoints between start and goal (Nw).")
 @click.option("--particles", type=click.IntRange(4, 100000), help="Swarm size (m).")
 @click.option("--iterations", type=click.IntRange(1, 1000000), help="Iterations (t_max).")

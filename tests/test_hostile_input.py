@@ -1,0 +1,92 @@
+"""Hostile and careless input: never a false PASS, never a traceback, never a damaged file.
+
+Every test drives the real CLI (click's CliRunner, or a subprocess where the process's own stdout,
+stdin or signals matter) with real files from ../shared/fixtures where a file is needed.
+"""
+
+from __future__ import annotations
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from mission_planner.cli import main
+from mission_planner.cli.options import FiniteRange
+
+
+def _numeric_options():
+    """(command, option) for every option of every command whose value is a number."""
+    out = []
+    for name in sorted(main.commands):
+        command = main.commands[name]
+        for param in command.params:
+            if isinstance(param, click.Option) and isinstance(param.type, (click.types.FloatParamType,
+                                                                           click.types.IntParamType)):
+                out.append(pytest.param(name, param, id=f"{name}-{param.opts[-1]}"))
+    return out
+
+
+NUMERIC = _numeric_options()
+FLOATS = [p for p in NUMERIC if isinstance(p.values[1].type, click.types.FloatParamType)]
+INTS = [p for p in NUMERIC if not isinstance(p.values[1].type, click.types.FloatParamType)]
+
+
+def test_the_walk_finds_the_options() -> None:
+    names = {p.id for p in NUMERIC}
+    for expected in ("validate---max-cross-track", "validate---min-clearance", "validate---terminal-radius",
+                     "upload---timeout", "download---heartbeat-timeout", "clear---target-system",
+                     "plan---particles", "plan---waypoints", "bench---jobs", "fly---speedup"):
+        assert expected in names
+
+
+def _help_record(command_name: str, param: click.Option) -> str:
+    command = main.commands[command_name]
+    with click.Context(command, info_name=command_name) as ctx:
+        return " ".join(param.get_help_record(ctx) or ())
+
+
+@pytest.mark.parametrize(("command_name", "param"), FLOATS)
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "NaN", "+Infinity"])
+def test_every_float_option_refuses_non_finite(command_name: str, param: click.Option, value: str) -> None:
+    opt = param.opts[-1]
+    res = CliRunner().invoke(main, [command_name, f"{opt}={value}"])
+    assert res.exit_code == 2, (command_name, opt, value, res.output)
+    assert "Traceback" not in res.output
+    assert opt in res.output and "finite" in res.output, res.output
+
+
+@pytest.mark.parametrize(("command_name", "param"), FLOATS)
+def test_every_float_option_has_a_documented_finite_range(command_name: str, param: click.Option) -> None:
+    assert isinstance(param.type, FiniteRange), f"{command_name} {param.opts[-1]}: use FiniteRange"
+    assert param.type.min is not None and param.type.max is not None
+    assert "<=x<=" in _help_record(command_name, param)
+    res = CliRunner().invoke(main, [command_name, f"{param.opts[-1]}={param.type.max * 2 + 1}"])
+    assert res.exit_code == 2 and "Traceback" not in res.output and param.opts[-1] in res.output
+
+
+@pytest.mark.parametrize(("command_name", "param"), INTS)
+def test_every_int_option_has_a_documented_range(command_name: str, param: click.Option) -> None:
+    opt = param.opts[-1]
+    assert isinstance(param.type, click.IntRange), f"{command_name} {opt}: use click.IntRange"
+    assert param.type.min is not None and param.type.max is not None
+    assert param.hidden or "<=x<=" in _help_record(command_name, param)
+    for value in ("nan", "inf", str(param.type.max + 1), str(param.type.min - 1), "1e99"):
+        res = CliRunner().invoke(main, [command_name, f"{opt}={value}"])
+        assert res.exit_code == 2, (command_name, opt, value, res.output)
+        assert "Traceback" not in res.output and opt in res.output
+
+
+def test_target_system_is_a_mavlink_system_id() -> None:
+    for command_name in ("upload", "download", "clear"):
+        param = next(p for p in main.commands[command_name].params if p.name == "target_system")
+        assert (param.type.min, param.type.max) == (1, 255)
+
+
+@pytest.mark.parametrize("value", ["w=nan", "w=inf", "w=-inf", "c1=1,nan"])
+def test_plan_param_refuses_non_finite(tmp_path, value: str) -> None:
+    """(Already refused by the scenario's parameter check; kept so that it stays so.)"""
+    res = CliRunner().invoke(main, ["plan", "examples/paper_case_i.toml", "-o", str(tmp_path / "m.plan"),
+                                    "--algorithm", "pso", "--param", value])
+    assert res.exit_code == 2, res.output
+    assert "--param" in res.output and "finite" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "m.plan").exists()
