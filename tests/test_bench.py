@@ -314,7 +314,7 @@ def test_cli_user_errors(tmp_path):
                                str(tmp_path)])
     assert res.exit_code == 2 and "error: --scheduler is only used with --executor dask" in res.output
     res = runner.invoke(main, ["bench", "--suite", "quick", "--runs", "0", "--out", str(tmp_path)])
-    assert res.exit_code == 2 and "error: --runs must be at least 1" in res.output
+    assert res.exit_code == 2 and "error: Invalid value for '--runs': 0 is not in the range 1<=x<=10000" in res.output
     (tmp_path / "results.csv").write_text("not,a,results,file\n")
     res = runner.invoke(main, ["bench", "--suite", "quick", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "not a results file" in res.output

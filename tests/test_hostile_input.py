@@ -90,3 +90,35 @@ def test_plan_param_refuses_non_finite(tmp_path, value: str) -> None:
     assert res.exit_code == 2, res.output
     assert "--param" in res.output and "finite" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "m.plan").exists()
+
+
+# ------------------------------------------------------------------------------------------------ usage errors
+
+@pytest.mark.parametrize(("args", "message", "command_path"), [
+    (["bench", "--runs", "0"], "error: Invalid value for '--runs': 0 is not in the range 1<=x<=10000.", "bench"),
+    (["--bogus"], "error: No such option '--bogus'.", ""),
+    (["plann"], "error: No such command 'plann'. Did you mean 'plan'?", ""),
+    (["check"], "error: Missing argument 'SCENARIO.toml'.", "check"),
+    (["validate", "--plan", "x", "--log", "y", "--bogs"], "error: No such option '--bogs'. Did you mean '--log'?",
+     "validate"),
+    (["upload", "x.plan", "--connect", "udpout:127.0.0.1:9", "--via", "carrier-pigeon"], "error: Invalid value for "
+     "'--via'", "upload"),
+    (["dem", "info", "--nope"], "error: No such option '--nope'.", "dem info"),
+    (["elevation", "--dem", "builtin:jacksboro", "nan", "1"], "error: coordinates must be finite numbers",
+     "elevation"),
+])
+def test_usage_errors_are_one_error_line_with_the_hint(args, message, command_path) -> None:
+    res = CliRunner().invoke(main, args, prog_name="mission-planner")
+    assert res.exit_code == 2, res.output
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(message), lines[0]
+    prog = f"mission-planner {command_path}".strip()
+    assert lines[0].endswith(f"; try '{prog} --help')"), lines[0]
+    assert f"(Usage: {prog} [OPTIONS]" in lines[0]
+
+
+def test_a_bare_command_group_still_prints_its_help() -> None:
+    res = CliRunner().invoke(main, [], prog_name="mission-planner")
+    assert "Commands:" in res.output and "error" not in res.output

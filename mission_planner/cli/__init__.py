@@ -6,6 +6,7 @@ Each module in this package defines click commands and lists them in `COMMANDS`;
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import sys
 
@@ -18,15 +19,53 @@ from mission_planner.errors import MissionPlannerError
 COMMAND_MODULES = ["dem", "plan", "check", "export", "mavlink", "fly", "validate", "bench"]
 
 
+def one_line(text: str) -> str:
+    """`text` as one line: newlines and other control characters (a file name can hold them) escaped."""
+    return "".join(ch if ch == "\t" or ch.isprintable() else ascii(ch)[1:-1] for ch in str(text).strip())
+
+
+def usage_error_line(exc: click.ClickException) -> str:
+    """A click usage error (bad option value, missing argument, unknown command) as one `error:` line:
+    the message, then the usage and the --help hint that click prints on lines of their own."""
+    line = f"error: {one_line(' '.join(exc.format_message().split()))}"
+    ctx = getattr(exc, "ctx", None)
+    if ctx is not None:
+        hint = []
+        with contextlib.suppress(Exception):
+            hint.append(" ".join(ctx.get_usage().split()))
+        if ctx.command.get_help_option(ctx) is not None:
+            hint.append(f"try '{ctx.command_path} {max(ctx.command.get_help_option_names(ctx), key=len)}'")
+        if hint:
+            line += f" ({'; '.join(hint)})"
+    return line
+
+
+def _usage_failure(exc: click.ClickException):
+    if isinstance(exc, click.exceptions.NoArgsIsHelpError):  # a bare command: click prints its help
+        raise exc
+    click.echo(usage_error_line(exc), err=True)
+    sys.exit(exc.exit_code)
+
+
 class _Group(click.Group):
-    """Turns a user error anywhere below into one line on stderr and its exit status (2)."""
+    """Turns a user error anywhere below into one line on stderr and its exit status (2): errors of
+    the tool (MissionPlannerError) and click's usage errors alike, which click itself prints as a usage
+    line, a hint line, a blank line and an `Error:` line."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:  # the group's own options and arguments (`mission-planner --bogus`)
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except click.ClickException as exc:
+            _usage_failure(exc)
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
         except MissionPlannerError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {one_line(exc)}", err=True)
             sys.exit(exc.exit_code)
+        except click.ClickException as exc:  # a subcommand's options and arguments, or raised in its body
+            _usage_failure(exc)
         except KeyboardInterrupt:
             click.echo("interrupted", err=True)
             sys.exit(130)
