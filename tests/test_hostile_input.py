@@ -122,3 +122,105 @@ def test_usage_errors_are_one_error_line_with_the_hint(args, message, command_pa
 def test_a_bare_command_group_still_prints_its_help() -> None:
     res = CliRunner().invoke(main, [], prog_name="mission-planner")
     assert "Commands:" in res.output and "error" not in res.output
+
+
+# ------------------------------------------------------------------------------------------------ MAVLink links
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _one_error_line(res, *needles: str) -> str:
+    assert "Traceback" not in res.output, res.output
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("url", ["tcp:[::1]:5760", "udpout:[fe80::1%lo]:14550", "udpin:[::]:14550"])
+def test_ipv6_connection_strings_are_refused_in_one_line(tmp_path, url) -> None:
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(tmp_path / "out.plan"),
+                                    "--heartbeat-timeout", "0.5"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, url, "IPv6")
+
+
+def test_heartbeat_wait_is_bounded_by_timeout(tmp_path) -> None:
+    import time
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    start = time.monotonic()
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(tmp_path / "out.plan"),
+                                    "--heartbeat-timeout", "60", "--timeout", "1"])
+    assert time.monotonic() - start < 15
+    assert res.exit_code == 1, res.output
+    _one_error_line(res, "no autopilot HEARTBEAT within 1 s")
+    assert not (tmp_path / "out.plan").exists()
+
+
+def test_heartbeat_wait_refuses_non_finite_through_the_api() -> None:
+    from mission_planner.errors import MissionPlannerError
+    from mission_planner.mavlink import download
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    for kwargs in ({"heartbeat_timeout_s": float("nan")}, {"timeout_s": float("inf")}, {"heartbeat_timeout_s": 0}):
+        with pytest.raises(MissionPlannerError, match="finite number of seconds"):
+            download(url, **kwargs)
+
+
+def test_signing_key_file_of_64_hex_characters_is_read_as_32_bytes(tmp_path) -> None:
+    from mission_planner.mavlink.connection import load_signing_key
+
+    key = bytes(range(32))
+    path = tmp_path / "key.txt"
+    path.write_text(key.hex().upper() + "\n")
+    assert load_signing_key(str(path)) == key
+    raw = tmp_path / "key.bin"
+    raw.write_bytes(bytes(range(100, 132)))
+    assert load_signing_key(str(raw)) == bytes(range(100, 132))
+    # and the CLI takes it: the link opens signed and times out waiting (nobody there), exit 1
+    res = CliRunner().invoke(main, ["clear", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--signing-key",
+                                    str(path), "--heartbeat-timeout", "0.3"])
+    assert res.exit_code == 1, res.output
+    _one_error_line(res, "is the signing key right?")
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    (b"000102030405060708090a0b0c0d0e0f", "32 hex characters, ambiguous"),  # 32 bytes: was taken as raw bytes
+    (b"000102030405060708090a0b0c0d0e0f\n", "32 hex characters, ambiguous"),
+    (b"0" * 63 + b"\n", "63 hex characters"),
+    (b"x" * 10_000, "larger than 4096 bytes"),
+])
+def test_signing_key_file_that_is_not_a_key_is_refused(tmp_path, content, needle) -> None:
+    path = tmp_path / "key.txt"
+    path.write_bytes(content)
+    res = CliRunner().invoke(main, ["clear", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--signing-key",
+                                    str(path), "--heartbeat-timeout", "0.3"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "--signing-key file", needle)
+
+
+@pytest.mark.parametrize(("make", "needle"), [
+    (lambda d: d / "no-such-folder" / "out.plan", "does not exist"),
+    (lambda d: d, "folder"),
+    (lambda d: f"{d / 'new.plan'}/", "trailing /"),
+    (lambda d: d / ("x" * 300 + ".plan"), "more than the 255"),
+    (lambda d: "/proc/self/out.plan", "cannot write"),
+])
+def test_download_checks_the_output_path_before_connecting(tmp_path, make, needle) -> None:
+    import time
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    start = time.monotonic()
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(make(tmp_path)),
+                                    "--heartbeat-timeout", "30"])
+    assert time.monotonic() - start < 10  # no HEARTBEAT wait happened
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "-o", needle)
+    assert list(tmp_path.iterdir()) == []

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from mission_planner.cli.options import FiniteRange
+from mission_planner.cli.options import FiniteRange, OutputFile
 from mission_planner.errors import MissionFileError
 
 
@@ -73,7 +73,7 @@ def check(scenario_file: str, mission_file: str, as_json: bool, rtl_altitude_m: 
 @click.command("profile")
 @click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
 @click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", default="profile.png", show_default=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", default="profile.png", show_default=True, type=OutputFile(),
               help="Image to write (.png, .svg, .pdf).")
 @_rtl
 @_firmware

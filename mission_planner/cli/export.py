@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import OutputFile
 from mission_planner.errors import MissionFileError
 
 TO_CHOICES = ("plan", "waypoints", "geojson", "kml")
@@ -16,7 +17,7 @@ DEFAULT_SUFFIX = {"plan": ".plan", "waypoints": ".waypoints", "geojson": ".geojs
 @click.argument("source", metavar="IN", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--to", "fmt", type=click.Choice(TO_CHOICES), default=None,
               help="Output format (default: from the suffix of OUT).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("-o", "--output", type=OutputFile(path_type=Path), default=None,
               help="Output file (default: IN with the format's suffix).")
 @click.option("--scenario", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Scenario whose threats to draw (GeoJSON, KML).")

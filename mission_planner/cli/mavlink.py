@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from mission_planner.cli.options import FiniteRange
+from mission_planner.cli.options import FiniteRange, OutputFile
 from mission_planner.errors import MissionFileError
 
 _connect = click.option("--connect", "url", required=True, metavar="URL",
@@ -74,7 +74,7 @@ def upload(plan: str, url: str, baud: int | None, target_system: int | None, ver
 
 @click.command()
 @_connect
-@click.option("-o", "--output", "out", required=True, type=click.Path(dir_okay=False), help="OUT.plan to write")
+@click.option("-o", "--output", "out", required=True, type=OutputFile(), help="OUT.plan to write")
 @_baud
 @_target
 @_key

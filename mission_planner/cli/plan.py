@@ -9,6 +9,8 @@ from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import OutputFile
+
 
 def _parse_params(values: tuple[str, ...]) -> dict:
     """--param KEY=VALUE pairs (numbers, true/false, or comma lists of numbers)."""
@@ -33,7 +35,7 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.argument("scenario_path", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=OutputFile(),
               help="Mission file to write: .plan (QGroundControl), .waypoints (Mission Planner), .geojson, .kml.")
 @click.option("--algorithm", help="Optimizer (default: the scenario's [planner] algorithm, dcastar-pso).")
 @click.option("--seed", type=click.IntRange(0, 2**32 - 1), help="Random seed; the same seed gives the same route.")
@@ -48,7 +50,7 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               help="Mission ending (default: rtl on ArduPilot, land on PX4).")
 @click.option("--altitude-frame", type=click.Choice(["amsl", "relative", "terrain"]),
               help="Waypoint altitude frame (default: [mission] altitude_frame, amsl).")
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), help="Write a JSON report here.")
+@click.option("--report", "report_path", type=OutputFile(), help="Write a JSON report here.")
 @click.option("--allow-infeasible", is_flag=True,
               help="Write the mission even when the fixed-wing checker finds violations (exit 1 still).")
 @click.option("--paper-collision", is_flag=True,
@@ -158,7 +160,7 @@ def _json_default(value):
 @click.command()
 @click.argument("scenario_path", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
 @click.argument("mission_path", metavar="MISSION", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=OutputFile(),
               help="Picture to write (.png, .svg, .pdf), or with --html an interactive 3-D page (.html).")
 @click.option("--html", "as_html", is_flag=True, help="Write an interactive 3-D HTML page instead of a picture.")
 def show(scenario_path, mission_path, output, as_html):

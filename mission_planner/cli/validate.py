@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from mission_planner.cli.options import FiniteRange
+from mission_planner.cli.options import FiniteRange, OutputFile
 
 
 @click.command("validate")
@@ -15,7 +15,7 @@ from mission_planner.cli.options import FiniteRange
 @click.option("--log", "log_path", required=True, type=click.Path(dir_okay=False), help=".BIN, .tlog or .ulg")
 @click.option("--scenario", type=click.Path(dir_okay=False), default=None, help="scenario TOML (DEM, threats, vehicle)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as one JSON object")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="picture of the report (.png)")
+@click.option("-o", "--output", type=OutputFile(), default=None, help="picture of the report (.png)")
 @click.option("--terminal-radius", type=FiniteRange(min=0.0, max=5000.0), default=300.0, show_default=True,
               help="takeoff/landing area (m) reported apart, not judged for clearance")
 @click.option("--max-cross-track", type=FiniteRange(min=0.0, max=1e5), default=150.0, show_default=True,

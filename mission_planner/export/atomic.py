@@ -6,9 +6,20 @@ An interrupted or failed write leaves the previous file (or none) in place, neve
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import os
+import re
+import stat
 import tempfile
+import time
+from dataclasses import dataclass
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # Windows: stale temporary files are recognised by their age instead
+    fcntl = None  # type: ignore[assignment]
 
 from mission_planner.errors import MissionFileError
 
@@ -27,38 +38,200 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write `data` to `path` atomically; the new file gets the old one's mode (or 0o666 − umask)."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
+NAME_MAX = 255  # bytes in one path component on the file systems the tool is used on (ext4, APFS, NTFS)
+_TMP_SUFFIX = ".tmp"
+_TMP_RANDOM = r"[a-z0-9_]{8}"  # what tempfile.mkstemp puts between prefix and suffix
+STALE_TMP_AGE_S = 3600.0  # without file locks: a temporary file this old is taken as left by a killed write
+
+
+@dataclass(frozen=True)
+class OutputTarget:
+    """Where a write goes: `path` (symlinks followed) and how: "replace" a regular file (or none) by
+    renaming a temporary file over it, or write "through" to a character device or FIFO."""
+
+    path: Path
+    how: str
+    mode: int
+
+
+def _tmp_prefix(name: str) -> str:
+    """`.NAME.` for the temporary files of target NAME; a digest where NAME is too long to carry."""
+    prefix = f".{name}."
+    if len((prefix + "x" * 8 + _TMP_SUFFIX).encode("utf-8", "surrogateescape")) > NAME_MAX:
+        prefix = f".{hashlib.sha1(name.encode('utf-8', 'surrogateescape')).hexdigest()[:20]}."
+    return prefix
+
+
+_DESCRIPTOR_PATH = re.compile(r"/(dev/(stdout|stderr|fd/\d+)|proc/(self|thread-self|\d+)/fd/\d+)")
+
+
+def _is_special_path(path: Path) -> bool:
+    """/dev/stdout, /dev/fd/N, /proc/self/fd/N: names of an open descriptor (which may be a regular file the
+    shell redirected to), written through and never renamed over."""
+    return bool(_DESCRIPTOR_PATH.fullmatch(os.path.abspath(path)))
+
+
+def check_output_path(path: str | os.PathLike) -> OutputTarget:
+    """Where `path` can be written, checked before any work: MissionFileError naming the path when its
+    folder is missing or not writable, it names a folder (or ends in /), its name is too long, it is a
+    symlink loop, or it exists as something that is neither a regular file nor a device/FIFO to write through."""
+    text = os.fspath(path)
+    if not text:
+        raise MissionFileError("output: empty file name")
+    if text.endswith(("/", os.sep)) or (os.altsep and text.endswith(os.altsep)):
+        raise MissionFileError(f"{text}: cannot write: names a folder (trailing {text[-1]}); give a file name")
+    path = Path(text)
+    name_bytes = len(path.name.encode("utf-8", "surrogateescape"))
+    if name_bytes > NAME_MAX:
+        raise MissionFileError(f"{path.name[:40]}…: cannot write: the file name is {name_bytes} bytes, more than "
+                               f"the {NAME_MAX} a file system allows")
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise MissionFileError(f"{path}: cannot write: a symlink loop") from None
+        if exc.errno == errno.ENAMETOOLONG:
+            raise MissionFileError(f"{path}: cannot write: the path is too long") from None
+        if exc.errno != errno.ENOENT:
+            raise MissionFileError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        st = None
+    if st is None and path.is_symlink():  # a dangling link: write its target, keep the link
+        target = Path(os.path.realpath(path))
+    elif st is not None and stat.S_ISREG(st.st_mode) and not _is_special_path(path):
+        target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    else:
+        target = path
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise MissionFileError(f"{path}: cannot write: it is a folder")
+        if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode) or (stat.S_ISREG(st.st_mode)
+                                                                       and _is_special_path(path)):
+            return OutputTarget(path, "through", 0)
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a block device" if stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) \
+                else "not a regular file"
+            raise MissionFileError(f"{path}: cannot write: it is {kind}; name a regular file")
+    folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise MissionFileError(f"{path}: cannot write: folder {folder} does not exist")
-    if path.is_dir():
-        raise MissionFileError(f"{path}: cannot write: it is a folder")
-    try:
-        mode = path.stat().st_mode & 0o7777
-    except OSError:
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise MissionFileError(f"{path}: cannot write: folder {folder} is not writable")
+    if st is not None:
+        mode = st.st_mode & 0o7777
+    else:
         umask = os.umask(0)
         os.umask(umask)
         mode = 0o666 & ~umask
-    tmp_name = None
+    return OutputTarget(target, "replace", mode)
+
+
+def _lock(fd: int) -> bool:
+    """An exclusive lock on `fd` without waiting (True), False when another process holds it; True where
+    the platform has no flock."""
+    if fcntl is None:
+        return True
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp_name, mode)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove `.NAME.xxxxxxxx.tmp` files of target `path` left by an earlier write that was killed (one
+    still being written holds a lock on its file and is kept). Returns those removed."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    prefix = _tmp_prefix(path.name)
+    pattern = re.compile(re.escape(prefix) + _TMP_RANDOM + re.escape(_TMP_SUFFIX))
+    removed = []
+    try:
+        names = [n for n in os.listdir(folder) if n.startswith(prefix) and pattern.fullmatch(n)]
+    except OSError:
+        return removed
+    for name in names:
+        candidate = folder / name
+        try:
+            fd = os.open(candidate, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+        except OSError:
+            continue
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                continue
+            if fcntl is None:
+                if time.time() - st.st_mtime < STALE_TMP_AGE_S:
+                    continue
+            elif not _lock(fd):
+                continue
+            os.unlink(candidate)
+            removed.append(candidate)
+        except OSError:
+            continue
+        finally:
+            os.close(fd)
+    return removed
+
+
+def _write_through(target: OutputTarget, data: bytes) -> Path:
+    """Write to a character device, FIFO or named descriptor as it is: appended, never truncated or renamed."""
+    try:
+        fd = os.open(target.path, os.O_WRONLY | os.O_APPEND)
+    except OSError as exc:
+        raise MissionFileError(f"{target.path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        view = memoryview(data)
+        while view:
+            written = os.write(fd, view)
+            view = view[written:]
+    except OSError as exc:
+        raise MissionFileError(f"{target.path}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    return target.path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write `data` to `path` atomically; the new file gets the old one's mode (or 0o666 − umask).
+
+    Only a regular file (or none) is replaced, through a symlink where `path` is one; a character device
+    or FIFO (/dev/null, /dev/stdout, a pipe) is written through. Stale temporary files of the same
+    target left by a killed earlier write are removed first."""
+    given = Path(path)
+    target = check_output_path(path)
+    if target.how == "through":
+        _write_through(target, data)
+        return given
+    path = target.path
+    folder = path.parent if str(path.parent) else Path(".")
+    remove_stale_temporaries(path)
+    tmp_name = None
+    fd = -1
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=_tmp_prefix(path.name), suffix=_TMP_SUFFIX, dir=folder)
+        _lock(fd)  # held until the rename: a concurrent writer's clean-up leaves this file alone
+        view = memoryview(data)
+        while view:
+            written = os.write(fd, view)
+            view = view[written:]
+        os.fsync(fd)
+        os.chmod(tmp_name, target.mode)
         os.replace(tmp_name, path)
         tmp_name = None
     except OSError as exc:
         raise MissionFileError(f"{path}: cannot write: {exc.strerror or exc}") from exc
     finally:
+        if fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(fd)
         if tmp_name is not None:
             with contextlib.suppress(OSError):
                 os.unlink(tmp_name)
     _fsync_dir(folder)
-    return path
+    return given
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import time
@@ -22,7 +23,7 @@ MAV = mavutil.mavlink
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, what QGC and MAVProxy use
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
-_HOST_PORT = re.compile(r"^(?P<host>\[[0-9a-fA-F:]+\]|[^:\s]+):(?P<port>\d{1,5})$")
+_HOST_PORT = re.compile(r"^(?P<host>\[[^\]\s]*\]|[^:\s\[\]]+):(?P<port>\d{1,5})$")
 
 
 @dataclass(frozen=True)
@@ -62,12 +63,16 @@ def parse_url(url: str, baud: int | None = None) -> ConnectionSpec:
         match = _HOST_PORT.match(rest)
         if not match:
             raise MissionPlannerError(f"--connect {url!r}: expected {scheme}:HOST:PORT")
+        if match["host"].startswith("["):
+            raise MissionPlannerError(f"--connect {url!r}: IPv6 addresses are not supported (pymavlink opens IPv4 "
+                                      f"sockets only); give an IPv4 address or a host name, e.g. {scheme}:127.0.0.1:"
+                                      f"{match['port']}")
         port = int(match["port"])
         if not 1 <= port <= 65535:
             raise MissionPlannerError(f"--connect {url!r}: port {port} is outside 1..65535")
         if baud is not None:
             raise MissionPlannerError(f"--baud applies to serial links only, not {url!r}")
-        return ConnectionSpec(text, scheme.lower(), host=match["host"].strip("[]"), port=port)
+        return ConnectionSpec(text, scheme.lower(), host=match["host"], port=port)
     if text.startswith(("/", "COM", "com", "\\\\.\\")) and ":" not in text.lstrip("\\.:"):
         if baud is not None and baud <= 0:
             raise MissionPlannerError(f"--baud {baud}: must be positive")
@@ -77,19 +82,48 @@ def parse_url(url: str, baud: int | None = None) -> ConnectionSpec:
         "tcp:HOST:5760, or a serial device such as /dev/ttyACM0 with --baud)")
 
 
+KEY_FILE_MAX_BYTES = 4096
+
+
+def bounded_waits(timeout_s: float, heartbeat_timeout_s: float) -> tuple[float, float]:
+    """(timeout_s, heartbeat wait): both finite and above 0, and the HEARTBEAT wait no longer than the
+    bound on the whole operation that includes it (MissionPlannerError otherwise)."""
+    for name, value in (("--timeout", timeout_s), ("--heartbeat-timeout", heartbeat_timeout_s)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise MissionPlannerError(f"{name} {value!r}: must be a finite number of seconds above 0")
+    return float(timeout_s), float(min(heartbeat_timeout_s, timeout_s))
+
+
 def load_signing_key(value: str) -> bytes:
-    """A 32-byte MAVLink 2 signing key from 64 hex characters or from a file holding them (or 32 raw bytes)."""
+    """A 32-byte MAVLink 2 signing key from 64 hex characters or from a file holding them (or 32 raw bytes).
+
+    A file of hex characters other than 64 (32 hex characters is a 16-byte key, or half of one) is
+    refused rather than taken as raw bytes: the key would differ from the vehicle's without a word."""
     text = value.strip()
     if re.fullmatch(r"[0-9a-fA-F]{64}", text):
         return bytes.fromhex(text)
+    if re.fullmatch(r"[0-9a-fA-F]+", text) and not Path(text).exists():
+        raise MissionPlannerError(f"--signing-key: {len(text)} hex characters; a MAVLink 2 key is 32 bytes, "
+                                  "64 hex characters")
     path = Path(text).expanduser()
     if not path.is_file():
         raise MissionPlannerError(
             f"--signing-key: neither 64 hex characters nor a readable key file: {value!r}")
-    data = path.read_bytes()
+    try:
+        with path.open("rb") as handle:
+            data = handle.read(KEY_FILE_MAX_BYTES + 1)
+    except OSError as exc:
+        raise MissionPlannerError(f"--signing-key file {str(path)!r}: cannot read: {exc.strerror or exc}") from None
+    if len(data) > KEY_FILE_MAX_BYTES:
+        raise MissionPlannerError(f"--signing-key file {str(path)!r}: larger than {KEY_FILE_MAX_BYTES} bytes, not a "
+                                  "key file")
     stripped = data.strip()
     if re.fullmatch(rb"[0-9a-fA-F]{64}", stripped):
         return bytes.fromhex(stripped.decode())
+    if re.fullmatch(rb"[0-9a-fA-F]+", stripped):
+        raise MissionPlannerError(
+            f"--signing-key file {str(path)!r}: {len(stripped)} hex characters, ambiguous (hex or raw bytes?) and "
+            "not a 32-byte key; write the key as 64 hex characters")
     if len(data) == 32:
         return data
     raise MissionPlannerError(
@@ -170,6 +204,9 @@ def open_link(url: str, baud: int | None = None, target_system: int | None = Non
               source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> Link:
     """Open `url`, wait for an autopilot HEARTBEAT and pick its system/component (MavlinkError if none)."""
     spec = parse_url(url, baud)
+    if not (math.isfinite(heartbeat_timeout_s) and heartbeat_timeout_s > 0):
+        raise MissionPlannerError(f"--heartbeat-timeout {heartbeat_timeout_s!r}: must be a finite number of seconds "
+                                  "above 0")
     try:
         conn = mavutil.mavlink_connection(spec.pymavlink_device, baud=spec.baud, source_system=source_system,
                                           source_component=source_component, autoreconnect=False)
@@ -179,6 +216,8 @@ def open_link(url: str, baud: int | None = None, target_system: int | None = Non
         if spec.scheme == "serial":
             raise MissionPlannerError(f"--connect {url!r}: cannot open serial device: {exc}") from exc
         raise MavlinkError(f"{url}: cannot open link: {exc}") from exc
+    except ValueError as exc:  # pymavlink's own refusal of a device string
+        raise MissionPlannerError(f"--connect {url!r}: {exc}") from None
     if signing_key is not None:
         allow = (lambda _mav, _msgid: True) if allow_unsigned else None
         conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=allow)

@@ -6,7 +6,7 @@ import re
 import time
 
 from mission_planner.errors import MavlinkError, MissionPlannerError
-from mission_planner.mavlink.connection import Link, load_signing_key, open_link
+from mission_planner.mavlink.connection import Link, bounded_waits, load_signing_key, open_link
 from mission_planner.mavlink.preflight import (
     DEFAULT_HOME_TOLERANCE_M,
     PreflightRefused,
@@ -84,6 +84,7 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
     the vehicle accepted every list, the download matches item by item, any opaque_id checksum
     agrees, and no refusal was seen on STATUSTEXT / PX4 events.
     """
+    timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     if via == "mavsdk":
         if signing_key is not None:
             raise MissionPlannerError("--signing-key is not available with --via mavsdk (MAVSDK does not sign)")
@@ -196,6 +197,7 @@ def download(url: str, *, baud: int | None = None, target_system: int | None = N
              timeout_s: float = 120.0, heartbeat_timeout_s: float = 10.0,
              item_timeout_s: float = 0.5, retries: int = 5) -> DownloadResult:
     """Download the mission (and fence, rally) held by the vehicle at `url`."""
+    timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     if via == "mavsdk":
         if signing_key is not None:
             raise MissionPlannerError("--signing-key is not available with --via mavsdk (MAVSDK does not sign)")
@@ -233,6 +235,7 @@ def clear(url: str, *, baud: int | None = None, target_system: int | None = None
           mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION,), timeout_s: float = 30.0,
           heartbeat_timeout_s: float = 10.0, item_timeout_s: float = 0.5, retries: int = 5) -> list[str]:
     """MISSION_CLEAR_ALL for each of `mission_types`; returns the names cleared."""
+    timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     start = time.monotonic()
     link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
                      allow_unsigned)
