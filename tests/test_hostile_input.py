@@ -224,3 +224,136 @@ def test_download_checks_the_output_path_before_connecting(tmp_path, make, needl
     assert res.exit_code == 2, res.output
     _one_error_line(res, "-o", needle)
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------------ output safety
+
+import os  # noqa: E402
+import stat  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from tests.conftest import require_shared  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _square() -> Path:
+    return require_shared("fixtures/plans/qgc__simple_square.plan")
+
+
+def _cli(*args, **kwargs) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
+    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], env=env, timeout=120,
+                          cwd=kwargs.pop("cwd", ROOT), **kwargs)
+
+
+def test_output_to_dev_null_writes_through_and_leaves_the_device() -> None:
+    before = os.stat("/dev/null")
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", "/dev/null", "--to", "plan"])
+    assert res.exit_code == 0, res.output
+    after = os.stat("/dev/null")
+    assert stat.S_ISCHR(after.st_mode) and (after.st_ino, after.st_rdev) == (before.st_ino, before.st_rdev)
+    assert not [n for n in os.listdir("/dev") if n.startswith(".null.")]
+
+
+def test_output_to_dev_full_is_one_error_line() -> None:
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", "/dev/full", "--to", "plan"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "/dev/full", "No space left on device")
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_output_to_dev_stdout_writes_through_to_a_redirected_file(tmp_path) -> None:
+    captured = tmp_path / "captured.txt"
+    with captured.open("wb") as handle:
+        res = _cli("export", _square(), "-o", "/dev/stdout", "--to", "waypoints", stdout=handle)
+    assert res.returncode == 0, res.stderr
+    text = captured.read_text()
+    assert text.startswith("QGC WPL 110") and "wrote /dev/stdout" in text
+    assert sorted(os.listdir(tmp_path)) == ["captured.txt"]
+
+
+def test_output_to_a_fifo_writes_through(tmp_path) -> None:
+    import threading
+
+    fifo = tmp_path / "pipe.plan"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", str(fifo), "--to", "plan"])
+    reader.join(30)
+    assert res.exit_code == 0, res.output
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert got and got[0].lstrip().startswith(b"{")
+
+
+def test_output_with_a_trailing_slash_is_an_error(tmp_path) -> None:
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", f"{tmp_path / 'newdir.plan'}/"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "newdir.plan/", "trailing /")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stale_temporary_of_the_same_target_is_removed_by_the_next_write(tmp_path) -> None:
+    import fcntl
+
+    out = tmp_path / "out.plan"
+    stale = tmp_path / ".out.plan.k1ll3d_x.tmp"  # left by a write killed before its rename
+    stale.write_text('{"half": ')
+    other = tmp_path / ".out.plan.b.abcdefgh.tmp"  # belongs to target "out.plan.b"
+    other.write_text("x")
+    live = tmp_path / ".out.plan.wr1t1ng_.tmp"  # a concurrent write of the same target: locked, kept
+    live.write_text("y")
+    with live.open("rb") as held:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX)
+        res = CliRunner().invoke(main, ["export", str(_square()), "-o", str(out), "--to", "plan"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([out.name, other.name, live.name])
+
+
+def test_profile_figure_goes_through_the_atomic_writer(tmp_path) -> None:
+    """A planted stale temporary of the picture is removed: only the atomic writer does that."""
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_text(scenario_text(str(require_shared("dems/N44W072.hgt"))))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    out = tmp_path / "profile.png"
+    stale = tmp_path / ".profile.png.abcd1234.tmp"
+    stale.write_bytes(b"\x89PNG half")
+    res = CliRunner().invoke(main, ["profile", str(scenario), plan, "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes().startswith(b"\x89PNG") and not stale.exists()
+    res = CliRunner().invoke(main, ["profile", str(scenario), plan, "-o", f"{tmp_path / 'p.png'}/"])
+    assert res.exit_code == 2 and "trailing /" in res.output and "Traceback" not in res.output
+
+
+# Streams that grow while they are recorded (appended logs, the SITL console and logs collected after a
+# flight), not outputs replaced whole; and the files
+# of the DEM code, which another change owns.
+_STREAMS = {"mission_planner/bench/suite.py": 2, "mission_planner/sitl/fly.py": 3,  # the tlog; SITL logs copied
+            "mission_planner/sitl/runner.py": 1}
+
+
+def test_every_output_goes_through_the_atomic_writer() -> None:
+    import re
+
+    writer = re.compile(r"\.write_text\(|\.write_bytes\(|\bopen\([^)]*[\"'][wax]b?\+?[\"']|savefig\((?!buf)"
+                        r"|shutil\.copy|\.to_csv\(|json\.dump\(")
+    found = {}
+    for path in sorted((ROOT / "mission_planner").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith("mission_planner/terrain/") or rel in ("mission_planner/cli/dem.py",
+                                                                   "mission_planner/export/atomic.py"):
+            continue
+        hits = [line.strip() for line in path.read_text().splitlines() if writer.search(line)]
+        if hits:
+            found[rel] = hits
+    for rel, allowed in _STREAMS.items():
+        assert len(found.pop(rel, [])) <= allowed, rel
+    assert found == {}

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mission_planner.export.atomic import atomic_write_text
+
 
 @dataclass(frozen=True)
 class Case:
@@ -146,6 +148,6 @@ def write_case_files(examples_dir: Path, seed: int = 2021) -> list[Path]:
                   f"{case.threats} threats drawn with seed {seed + len(out)} by "
                   "mission_planner.bench.cases.write_case_files;\nthe DEM path is relative to this file "
                   "(../shared/dems beside the checkout).")
-        path.write_text(to_toml(table, header))
+        atomic_write_text(path, to_toml(table, header))
         out.append(path)
     return out

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import shutil
 import time
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
@@ -34,6 +33,7 @@ from mission_planner.bench.suite import (
     row_key,
 )
 from mission_planner.errors import MissionPlannerError
+from mission_planner.export.atomic import atomic_write_bytes, atomic_write_text
 
 NAMES = {"dcastar-pso": "DCA*PSO", "pso": "PSO", "de": "DE", "qpso": "QPSO", "aiwpso": "AIWPSO",
          "psopc": "PSOPC", "cso": "CSO", "ccpso2": "CCPSO2", "dmspso": "DMS-PSO", "slpso": "SL-PSO"}
@@ -365,7 +365,7 @@ def write_report(out_dir: str | os.PathLike[str], keys: Iterable[Key] | None = N
     rows = _selected_rows(out_dir, keys, "to report")
     t0 = time.perf_counter()
     tables = out_dir / "tables.md"
-    tables.write_text(tables_markdown(rows))
+    atomic_write_text(tables, tables_markdown(rows))
     figs = make_figures(rows, read_runs(out_dir / RUNS_JSONL), out_dir / "figures", examples_dir) if figures else []
     return {"rows": rows, "tables": tables, "figures": figs, "report_s": time.perf_counter() - t0}
 
@@ -489,18 +489,23 @@ def _figure_caption(stem: str) -> str:
 
 def _fit_for_docs(src: Path, dst: Path, max_bytes: int = DOC_FIGURE_MAX_BYTES) -> Path:
     """Copy a PNG into the docs, re-encoded with a palette (and shrunk if needed) to stay under max_bytes."""
+    import io
+
     from PIL import Image
 
     dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
-    if dst.stat().st_size <= max_bytes:
+    data = src.read_bytes()
+    if len(data) <= max_bytes:
+        atomic_write_bytes(dst, data)
         return dst
     img = Image.open(src).convert("RGB")
     scale = 1.0
     while True:
         im = img if scale == 1.0 else img.resize((int(img.width * scale), int(img.height * scale)), Image.LANCZOS)
-        im.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(dst, optimize=True)
-        if dst.stat().st_size <= max_bytes or scale < 0.3:
+        buf = io.BytesIO()
+        im.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+        if buf.tell() <= max_bytes or scale < 0.3:
+            atomic_write_bytes(dst, buf.getvalue())
             return dst
         scale *= 0.8
 
@@ -610,5 +615,5 @@ def write_docs(out_dir: str | os.PathLike[str], docs_path: str | os.PathLike[str
               "rule's details) are the choices documented in each optimizer's module.", "",
               "### Human reading", "", HUMAN_BEGIN, _human_section(existing).rstrip("\n"), HUMAN_END, ""]
     docs_path.parent.mkdir(parents=True, exist_ok=True)
-    docs_path.write_text("\n".join(lines))
+    atomic_write_text(docs_path, "\n".join(lines))
     return docs_path

@@ -434,7 +434,9 @@ def record_sweep(out_dir: str | os.PathLike[str], stats: SweepStats, suite: str,
     info.update(suite=suite, machine=f"{platform.machine()} {platform.processor() or ''}".strip(),
                 cpus=os.cpu_count(), python=platform.python_version(), algorithms=list(REGISTRY),
                 wall_s=sum(s["wall_s"] for s in info["sessions"] if s["done"]))
-    path.write_text(json.dumps(info, indent=2) + "\n")
+    from mission_planner.export.atomic import atomic_write_text
+
+    atomic_write_text(path, json.dumps(info, indent=2) + "\n")
     return info
 
 

@@ -48,7 +48,7 @@ def _progress_reporter(total: int, skipped: int, bar: bool):
               help="local: a process pool; dask: an existing Dask cluster (--scheduler) whose workers see this "
                    "checkout (examples/ and ../shared/dems) at the same path.")
 @click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786.")
-@click.option("--docs", "docs_path", type=OutputFile(), default=None,
+@click.option("--docs", "docs_path", type=OutputFile(make_folders=True), default=None,
               help="Also write this Markdown page (e.g. docs/benchmarks.md) with the figures beside it.")
 @click.option("--report/--no-report", default=True, show_default=True, help="Write tables.md and figures at the end.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")

@@ -139,13 +139,9 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     ax.set_ylim(bottom=base)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    try:
-        fig.savefig(output, dpi=120)
-    except OSError as exc:
-        raise MissionFileError(f"{output}: cannot write: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    return output
+    from mission_planner.plots import save_figure
+
+    return save_figure(fig, output, dpi=120)  # through the atomic writer; closes the figure
 
 
 COMMANDS = [check, profile]

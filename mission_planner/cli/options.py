@@ -27,9 +27,10 @@ class OutputFile(click.Path):
 
     name = "output file"
 
-    def __init__(self, **kwargs):
+    def __init__(self, make_folders: bool = False, **kwargs):
         kwargs.setdefault("dir_okay", False)
         super().__init__(**kwargs)
+        self.make_folders = make_folders  # the command creates missing folders of the path
 
     def convert(self, value, param, ctx):
         import os
@@ -39,7 +40,7 @@ class OutputFile(click.Path):
 
         text = os.fspath(value)
         try:
-            check_output_path(text)  # before click's Path, which would drop a trailing slash
+            check_output_path(text, self.make_folders)  # before click's Path, which would drop a trailing slash
         except MissionFileError as exc:
             self.fail(str(exc), param, ctx)
         return super().convert(value, param, ctx)

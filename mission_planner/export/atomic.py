@@ -71,7 +71,18 @@ def _is_special_path(path: Path) -> bool:
     return bool(_DESCRIPTOR_PATH.fullmatch(os.path.abspath(path)))
 
 
-def check_output_path(path: str | os.PathLike) -> OutputTarget:
+def _own_descriptor(path: Path) -> int | None:
+    """N where `path` names this process's descriptor N (/dev/stdout, /dev/fd/N, /proc/self/fd/N)."""
+    text = os.path.abspath(path)
+    named = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
+    if text in named:
+        return named[text]
+    m = re.fullmatch(r"/(?:dev|proc/self|proc/thread-self)/fd/(\d+)", text) or \
+        re.fullmatch(rf"/proc/{os.getpid()}/fd/(\d+)", text)
+    return int(m[1]) if m else None
+
+
+def check_output_path(path: str | os.PathLike, make_folders: bool = False) -> OutputTarget:
     """Where `path` can be written, checked before any work: MissionFileError naming the path when its
     folder is missing or not writable, it names a folder (or ends in /), its name is too long, it is a
     symlink loop, or it exists as something that is neither a regular file nor a device/FIFO to write through."""
@@ -114,6 +125,11 @@ def check_output_path(path: str | os.PathLike) -> OutputTarget:
                 else "not a regular file"
             raise MissionFileError(f"{path}: cannot write: it is {kind}; name a regular file")
     folder = target.parent if str(target.parent) else Path(".")
+    if make_folders:  # the caller creates the missing folders: the nearest existing one must take them
+        while not folder.exists() and folder != folder.parent:
+            folder = folder.parent
+        if folder.exists() and not folder.is_dir():
+            raise MissionFileError(f"{path}: cannot write: {folder} is not a folder")
     if not folder.is_dir():
         raise MissionFileError(f"{path}: cannot write: folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
@@ -177,8 +193,17 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
 
 def _write_through(target: OutputTarget, data: bytes) -> Path:
     """Write to a character device, FIFO or named descriptor as it is: appended, never truncated or renamed."""
+    own = _own_descriptor(target.path)
     try:
-        fd = os.open(target.path, os.O_WRONLY | os.O_APPEND)
+        if own is not None:  # this process's stdout/stderr: its own file position, after what it printed
+            import sys
+
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            fd = os.dup(own)
+        else:
+            fd = os.open(target.path, os.O_WRONLY | os.O_APPEND)
     except OSError as exc:
         raise MissionFileError(f"{target.path}: cannot write: {exc.strerror or exc}") from None
     try:

@@ -86,8 +86,9 @@ class FlightReport:
     notes: list[str] = field(default_factory=list)
 
     def write(self, path: Path) -> Path:
-        path.write_text(json.dumps(asdict(self), indent=2, default=str) + "\n")
-        return path
+        from mission_planner.export.atomic import atomic_write_text
+
+        return atomic_write_text(path, json.dumps(asdict(self), indent=2, default=str) + "\n")
 
 
 # --- the link -------------------------------------------------------------------------------------

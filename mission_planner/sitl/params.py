@@ -67,11 +67,13 @@ class ParamSet:
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write the file (.parm for ArduPlane, .params for PX4 by convention)."""
+        from mission_planner.export.atomic import atomic_write_text
+
         path = Path(path)
         try:
-            path.write_text(self.text())
-        except OSError as exc:
-            raise MissionPlannerError(f"{path}: cannot write the parameter file: {exc.strerror or exc}") from None
+            atomic_write_text(path, self.text())
+        except MissionPlannerError as exc:
+            raise MissionPlannerError(f"cannot write the parameter file: {exc}") from None
         return path
 
 
