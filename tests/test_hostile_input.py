@@ -247,7 +247,8 @@ def _cli(*args, **kwargs) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     kwargs.setdefault("stdout", subprocess.PIPE)
     kwargs.setdefault("stderr", subprocess.PIPE)
-    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], env=env, timeout=120,
+    kwargs.setdefault("timeout", 120)
+    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], env=env,
                           cwd=kwargs.pop("cwd", ROOT), **kwargs)
 
 
@@ -357,3 +358,66 @@ def test_every_output_goes_through_the_atomic_writer() -> None:
     for rel, allowed in _STREAMS.items():
         assert len(found.pop(rel, [])) <= allowed, rel
     assert found == {}
+
+
+# ------------------------------------------------------------------------------------------------ input files
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/urandom", "/dev/null"])
+@pytest.mark.parametrize("command", [
+    lambda src, tmp: ["export", src, "-o", str(tmp / "out.kml")],
+    lambda src, tmp: ["check", str(ROOT / "examples" / "jacksboro.toml"), src],
+    lambda src, tmp: ["upload", src, "--connect", "udpout:127.0.0.1:9", "--heartbeat-timeout", "0.2"],
+    lambda src, tmp: ["validate", "--plan", str(_square()), "--log", src],
+    lambda src, tmp: ["validate", "--plan", src, "--log", str(require_shared("fixtures/logs/pymavlink__test.BIN"))],
+], ids=["export", "check", "upload", "validate-log", "validate-plan"])
+def test_device_inputs_are_refused_in_one_line(tmp_path, device, command) -> None:
+    res = CliRunner().invoke(main, command(device, tmp_path))
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, device, "character device, not a regular")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_fifo_input_is_refused_without_waiting_for_a_writer(tmp_path) -> None:
+    fifo = tmp_path / "in.plan"
+    os.mkfifo(fifo)
+    res = _cli("export", fifo, "-o", tmp_path / "out.kml", timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.decode().strip().count("\n") == 0
+    assert "named pipe (FIFO), not a regular mission file; give `-` to read standard input" in res.stderr.decode()
+    res = _cli("validate", "--plan", _square(), "--log", fifo, timeout=60)
+    assert res.returncode == 2 and b"named pipe (FIFO)" in res.stderr and b"Traceback" not in res.stderr
+
+
+def test_dash_reads_the_mission_from_standard_input(tmp_path) -> None:
+    out = tmp_path / "out.waypoints"
+    res = _cli("export", "-", "-o", out, input=_square().read_bytes())
+    assert res.returncode == 0, res.stderr
+    assert out.read_text().startswith("QGC WPL 110")
+
+
+def test_inputs_larger_than_the_cap_are_refused(tmp_path) -> None:
+    from mission_planner.export import atomic
+
+    big = tmp_path / "big.plan"
+    with big.open("wb") as handle:  # sparse: takes no disk
+        handle.truncate(atomic.MAX_INPUT_BYTES + 1)
+    res = CliRunner().invoke(main, ["export", str(big), "-o", str(tmp_path / "out.kml")])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.plan", "more than the 256 MiB a mission file may be")
+    log = tmp_path / "big.BIN"
+    with log.open("wb") as handle:
+        handle.truncate(atomic.MAX_LOG_BYTES + 1)
+    res = CliRunner().invoke(main, ["validate", "--plan", str(_square()), "--log", str(log)])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.BIN", "more than the 1024 MiB a log file may be")
+
+
+def test_a_symlink_loop_as_input_is_one_error_line(tmp_path) -> None:
+    loop = tmp_path / "loop.plan"
+    os.symlink(loop, loop)
+    for args in (["export", str(loop), "-o", str(tmp_path / "out.kml")],
+                 ["validate", "--plan", str(_square()), "--log", str(loop)],
+                 ["export", str(_square()), "-o", str(loop)]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "loop.plan", "symlink loop")

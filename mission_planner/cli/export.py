@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import click
@@ -30,7 +31,7 @@ def export(source: Path, fmt: str | None, output: Path | None, scenario: Path | 
     if output is None:
         output = source.with_suffix(DEFAULT_SUFFIX[fmt])  # type: ignore[index]
     fmt = format_for(output, fmt)
-    if output.resolve() == source.resolve():
+    if os.path.realpath(output) == os.path.realpath(source):  # (Path.resolve raises on a symlink loop)
         raise MissionFileError(f"{output}: the output would overwrite the input; name another file with -o")
     threats = None
     if scenario is not None:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from mission_planner.cli.options import FiniteRange, OutputFile
@@ -57,8 +55,10 @@ def upload(plan: str, url: str, baud: int | None, target_system: int | None, ver
     from mission_planner import export
     from mission_planner.mavlink import upload as do_upload
 
-    if not Path(plan).is_file():
-        raise MissionFileError(f"{plan}: no such mission file")
+    if plan != "-":
+        from mission_planner.export.atomic import check_input_file
+
+        check_input_file(plan, what="mission file")  # before connecting
     read_mission = getattr(export, "read_mission", None)
     if read_mission is None:
         raise MissionFileError(f"{plan}: reading mission files is not available in this build")

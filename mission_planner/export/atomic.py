@@ -264,18 +264,86 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def read_text(path: str | os.PathLike, what: str = "") -> str:
-    """A file's UTF-8 text (a BOM is dropped); MissionFileError naming the file when it cannot be read."""
-    from mission_planner.errors import MissionFileError
+MAX_INPUT_BYTES = 256 * 1024 * 1024  # a mission file, report or key: far above any real one
+MAX_LOG_BYTES = 1024 * 1024 * 1024  # a flight log (.BIN of hours of flight at high rates)
 
+
+def _mib(n: int) -> str:
+    return f"{n / (1024 * 1024):.0f} MiB"
+
+
+def check_input_file(path: str | os.PathLike, max_bytes: int = MAX_INPUT_BYTES, what: str = "file",
+                     error=MissionFileError) -> os.stat_result:
+    """The stat of input `path`, a regular file of at most `max_bytes` (symlinks followed): `error` naming
+    the file when it is missing, a folder, a symlink loop, a device, FIFO or socket (/dev/zero,
+    /dev/urandom, a named pipe: use `-` for standard input where the command takes it), or too large."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
-    except IsADirectoryError:
-        raise MissionFileError(f"{path}: is a folder, not a mission file") from None
+        st = os.stat(path)
     except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        if exc.errno == errno.ENOENT:
+            raise error(f"{path}: cannot read: no such {what}") from None
+        if exc.errno == errno.ELOOP:
+            raise error(f"{path}: cannot read: a symlink loop") from None
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return _check_input_stat(path, st, max_bytes, what, error)
+
+
+def _check_input_stat(path: Path, st: os.stat_result, max_bytes: int, what: str, error) -> os.stat_result:
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{path}: is a folder, not a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a character device" if stat.S_ISCHR(st.st_mode) else "a named pipe (FIFO)" if stat.S_ISFIFO(
+            st.st_mode) else "a block device" if stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(
+            st.st_mode) else "not a regular file")
+        hint = "; give `-` to read standard input" if what == "mission file" else ""
+        raise error(f"{path}: is {kind}, not a regular {what}{hint}")
+    if st.st_size > max_bytes:
+        raise error(f"{path}: is {_mib(st.st_size)}, more than the {_mib(max_bytes)} a {what} may be")
+    return st
+
+
+def read_input_bytes(path: str | os.PathLike, max_bytes: int = MAX_INPUT_BYTES, what: str = "file",
+                     error=MissionFileError) -> bytes:
+    """The bytes of input `path` (`-`: standard input), at most `max_bytes`, checked as `check_input_file`
+    does on the file actually opened (a FIFO is never waited on)."""
+    if os.fspath(path) == "-":
+        import sys
+
+        data = sys.stdin.buffer.read(max_bytes + 1)
+        if len(data) > max_bytes:
+            raise error(f"standard input: more than the {_mib(max_bytes)} a {what} may be")
+        return data
+    path = Path(path)
+    check_input_file(path, max_bytes, what, error)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        _check_input_stat(path, os.fstat(fd), max_bytes, what, error)  # the file opened, not a swapped one
+        chunks, size = [], 0
+        while size <= max_bytes:
+            chunk = os.read(fd, min(1 << 20, max_bytes + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    if size > max_bytes:  # grew while read
+        raise error(f"{path}: more than the {_mib(max_bytes)} a {what} may be")
+    return b"".join(chunks)
+
+
+def read_text(path: str | os.PathLike, what: str = "") -> str:
+    """A file's UTF-8 text (a BOM is dropped; `-` reads standard input); MissionFileError naming the file
+    when it cannot be read, is not a regular file or is larger than MAX_INPUT_BYTES."""
+    raw = read_input_bytes(path, MAX_INPUT_BYTES, "mission file")
+    name = "standard input" if os.fspath(path) == "-" else str(Path(path))
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start}){what}") from None
+        raise MissionFileError(f"{name}: not UTF-8 text (byte {exc.start}){what}") from None

@@ -66,11 +66,12 @@ class FlightLog:
 
 def read_log(path: str | Path) -> FlightLog:
     """Read a .BIN / .tlog / .ulg flight log (by content, falling back on the suffix)."""
+    from mission_planner.export.atomic import MAX_LOG_BYTES, check_input_file
+
     path = Path(path)
-    if not path.exists():
-        raise LogError(f"{path}: no such log file")
     if path.is_dir():
         raise LogError(f"{path}: is a directory, not a log file")
+    check_input_file(path, MAX_LOG_BYTES, "log file", LogError)  # no FIFO, device, loop or huge file
     try:
         with open(path, "rb") as fh:
             head = fh.read(16)
