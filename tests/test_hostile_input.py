@@ -421,3 +421,20 @@ def test_a_symlink_loop_as_input_is_one_error_line(tmp_path) -> None:
         res = CliRunner().invoke(main, args)
         assert res.exit_code == 2, res.output
         _one_error_line(res, "loop.plan", "symlink loop")
+
+
+# ------------------------------------------------------------------------------------------------ tracebacks
+
+def test_stdout_on_a_full_disk_is_one_error_line(tmp_path) -> None:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_text(scenario_text(str(require_shared("dems/N44W072.hgt"))))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    for args in (["check", scenario, plan], ["check", scenario, plan, "--json"],
+                 ["export", _square(), "-o", tmp_path / "out.kml"], ["--help"], ["--version"], ["check", "--help"]):
+        with open("/dev/full", "wb") as full:
+            res = _cli(*args, stdout=full)
+        err = res.stderr.decode()
+        assert res.returncode == 2, err
+        assert err.splitlines() == ["error: cannot write to standard output: No space left on device"], err

@@ -7,7 +7,9 @@ Each module in this package defines click commands and lists them in `COMMANDS`;
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
+import os
 import sys
 
 import click
@@ -47,6 +49,38 @@ def _usage_failure(exc: click.ClickException):
     sys.exit(exc.exit_code)
 
 
+def _stdout_broken(exc: OSError) -> bool:
+    """Whether `exc` came from writing standard output (a full disk, a closed pipe): click.echo to stdout
+    failed. Standard output is then pointed at the null device so that the interpreter's last flush does
+    not print a traceback of its own."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is None:
+        return False
+    stream = tb.tb_frame.f_locals.get("file") if tb.tb_frame.f_code.co_name in ("echo", "flush", "write") else None
+    try:
+        is_stdout = stream is not None and (stream is sys.stdout or stream.fileno() == 1)
+    except Exception:
+        is_stdout = False
+    if not is_stdout:
+        return False
+    with contextlib.suppress(Exception):
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+    return True
+
+
+def _output_failure(exc: OSError):
+    if not _stdout_broken(exc):
+        raise exc
+    if exc.errno == errno.EPIPE:  # the reader went away (`| head`): not a mistake, nothing to say
+        sys.exit(1)
+    click.echo(f"error: cannot write to standard output: {exc.strerror or exc}", err=True)
+    sys.exit(2)
+
+
 class _Group(click.Group):
     """Turns a user error anywhere below into one line on stderr and its exit status (2): errors of
     the tool (MissionPlannerError) and click's usage errors alike, which click itself prints as a usage
@@ -57,6 +91,8 @@ class _Group(click.Group):
             return super().make_context(info_name, args, parent=parent, **extra)
         except click.ClickException as exc:
             _usage_failure(exc)
+        except OSError as exc:  # --help, --version into a full disk
+            _output_failure(exc)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -66,6 +102,8 @@ class _Group(click.Group):
             sys.exit(exc.exit_code)
         except click.ClickException as exc:  # a subcommand's options and arguments, or raised in its body
             _usage_failure(exc)
+        except OSError as exc:
+            _output_failure(exc)
         except KeyboardInterrupt:
             click.echo("interrupted", err=True)
             sys.exit(130)
