@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from mission_planner.cli.options import FiniteRange
+from mission_planner.cli.options import FiniteRange, OutputFile
 from mission_planner.errors import MissionFileError
 
 
@@ -73,7 +73,7 @@ def check(scenario_file: str, mission_file: str, as_json: bool, rtl_altitude_m: 
 @click.command("profile")
 @click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
 @click.argument("mission_file", metavar="MISSION.plan", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", default="profile.png", show_default=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", default="profile.png", show_default=True, type=OutputFile(),
               help="Image to write (.png, .svg, .pdf).")
 @_rtl
 @_firmware
@@ -139,13 +139,9 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     ax.set_ylim(bottom=base)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    try:
-        fig.savefig(output, dpi=120)
-    except OSError as exc:
-        raise MissionFileError(f"{output}: cannot write: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    return output
+    from mission_planner.plots import save_figure
+
+    return save_figure(fig, output, dpi=120)  # through the atomic writer; closes the figure
 
 
 COMMANDS = [check, profile]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import click
 
+from mission_planner.cli.options import OutputFile
 from mission_planner.errors import MissionFileError
 
 TO_CHOICES = ("plan", "waypoints", "geojson", "kml")
@@ -16,7 +18,7 @@ DEFAULT_SUFFIX = {"plan": ".plan", "waypoints": ".waypoints", "geojson": ".geojs
 @click.argument("source", metavar="IN", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--to", "fmt", type=click.Choice(TO_CHOICES), default=None,
               help="Output format (default: from the suffix of OUT).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("-o", "--output", type=OutputFile(path_type=Path), default=None,
               help="Output file (default: IN with the format's suffix).")
 @click.option("--scenario", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Scenario whose threats to draw (GeoJSON, KML).")
@@ -29,7 +31,7 @@ def export(source: Path, fmt: str | None, output: Path | None, scenario: Path | 
     if output is None:
         output = source.with_suffix(DEFAULT_SUFFIX[fmt])  # type: ignore[index]
     fmt = format_for(output, fmt)
-    if output.resolve() == source.resolve():
+    if os.path.realpath(output) == os.path.realpath(source):  # (Path.resolve raises on a symlink loop)
         raise MissionFileError(f"{output}: the output would overwrite the input; name another file with -o")
     threats = None
     if scenario is not None:

@@ -1,0 +1,440 @@
+"""Hostile and careless input: never a false PASS, never a traceback, never a damaged file.
+
+Every test drives the real CLI (click's CliRunner, or a subprocess where the process's own stdout,
+stdin or signals matter) with real files from ../shared/fixtures where a file is needed.
+"""
+
+from __future__ import annotations
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from mission_planner.cli import main
+from mission_planner.cli.options import FiniteRange
+
+
+def _numeric_options():
+    """(command, option) for every option of every command whose value is a number."""
+    out = []
+    for name in sorted(main.commands):
+        command = main.commands[name]
+        for param in command.params:
+            if isinstance(param, click.Option) and isinstance(param.type, (click.types.FloatParamType,
+                                                                           click.types.IntParamType)):
+                out.append(pytest.param(name, param, id=f"{name}-{param.opts[-1]}"))
+    return out
+
+
+NUMERIC = _numeric_options()
+FLOATS = [p for p in NUMERIC if isinstance(p.values[1].type, click.types.FloatParamType)]
+INTS = [p for p in NUMERIC if not isinstance(p.values[1].type, click.types.FloatParamType)]
+
+
+def test_the_walk_finds_the_options() -> None:
+    names = {p.id for p in NUMERIC}
+    for expected in ("validate---max-cross-track", "validate---min-clearance", "validate---terminal-radius",
+                     "upload---timeout", "download---heartbeat-timeout", "clear---target-system",
+                     "plan---particles", "plan---waypoints", "bench---jobs", "fly---speedup"):
+        assert expected in names
+
+
+def _help_record(command_name: str, param: click.Option) -> str:
+    command = main.commands[command_name]
+    with click.Context(command, info_name=command_name) as ctx:
+        return " ".join(param.get_help_record(ctx) or ())
+
+
+@pytest.mark.parametrize(("command_name", "param"), FLOATS)
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "NaN", "+Infinity"])
+def test_every_float_option_refuses_non_finite(command_name: str, param: click.Option, value: str) -> None:
+    opt = param.opts[-1]
+    res = CliRunner().invoke(main, [command_name, f"{opt}={value}"])
+    assert res.exit_code == 2, (command_name, opt, value, res.output)
+    assert "Traceback" not in res.output
+    assert opt in res.output and "finite" in res.output, res.output
+
+
+@pytest.mark.parametrize(("command_name", "param"), FLOATS)
+def test_every_float_option_has_a_documented_finite_range(command_name: str, param: click.Option) -> None:
+    assert isinstance(param.type, FiniteRange), f"{command_name} {param.opts[-1]}: use FiniteRange"
+    assert param.type.min is not None and param.type.max is not None
+    assert "<=x<=" in _help_record(command_name, param)
+    res = CliRunner().invoke(main, [command_name, f"{param.opts[-1]}={param.type.max * 2 + 1}"])
+    assert res.exit_code == 2 and "Traceback" not in res.output and param.opts[-1] in res.output
+
+
+@pytest.mark.parametrize(("command_name", "param"), INTS)
+def test_every_int_option_has_a_documented_range(command_name: str, param: click.Option) -> None:
+    opt = param.opts[-1]
+    assert isinstance(param.type, click.IntRange), f"{command_name} {opt}: use click.IntRange"
+    assert param.type.min is not None and param.type.max is not None
+    assert param.hidden or "<=x<=" in _help_record(command_name, param)
+    for value in ("nan", "inf", str(param.type.max + 1), str(param.type.min - 1), "1e99"):
+        res = CliRunner().invoke(main, [command_name, f"{opt}={value}"])
+        assert res.exit_code == 2, (command_name, opt, value, res.output)
+        assert "Traceback" not in res.output and opt in res.output
+
+
+def test_target_system_is_a_mavlink_system_id() -> None:
+    for command_name in ("upload", "download", "clear"):
+        param = next(p for p in main.commands[command_name].params if p.name == "target_system")
+        assert (param.type.min, param.type.max) == (1, 255)
+
+
+@pytest.mark.parametrize("value", ["w=nan", "w=inf", "w=-inf", "c1=1,nan"])
+def test_plan_param_refuses_non_finite(tmp_path, value: str) -> None:
+    """(Already refused by the scenario's parameter check; kept so that it stays so.)"""
+    res = CliRunner().invoke(main, ["plan", "examples/paper_case_i.toml", "-o", str(tmp_path / "m.plan"),
+                                    "--algorithm", "pso", "--param", value])
+    assert res.exit_code == 2, res.output
+    assert "--param" in res.output and "finite" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "m.plan").exists()
+
+
+# ------------------------------------------------------------------------------------------------ usage errors
+
+@pytest.mark.parametrize(("args", "message", "command_path"), [
+    (["bench", "--runs", "0"], "error: Invalid value for '--runs': 0 is not in the range 1<=x<=10000.", "bench"),
+    (["--bogus"], "error: No such option '--bogus'.", ""),
+    (["plann"], "error: No such command 'plann'. Did you mean 'plan'?", ""),
+    (["check"], "error: Missing argument 'SCENARIO.toml'.", "check"),
+    (["validate", "--plan", "x", "--log", "y", "--bogs"], "error: No such option '--bogs'. Did you mean '--log'?",
+     "validate"),
+    (["upload", "x.plan", "--connect", "udpout:127.0.0.1:9", "--via", "carrier-pigeon"], "error: Invalid value for "
+     "'--via'", "upload"),
+    (["dem", "info", "--nope"], "error: No such option '--nope'.", "dem info"),
+    (["elevation", "--dem", "builtin:jacksboro", "nan", "1"], "error: coordinates must be finite numbers",
+     "elevation"),
+])
+def test_usage_errors_are_one_error_line_with_the_hint(args, message, command_path) -> None:
+    res = CliRunner().invoke(main, args, prog_name="mission-planner")
+    assert res.exit_code == 2, res.output
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(message), lines[0]
+    prog = f"mission-planner {command_path}".strip()
+    assert lines[0].endswith(f"; try '{prog} --help')"), lines[0]
+    assert f"(Usage: {prog} [OPTIONS]" in lines[0]
+
+
+def test_a_bare_command_group_still_prints_its_help() -> None:
+    res = CliRunner().invoke(main, [], prog_name="mission-planner")
+    assert "Commands:" in res.output and "error" not in res.output
+
+
+# ------------------------------------------------------------------------------------------------ MAVLink links
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _one_error_line(res, *needles: str) -> str:
+    assert "Traceback" not in res.output, res.output
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("url", ["tcp:[::1]:5760", "udpout:[fe80::1%lo]:14550", "udpin:[::]:14550"])
+def test_ipv6_connection_strings_are_refused_in_one_line(tmp_path, url) -> None:
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(tmp_path / "out.plan"),
+                                    "--heartbeat-timeout", "0.5"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, url, "IPv6")
+
+
+def test_heartbeat_wait_is_bounded_by_timeout(tmp_path) -> None:
+    import time
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    start = time.monotonic()
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(tmp_path / "out.plan"),
+                                    "--heartbeat-timeout", "60", "--timeout", "1"])
+    assert time.monotonic() - start < 15
+    assert res.exit_code == 1, res.output
+    _one_error_line(res, "no autopilot HEARTBEAT within 1 s")
+    assert not (tmp_path / "out.plan").exists()
+
+
+def test_heartbeat_wait_refuses_non_finite_through_the_api() -> None:
+    from mission_planner.errors import MissionPlannerError
+    from mission_planner.mavlink import download
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    for kwargs in ({"heartbeat_timeout_s": float("nan")}, {"timeout_s": float("inf")}, {"heartbeat_timeout_s": 0}):
+        with pytest.raises(MissionPlannerError, match="finite number of seconds"):
+            download(url, **kwargs)
+
+
+def test_signing_key_file_of_64_hex_characters_is_read_as_32_bytes(tmp_path) -> None:
+    from mission_planner.mavlink.connection import load_signing_key
+
+    key = bytes(range(32))
+    path = tmp_path / "key.txt"
+    path.write_text(key.hex().upper() + "\n")
+    assert load_signing_key(str(path)) == key
+    raw = tmp_path / "key.bin"
+    raw.write_bytes(bytes(range(100, 132)))
+    assert load_signing_key(str(raw)) == bytes(range(100, 132))
+    # and the CLI takes it: the link opens signed and times out waiting (nobody there), exit 1
+    res = CliRunner().invoke(main, ["clear", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--signing-key",
+                                    str(path), "--heartbeat-timeout", "0.3"])
+    assert res.exit_code == 1, res.output
+    _one_error_line(res, "is the signing key right?")
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    (b"000102030405060708090a0b0c0d0e0f", "32 hex characters, ambiguous"),  # 32 bytes: was taken as raw bytes
+    (b"000102030405060708090a0b0c0d0e0f\n", "32 hex characters, ambiguous"),
+    (b"0" * 63 + b"\n", "63 hex characters"),
+    (b"x" * 10_000, "larger than 4096 bytes"),
+])
+def test_signing_key_file_that_is_not_a_key_is_refused(tmp_path, content, needle) -> None:
+    path = tmp_path / "key.txt"
+    path.write_bytes(content)
+    res = CliRunner().invoke(main, ["clear", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--signing-key",
+                                    str(path), "--heartbeat-timeout", "0.3"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "--signing-key file", needle)
+
+
+@pytest.mark.parametrize(("make", "needle"), [
+    (lambda d: d / "no-such-folder" / "out.plan", "does not exist"),
+    (lambda d: d, "folder"),
+    (lambda d: f"{d / 'new.plan'}/", "trailing /"),
+    (lambda d: d / ("x" * 300 + ".plan"), "more than the 255"),
+    (lambda d: "/proc/self/out.plan", "cannot write"),
+])
+def test_download_checks_the_output_path_before_connecting(tmp_path, make, needle) -> None:
+    import time
+
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    start = time.monotonic()
+    res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(make(tmp_path)),
+                                    "--heartbeat-timeout", "30"])
+    assert time.monotonic() - start < 10  # no HEARTBEAT wait happened
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "-o", needle)
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------------ output safety
+
+import os  # noqa: E402
+import stat  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from tests.conftest import require_shared  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _square() -> Path:
+    return require_shared("fixtures/plans/qgc__simple_square.plan")
+
+
+def _cli(*args, **kwargs) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
+    kwargs.setdefault("timeout", 120)
+    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], env=env,
+                          cwd=kwargs.pop("cwd", ROOT), **kwargs)
+
+
+def test_output_to_dev_null_writes_through_and_leaves_the_device() -> None:
+    before = os.stat("/dev/null")
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", "/dev/null", "--to", "plan"])
+    assert res.exit_code == 0, res.output
+    after = os.stat("/dev/null")
+    assert stat.S_ISCHR(after.st_mode) and (after.st_ino, after.st_rdev) == (before.st_ino, before.st_rdev)
+    assert not [n for n in os.listdir("/dev") if n.startswith(".null.")]
+
+
+def test_output_to_dev_full_is_one_error_line() -> None:
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", "/dev/full", "--to", "plan"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "/dev/full", "No space left on device")
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_output_to_dev_stdout_writes_through_to_a_redirected_file(tmp_path) -> None:
+    captured = tmp_path / "captured.txt"
+    with captured.open("wb") as handle:
+        res = _cli("export", _square(), "-o", "/dev/stdout", "--to", "waypoints", stdout=handle)
+    assert res.returncode == 0, res.stderr
+    text = captured.read_text()
+    assert text.startswith("QGC WPL 110") and "wrote /dev/stdout" in text
+    assert sorted(os.listdir(tmp_path)) == ["captured.txt"]
+
+
+def test_output_to_a_fifo_writes_through(tmp_path) -> None:
+    import threading
+
+    fifo = tmp_path / "pipe.plan"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", str(fifo), "--to", "plan"])
+    reader.join(30)
+    assert res.exit_code == 0, res.output
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert got and got[0].lstrip().startswith(b"{")
+
+
+def test_output_with_a_trailing_slash_is_an_error(tmp_path) -> None:
+    res = CliRunner().invoke(main, ["export", str(_square()), "-o", f"{tmp_path / 'newdir.plan'}/"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "newdir.plan/", "trailing /")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stale_temporary_of_the_same_target_is_removed_by_the_next_write(tmp_path) -> None:
+    import fcntl
+
+    out = tmp_path / "out.plan"
+    stale = tmp_path / ".out.plan.k1ll3d_x.tmp"  # left by a write killed before its rename
+    stale.write_text('{"half": ')
+    other = tmp_path / ".out.plan.b.abcdefgh.tmp"  # belongs to target "out.plan.b"
+    other.write_text("x")
+    live = tmp_path / ".out.plan.wr1t1ng_.tmp"  # a concurrent write of the same target: locked, kept
+    live.write_text("y")
+    with live.open("rb") as held:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX)
+        res = CliRunner().invoke(main, ["export", str(_square()), "-o", str(out), "--to", "plan"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([out.name, other.name, live.name])
+
+
+def test_profile_figure_goes_through_the_atomic_writer(tmp_path) -> None:
+    """A planted stale temporary of the picture is removed: only the atomic writer does that."""
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_text(scenario_text(str(require_shared("dems/N44W072.hgt"))))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    out = tmp_path / "profile.png"
+    stale = tmp_path / ".profile.png.abcd1234.tmp"
+    stale.write_bytes(b"\x89PNG half")
+    res = CliRunner().invoke(main, ["profile", str(scenario), plan, "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes().startswith(b"\x89PNG") and not stale.exists()
+    res = CliRunner().invoke(main, ["profile", str(scenario), plan, "-o", f"{tmp_path / 'p.png'}/"])
+    assert res.exit_code == 2 and "trailing /" in res.output and "Traceback" not in res.output
+
+
+# Streams that grow while they are recorded (appended logs, the SITL console and logs collected after a
+# flight), not outputs replaced whole; and the files
+# of the DEM code, which another change owns.
+_STREAMS = {"mission_planner/bench/suite.py": 2, "mission_planner/sitl/fly.py": 3,  # the tlog; SITL logs copied
+            "mission_planner/sitl/runner.py": 1}
+
+
+def test_every_output_goes_through_the_atomic_writer() -> None:
+    import re
+
+    writer = re.compile(r"\.write_text\(|\.write_bytes\(|\bopen\([^)]*[\"'][wax]b?\+?[\"']|savefig\((?!buf)"
+                        r"|shutil\.copy|\.to_csv\(|json\.dump\(")
+    found = {}
+    for path in sorted((ROOT / "mission_planner").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith("mission_planner/terrain/") or rel in ("mission_planner/cli/dem.py",
+                                                                   "mission_planner/export/atomic.py"):
+            continue
+        hits = [line.strip() for line in path.read_text().splitlines() if writer.search(line)]
+        if hits:
+            found[rel] = hits
+    for rel, allowed in _STREAMS.items():
+        assert len(found.pop(rel, [])) <= allowed, rel
+    assert found == {}
+
+
+# ------------------------------------------------------------------------------------------------ input files
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/urandom", "/dev/null"])
+@pytest.mark.parametrize("command", [
+    lambda src, tmp: ["export", src, "-o", str(tmp / "out.kml")],
+    lambda src, tmp: ["check", str(ROOT / "examples" / "jacksboro.toml"), src],
+    lambda src, tmp: ["upload", src, "--connect", "udpout:127.0.0.1:9", "--heartbeat-timeout", "0.2"],
+    lambda src, tmp: ["validate", "--plan", str(_square()), "--log", src],
+    lambda src, tmp: ["validate", "--plan", src, "--log", str(require_shared("fixtures/logs/pymavlink__test.BIN"))],
+], ids=["export", "check", "upload", "validate-log", "validate-plan"])
+def test_device_inputs_are_refused_in_one_line(tmp_path, device, command) -> None:
+    res = CliRunner().invoke(main, command(device, tmp_path))
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, device, "character device, not a regular")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_fifo_input_is_refused_without_waiting_for_a_writer(tmp_path) -> None:
+    fifo = tmp_path / "in.plan"
+    os.mkfifo(fifo)
+    res = _cli("export", fifo, "-o", tmp_path / "out.kml", timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.decode().strip().count("\n") == 0
+    assert "named pipe (FIFO), not a regular mission file; give `-` to read standard input" in res.stderr.decode()
+    res = _cli("validate", "--plan", _square(), "--log", fifo, timeout=60)
+    assert res.returncode == 2 and b"named pipe (FIFO)" in res.stderr and b"Traceback" not in res.stderr
+
+
+def test_dash_reads_the_mission_from_standard_input(tmp_path) -> None:
+    out = tmp_path / "out.waypoints"
+    res = _cli("export", "-", "-o", out, input=_square().read_bytes())
+    assert res.returncode == 0, res.stderr
+    assert out.read_text().startswith("QGC WPL 110")
+
+
+def test_inputs_larger_than_the_cap_are_refused(tmp_path) -> None:
+    from mission_planner.export import atomic
+
+    big = tmp_path / "big.plan"
+    with big.open("wb") as handle:  # sparse: takes no disk
+        handle.truncate(atomic.MAX_INPUT_BYTES + 1)
+    res = CliRunner().invoke(main, ["export", str(big), "-o", str(tmp_path / "out.kml")])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.plan", "more than the 256 MiB a mission file may be")
+    log = tmp_path / "big.BIN"
+    with log.open("wb") as handle:
+        handle.truncate(atomic.MAX_LOG_BYTES + 1)
+    res = CliRunner().invoke(main, ["validate", "--plan", str(_square()), "--log", str(log)])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.BIN", "more than the 1024 MiB a log file may be")
+
+
+def test_a_symlink_loop_as_input_is_one_error_line(tmp_path) -> None:
+    loop = tmp_path / "loop.plan"
+    os.symlink(loop, loop)
+    for args in (["export", str(loop), "-o", str(tmp_path / "out.kml")],
+                 ["validate", "--plan", str(_square()), "--log", str(loop)],
+                 ["export", str(_square()), "-o", str(loop)]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "loop.plan", "symlink loop")
+
+
+# ------------------------------------------------------------------------------------------------ tracebacks
+
+def test_stdout_on_a_full_disk_is_one_error_line(tmp_path) -> None:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_text(scenario_text(str(require_shared("dems/N44W072.hgt"))))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    for args in (["check", scenario, plan], ["check", scenario, plan, "--json"],
+                 ["export", _square(), "-o", tmp_path / "out.kml"], ["--help"], ["--version"], ["check", "--help"]):
+        with open("/dev/full", "wb") as full:
+            res = _cli(*args, stdout=full)
+        err = res.stderr.decode()
+        assert res.returncode == 2, err
+        assert err.splitlines() == ["error: cannot write to standard output: No space left on device"], err
