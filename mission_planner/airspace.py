@@ -389,7 +389,7 @@ def read_zone_file(path: str | Path, frame, terrain) -> list[Zone]:
     try:
         data = json.loads(raw.decode("utf-8-sig"))
     except (UnicodeDecodeError, ValueError) as exc:
-        raise MissionFileError(f"{path}: not JSON ({exc}); no-fly zones come as GeoJSON, KML, KMZ or a .plan")
+        raise MissionFileError(f"{path}: not JSON ({exc}); no-fly zones come as GeoJSON, KML, KMZ or a .plan") from None
     if isinstance(data, dict) and data.get("fileType") == "Plan":
         return _plan_zones(data, path, frame, terrain)
     return _geojson_zones(data, path, frame, terrain)
