@@ -27,10 +27,11 @@ def render() -> str:
     """The Markdown text: one table per scenario table, every key with its default, range and meaning."""
     from mission_planner.scenario import REQUIRED_TABLES, SCHEMA, TOP_LEVEL
 
-    names = {int: "integer", float: "number", str: "string", list: "list", dict: "table"}
+    names = {int: "integer", float: "number", str: "string", list: "list", dict: "table", bool: "boolean"}
     parts = [INTRO]
     for table, keys in [("top level", TOP_LEVEL), *SCHEMA.items()]:
-        head = {"threats": "[[threats]] (zero or more)", "top level": "top level"}.get(table, f"[{table}]")
+        head = {"threats": "[[threats]] (zero or more)", "no_fly": "[[no_fly]] (zero or more: airspace zones)",
+                "rally": "[[rally]] (zero or more)", "top level": "top level"}.get(table, f"[{table}]")
         parts.append(f"## {head}\n\n| key | type | default | range | meaning |\n| --- | --- | --- | --- | --- |")
         for key, spec in keys.items():
             kind = " or ".join(dict.fromkeys(names[t] for t in spec.types))
@@ -38,8 +39,10 @@ def render() -> str:
                 kind = "number"
             if spec.default is not None:
                 default = f"`{spec.default!r}`"
-            elif table in REQUIRED_TABLES or table == "threats":
-                default = "required" if key in ("dem", "lat", "lon", "alt_amsl_m", "radius_m") else "—"
+            elif table in ("no_fly",):
+                default = "—"
+            elif table in REQUIRED_TABLES or table in ("threats", "rally"):
+                default = "required" if key in ("dem", "lat", "lon", "alt_amsl_m", "radius_m", "alt_rel_m") else "—"
                 if table in ("start", "goal") and key.startswith("alt_"):
                     default = "one of alt_agl_m / alt_amsl_m"
             else:

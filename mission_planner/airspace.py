@@ -67,6 +67,11 @@ class Zone:
 
         return dataclasses.replace(self, floor_m=-math.inf, ceiling_m=math.inf)
 
+    def key(self) -> tuple:
+        """What makes two zones the same zone (to 1e-7 degrees, a centimetre)."""
+        return (self.shape, self.inclusion, tuple((round(a, 7), round(b, 7)) for a, b in self.lla),
+                round(self.radius_m, 2), self.floor_m, self.ceiling_m)
+
     def contains_xy(self, x: float, y: float) -> bool:
         if self.shape == CIRCLE:
             return math.hypot(x - self.centre[0], y - self.centre[1]) <= self.radius_m
@@ -546,3 +551,51 @@ def fence_items(zones: list[Zone]) -> list:
             items.append(MissionItem(cmd, FRAME_GLOBAL, (float(z.radius_m), 0.0, 0.0, 0.0), round(lat, 7),
                                      round(lon, 7), 0.0))
     return items
+
+
+def zones_from_fence_items(items: list, frame, terrain, source: str = "the mission's geofence") -> list[Zone]:
+    """A MAVLink fence (MAV_MISSION_TYPE_FENCE items) as zones from the ground up without limit — what
+    ArduPilot and PX4 enforce: polygon vertices grouped by their count (param1), circles by radius."""
+    zones: list[Zone] = []
+    k = 0
+    while k < len(items):
+        it = items[k]
+        cmd = it.command
+        if cmd in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
+            n = int(round(it.params[0]))
+            group = items[k:k + n]
+            if n < 3 or len(group) < n or any(g.command != cmd for g in group):
+                raise MissionFileError(f"{source}: fence item {k}: a polygon of {n} vertices is incomplete")
+            zones.append(zone_from_lla(f"fence polygon {len(zones) + 1}", frame, terrain,
+                                       ring_lla=[(g.x, g.y) for g in group], inclusion=cmd == FENCE_POLYGON_INCLUSION,
+                                       source=source))
+            k += n
+        elif cmd in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
+            zones.append(zone_from_lla(f"fence circle {len(zones) + 1}", frame, terrain, centre_lla=(it.x, it.y),
+                                       radius_m=float(it.params[0]), inclusion=cmd == FENCE_CIRCLE_INCLUSION,
+                                       source=source))
+            k += 1
+        else:
+            k += 1  # a return point (5000) or another item: not a zone
+    return zones
+
+
+def threat_circles(scenario) -> list[Zone]:
+    """The threat spheres as full-height exclusion circles (their horizontal extent) — for a geofence."""
+    out = []
+    for i, (lat, lon, _alt, r) in enumerate(scenario.threats_lla):
+        name = scenario.threat_names[i] if i < len(scenario.threat_names) and scenario.threat_names[i] else \
+            f"threat #{i + 1}"
+        out.append(zone_from_lla(name, scenario.frame, scenario.terrain, centre_lla=(float(lat), float(lon)),
+                                 radius_m=float(r), source="threats"))
+    return out
+
+
+def endpoint_conflict(zone: Zone, name: str, xyz) -> str | None:
+    """Why `name` (start, goal) at frame point `xyz` cannot be where it is with `zone`, or None."""
+    x, y, z = (float(v) for v in xyz)
+    if zone.inclusion and not zone.contains_xy(x, y):
+        return f"{name} lies outside {zone.label()}"
+    if not zone.inclusion and zone.contains(x, y, z):
+        return f"{name} lies inside {zone.label()}"
+    return None

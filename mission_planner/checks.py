@@ -52,12 +52,12 @@ from mission_planner.mission import (
     Mission,
 )
 
-KINDS = ("turn", "turn_leg", "climb", "dive", "clearance", "threat", "nodata", "outside")
+KINDS = ("turn", "turn_leg", "climb", "dive", "clearance", "threat", "no_fly", "nodata", "outside")
 # Which element each kind's index refers to ("clearance" is a leg, or a waypoint for a turn arc).
 ELEMENT = {"turn": "waypoint", "turn_leg": "waypoint", "climb": "leg", "dive": "leg", "clearance": "leg",
-           "threat": "leg", "nodata": "leg", "outside": "waypoint"}
+           "threat": "leg", "no_fly": "leg", "nodata": "leg", "outside": "waypoint"}
 UNITS = {"turn": "deg", "turn_leg": "m", "climb": "deg", "dive": "deg", "clearance": "m", "threat": "m",
-         "nodata": "m", "outside": "m"}
+         "no_fly": "m", "nodata": "m", "outside": "m"}
 POSITION_COMMANDS = {NAV_TAKEOFF: "TAKEOFF", NAV_WAYPOINT: "WAYPOINT", NAV_LOITER_UNLIM: "LOITER_UNLIM",
                      NAV_LOITER_TURNS: "LOITER_TURNS", NAV_LOITER_TIME: "LOITER_TIME",
                      NAV_LOITER_TO_ALT: "LOITER_TO_ALT", NAV_LAND: "LAND"}
@@ -308,6 +308,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
             add("threat", leg, total, 0.0, f"leg {leg}{_leg_label(labels, leg)} flies {total:.0f} m inside "
                 f"threat {', '.join(names)}", where)
 
+    _judge_zones(scenario, path, nlegs, add, lla)
+
     order = {k: j for j, k in enumerate(KINDS)}
     out.sort(key=lambda x: (x.index if x.element == "waypoint" else x.index - 0.5, order[x.kind]))
     main = path.phase != TURN
@@ -382,6 +384,40 @@ def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
             f"it must keep {floor:.1f} m{terminal if terminal else ' (min_clearance_m)'}", where,
             element=element, label=label)
     return best
+
+
+def _judge_zones(scenario, path, nlegs: int, add, lla) -> None:
+    """No-fly and keep-in zones against the flown path (turn arcs, loiters, takeoff, landing and RTL
+    included): one violation per leg and phase, naming the zones and the metres flown in them."""
+    from mission_planner.airspace import ZoneArrays, penetration
+    from mission_planner.flight import PHASES, RTL, TURN
+
+    zones = list(getattr(scenario, "zones", []) or [])
+    if not zones or len(path.xyz) < 2:
+        return
+    flown = path.segments()
+    seg_leg = path.leg[1:]
+    seg_phase = path.phase[1:]
+    per_zone = [np.where(flown, penetration(path.xyz, ZoneArrays.of([z])), 0.0) for z in zones]
+    keys = sorted(set(zip(seg_leg.tolist(), seg_phase.tolist(), strict=True)))
+    for leg, phase in keys:
+        sel = (seg_leg == leg) & (seg_phase == phase)
+        hits = [(z, float(p[sel].sum()), p) for z, p in zip(zones, per_zone, strict=True) if p[sel].sum() > 1e-6]
+        if not hits:
+            continue
+        total = sum(h for _, h, _ in hits)
+        z0, _, p0 = max(hits, key=lambda h: h[1])
+        k = int(np.flatnonzero(sel)[np.argmax(p0[sel])])
+        where = lla(*(0.5 * (path.xyz[k, :2] + path.xyz[k + 1, :2])))
+        if phase == TURN:
+            what, element, index = f"the turn arc at waypoint {leg}", "waypoint", leg
+        elif phase == RTL:
+            what, element, index = "the return to launch (RTL)", "leg", nlegs + 1
+        else:
+            what, element, index = f"{PHASE_TEXT[PHASES[phase]]}leg {leg}", "leg", leg
+        names = ", ".join(f"{z.label()} ({h:.0f} m {'outside' if z.inclusion else 'inside'})" for z, h, _ in hits)
+        add("no_fly", index, total, 0.0, f"{what} flies {total:.0f} m in breach of {names}", where,
+            element=element, label="RTL" if phase == RTL else None)
 
 
 def _label(labels: list[str] | None, k: int) -> str:
@@ -564,6 +600,14 @@ def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True)
     route = mission_route(scenario, mission, model)
     if len(route.points) < 2:
         raise MissionFileError("the mission has one position item and an RTL; a route needs at least two points")
+    if mission.fence:
+        # The mission's own geofence is airspace too: the route must not breach what the autopilot enforces.
+        from mission_planner.airspace import zones_from_fence_items
+
+        have = {z.key() for z in scenario.zones if z.full_height().key() == z.key()}
+        fence = [z for z in zones_from_fence_items(mission.fence, scenario.frame, scenario.terrain)
+                 if z.key() not in have]
+        scenario = dataclasses.replace(scenario, zones=list(scenario.zones) + fence)
     report = check_route(scenario, route.points, route.labels, route.stops, model)
     report.notes.extend(route.notes)
     if failsafe and mission.home is not None and report.flown is not None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from mission_planner.airspace import ZoneArrays, swarm_penetration
 from mission_planner.terrain.grid import ground_at, locate
 
 PE = 3.5  # penalty constant Pe of (13)–(17)
@@ -27,7 +28,7 @@ class SegmentMetrics:
 
     length: np.ndarray
     altitude: np.ndarray  # mean AMSL altitude of the segment
-    inside: np.ndarray  # length inside threat spheres, summed over spheres
+    inside: np.ndarray  # length inside threat spheres (summed over spheres) and no-fly zones
     under: np.ndarray  # dividing points at or below the terrain (u_i)
     slope_bad: np.ndarray  # 1 where the flight-path angle is outside [φ_min, φ_max] (b_i)
     turn_bad: np.ndarray  # 1 where the heading change at W_i exceeds θ_max (a_i)
@@ -50,12 +51,17 @@ class Problem:
         self.start = np.asarray(scenario.start, dtype=np.float64)
         self.goal = np.asarray(scenario.goal, dtype=np.float64)
         self.threats = np.ascontiguousarray(scenario.threats, dtype=np.float64).reshape(-1, 4)
-        self.threat_norm = float(2.0 * self.threats[:, 3].sum()) if len(self.threats) else 1.0
+        # No-fly / keep-in zones (airspace.py) share the threat term: metres inside them count as metres
+        # inside a threat, normalised by the zones' sizes as the spheres are by their diameters.
+        self.zones = ZoneArrays.of(list(getattr(scenario, "zones", []) or []))
+        norm = float(2.0 * self.threats[:, 3].sum()) + self.zones.norm
+        self.threat_norm = norm if norm > 0 else 1.0
         v = scenario.vehicle
         self.max_turn_rad = math.radians(v.max_turn_deg)
         self.phi_min = -math.radians(v.max_dive_deg)
         self.phi_max = math.radians(v.max_climb_deg)
         self.safe_m = v.min_clearance_m
+        self.turn_radius_m = v.turn_radius_m
         sp = scenario.space
         self.z_min, self.z_max = sp.z_min_m, sp.z_max_m
         self.direct_m = float(np.linalg.norm(self.goal - self.start))
@@ -104,6 +110,9 @@ class Problem:
                         self.phi_max, self.max_turn_rad, *self.terrain_args, np.ascontiguousarray(mask, dtype=np.bool_),
                         np.ascontiguousarray(k_inside, dtype=np.float64),
                         np.ascontiguousarray(k_under, dtype=np.float64), length, alt, inside, under, slope, turn)
+        if len(self.zones):
+            swarm_penetration(pts, self.turn_radius_m, *self.zones.args(), np.ascontiguousarray(mask, dtype=np.bool_),
+                              inside)
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:

@@ -142,6 +142,19 @@ class FlownPath:
     stop_distance_m: np.ndarray  # distance along the path where each stop is reached
     notes: list[str] = field(default_factory=list)
     following: np.ndarray | None = None  # samples flown by terrain following (terrain-frame legs)
+    piece: np.ndarray | None = None  # which contiguous piece (a leg, a turn arc, a circle) each sample is on
+
+    def segments(self) -> np.ndarray:
+        """Boolean (n − 1,): sample i → i + 1 is a stretch actually flown (within one piece, or from one
+        piece's end to the next piece's start where they meet); False across the jumps between the legs
+        and the turn arcs listed after them."""
+        if len(self.xyz) < 2:
+            return np.zeros(0, bool)
+        if self.piece is None:
+            return np.ones(len(self.xyz) - 1, bool)
+        same = self.piece[1:] == self.piece[:-1]
+        gap = np.linalg.norm(np.diff(self.xyz, axis=0), axis=1)
+        return same | ((self.piece[1:] == self.piece[:-1] + 1) & (gap < 1.0))
 
     @property
     def clearance_m(self) -> np.ndarray:
@@ -531,6 +544,7 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
     leg = np.concatenate([np.full(len(p[0]), p[2]) for p in pieces]) if pieces else np.zeros(0, int)
     agl = np.concatenate([p[3] if p[3] is not None else np.full(len(p[0]), np.nan) for p in pieces]) \
         if pieces else np.zeros(0)
+    piece = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(pieces)]) if pieces else np.zeros(0, int)
     seg = np.hypot(*np.diff(xyz[:, :2], axis=0).T) if len(xyz) > 1 else np.zeros(0)
     distance = np.concatenate([[0.0], np.cumsum(seg)]) if len(xyz) else np.zeros(0)
     stop_distance = distance[np.clip(np.asarray(stop_at) - 1, 0, max(len(xyz) - 1, 0))] if len(xyz) else \
@@ -545,6 +559,7 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
         leg = np.concatenate([leg, arc_leg])
         agl = np.concatenate([agl, np.full(len(arc_xyz), np.nan)])
         distance = np.concatenate([distance, arc_d])
+        piece = np.concatenate([piece] + [np.full(len(a), len(pieces) + 1 + j) for j, (a, _) in enumerate(arcs)])
     ground = np.asarray(terrain.elevation(xyz[:, 0], xyz[:, 1], strict=False), dtype=float) if len(xyz) \
         else np.zeros(0)
     follow = np.isfinite(agl)
@@ -574,7 +589,7 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
         tail = near_ground(idx[::-1])[::-1]
         terminal[tail] = True
         floor[tail] = np.clip(np.minimum(err, 0.5 * (xyz[tail, 2] - z_ref)), 0.0, None)
-    return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes, follow)
+    return FlownPath(xyz, ground, distance, leg, phase, floor, terminal, stop_distance, notes, follow, piece)
 
 
 # --------------------------------------------------------------------------------------------------

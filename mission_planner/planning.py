@@ -158,15 +158,51 @@ def rally_lla(mission) -> np.ndarray:
     return np.array([[i.x, i.y, i.z + float(mission.home[2])] for i in mission.rally])
 
 
+def fence_scenario(scenario, fence: bool, fence_threats: bool):
+    """The scenario to plan when the mission carries a geofence, and the fence's zones.
+
+    A MAVLink fence shape has no floor or ceiling (ArduPilot AC_PolyFence_loader, PX4 Geofence: each
+    polygon or circle reaches from the ground up), so every zone written to the fence is planned
+    around at every altitude, and with `fence_threats` each threat becomes a full-height circle of
+    its radius as well — else the autopilot would breach its own fence flying over a zone the planner
+    let it overfly."""
+    import dataclasses
+
+    from mission_planner.airspace import threat_circles
+
+    if not (fence or fence_threats):
+        return scenario, []
+    zones = [z.full_height() for z in scenario.zones] if fence else list(scenario.zones)
+    written = list(zones) if fence else []
+    if fence_threats:
+        circles = threat_circles(scenario)
+        zones += circles
+        written += circles
+    return dataclasses.replace(scenario, zones=zones), written
+
+
+def user_rally_items(scenario) -> list:
+    """[[rally]] points as NAV_RALLY_POINT items (altitude relative to home)."""
+    from mission_planner.mission import FRAME_GLOBAL_RELATIVE_ALT, NAV_RALLY_POINT, MissionItem
+
+    return [MissionItem(NAV_RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), round(lat, 7), round(lon, 7),
+                        round(alt, 2), True, {}) for lat, lon, alt in scenario.rally]
+
+
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
-               paper_collision: bool = False, callback=None, repair: bool = True) -> PlanResult:
-    """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module)."""
+               paper_collision: bool = False, callback=None, repair: bool = True, fence: bool = False,
+               fence_threats: bool = False) -> PlanResult:
+    """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module).
+    `fence` writes the scenario's no-fly zones as the mission's geofence (and `fence_threats` the
+    threats as circles); see `fence_scenario`."""
+    from mission_planner.airspace import fence_items
     from mission_planner.checks import check_mission, check_route
     from mission_planner.cost import Problem
     from mission_planner.export import build_mission
     from mission_planner.flight import FlightModel, choose_takeoff
     from mission_planner.optimizers import run_optimizer
 
+    scenario, fence_zones = fence_scenario(scenario, fence, fence_threats)
     pl = scenario.planner
     clearance, divisions_used = collision_settings(scenario, paper_collision)
     problem = Problem(scenario, divisions=divisions_used, clearance_m=clearance)
@@ -200,6 +236,8 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
             lla = scenario.to_geodetic(pts)
             m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
                                  launch_heading_deg=heading, takeoff_alt_m=takeoff_alt)
+            m.fence = fence_items(fence_zones)
+            m.rally = user_rally_items(scenario)
             return lla, m, n, check_mission(scenario, m, model)
 
         route_lla, mission, build_notes, check = build(points)

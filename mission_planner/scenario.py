@@ -71,6 +71,25 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "radius_m": Key(NUM, None, "sphere radius, m", 1, 1e6),
         "name": Key((str,), "", "label shown in reports and plots"),
     },
+    "no_fly": {
+        "name": Key((str,), "", "label shown in reports and plots"),
+        "polygon": Key((list,), None, "the zone's ring: [[lat, lon], ...] (at least 3 points; or give lat, lon, "
+                       "radius_m for a circle)"),
+        "lat": Key(NUM, None, "circle centre latitude, degrees", -90, 90),
+        "lon": Key(NUM, None, "circle centre longitude, degrees", -180, 180),
+        "radius_m": Key(NUM, None, "circle radius, m", 1, 1e6),
+        "floor_m": Key(NUM, None, "lowest altitude of the zone, m (default: from the ground)", -500, 30000),
+        "ceiling_m": Key(NUM, None, "highest altitude of the zone, m (default: unlimited)", -500, 30000),
+        "reference": Key((str,), "amsl", "floor_m / ceiling_m above mean sea level (amsl) or the ground (agl: "
+                         "made AMSL conservatively over the zone's lowest / highest ground)", choices=("amsl", "agl")),
+        "inclusion": Key((bool,), False, "true: a keep-in zone (the route must stay inside), as a QGroundControl "
+                         "inclusion fence"),
+    },
+    "rally": {
+        "lat": Key(NUM, None, "rally point latitude, degrees", -90, 90),
+        "lon": Key(NUM, None, "rally point longitude, degrees", -180, 180),
+        "alt_rel_m": Key(NUM, None, "altitude above home, m (the aircraft loiters there after an RTL)", 0, 10000),
+    },
     "vehicle": {
         "airspeed_ms": Key(NUM, 18.0, "cruise airspeed, m/s (ArduPlane AIRSPEED_CRUISE, PX4 FW_AIRSPD_TRIM)",
                            3, 150),
@@ -200,6 +219,8 @@ class Scenario:
     planner: PlannerSettings
     mission: MissionSettings
     vertical_error_m: float = 10.0
+    zones: list = field(default_factory=list)  # mission_planner.airspace.Zone: no-fly / keep-in
+    rally: list = field(default_factory=list)  # (lat, lon, alt above home) from [[rally]]
 
     @property
     def frame(self):
@@ -332,7 +353,7 @@ def _check_table(path, table: str, values: Any, schema: dict[str, Key], label: s
         spec = schema[key]
         ok = isinstance(value, spec.types) and not (isinstance(value, bool) and bool not in spec.types)
         if not ok:
-            want = " or ".join({int: "integer", float: "number", str: "string", list: "list",
+            want = " or ".join({int: "integer", float: "number", str: "string", list: "list", bool: "boolean",
                                 dict: "table"}[t] for t in spec.types)
             if spec.types == NUM:
                 want = "number"
@@ -490,6 +511,21 @@ def _resolve(data: dict, path: Path) -> Scenario:
                 raise ScenarioError(f"{path}: [{name}] lies inside threat #{i + 1} "
                                     f"{t.get('name') or ''}(radius {t['radius_m']:g} m)".replace("  ", " "))
 
+    zones = _zones(path, data, frame, terrain, resolved, space)
+    rally = []
+    raw_rally = data.get("rally", [])
+    if not isinstance(raw_rally, list):
+        raise _fail(path, "", "rally", raw_rally, "must be an array of tables ([[rally]])")
+    for i, r in enumerate(raw_rally):
+        t = _check_table(path, "rally", r, SCHEMA["rally"], f"rally #{i + 1}")
+        for k in ("lat", "lon", "alt_rel_m"):
+            if k not in t:
+                raise ScenarioError(f"{path}: [rally #{i + 1}] missing key {k!r}")
+        x, y = frame.to_local(t["lat"], t["lon"])
+        if not bool(terrain.contains(float(x), float(y))[0]):
+            raise _fail(path, f"rally #{i + 1}", "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
+        rally.append((float(t["lat"]), float(t["lon"]), float(t["alt_rel_m"])))
+
     vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
     params = planner_t.pop("params", None) or {}
     planner = PlannerSettings(**planner_t, params=dict(params))
@@ -498,7 +534,45 @@ def _resolve(data: dict, path: Path) -> Scenario:
                                  for k, v in mission_t.items()})
     return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
                     tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
-                    float(terrain_t.get("vertical_error_m", 10.0)))
+                    float(terrain_t.get("vertical_error_m", 10.0)), zones, rally)
+
+
+def _zones(path, data: dict, frame, terrain, resolved: dict, space) -> list:
+    """[[no_fly]] tables as airspace zones; the start and the goal may lie in none (nor outside a keep-in)."""
+    from mission_planner.airspace import endpoint_conflict, zone_from_lla
+
+    raw = data.get("no_fly", [])
+    if not isinstance(raw, list):
+        raise _fail(path, "", "no_fly", raw, "must be an array of tables ([[no_fly]])")
+    zones = []
+    for i, z in enumerate(raw):
+        label = f"no_fly #{i + 1}"
+        t = _check_table(path, "no_fly", z, SCHEMA["no_fly"], label)
+        circle = [k for k in ("lat", "lon", "radius_m") if k in t]
+        if ("polygon" in t) == bool(circle) or (circle and len(circle) != 3):
+            raise ScenarioError(f"{path}: [{label}] needs either polygon = [[lat, lon], ...] or lat, lon and "
+                                "radius_m (a circle)")
+        kwargs = {"floor_m": t.get("floor_m"), "ceiling_m": t.get("ceiling_m"),
+                  "reference": t.get("reference", "amsl"), "inclusion": bool(t.get("inclusion", False)),
+                  "source": f"{path}: [{label}]"}
+        try:
+            if "polygon" in t:
+                ring = t["polygon"]
+                if not all(isinstance(p, list) and len(p) == 2 and all(isinstance(v, NUM) and not isinstance(v, bool)
+                                                                        for v in p) for p in ring):
+                    raise _fail(path, label, "polygon", ring, "must be a list of [lat, lon] number pairs")
+                zone = zone_from_lla(t.get("name", ""), frame, terrain, ring_lla=ring, **kwargs)
+            else:
+                zone = zone_from_lla(t.get("name", ""), frame, terrain, centre_lla=(t["lat"], t["lon"]),
+                                     radius_m=t["radius_m"], **kwargs)
+        except ScenarioError as exc:
+            raise ScenarioError(str(exc).replace(f"{path}: [{label}]: ", f"{path}: [{label}] ")) from None
+        for name in ("start", "goal"):
+            why = endpoint_conflict(zone, f"[{name}]", resolved[name])
+            if why:
+                raise ScenarioError(f"{path}: {why} ([{label}])")
+        zones.append(zone)
+    return zones
 
 
 def _open_auto(path, spec: str, terrain_t: dict, points: dict, threats: list, crop: dict, fill):
@@ -579,7 +653,7 @@ def schema_text() -> str:
     """Every scenario key with its default and meaning (for `--help` and the docs)."""
     lines = []
     for table, keys in SCHEMA.items():
-        head = "[[threats]]" if table == "threats" else f"[{table}]"
+        head = f"[[{table}]]" if table in ("threats", "no_fly", "rally") else f"[{table}]"
         lines.append(head)
         for key, spec in keys.items():
             default = "required" if spec.default is None and table in REQUIRED_TABLES else (

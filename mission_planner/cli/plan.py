@@ -12,6 +12,24 @@ import click
 from mission_planner.cli.options import OutputFile
 
 
+def add_zone_files(scenario, paths):
+    """The scenario with the zones of `paths` (GeoJSON, KML, KMZ, .plan geoFence) added."""
+    import dataclasses
+
+    from mission_planner.airspace import endpoint_conflict, read_zone_file
+    from mission_planner.errors import ScenarioError
+
+    zones = list(scenario.zones)
+    for p in paths:
+        for zone in read_zone_file(p, scenario.frame, scenario.terrain):
+            for name, xyz in (("the start", scenario.start), ("the goal", scenario.goal)):
+                why = endpoint_conflict(zone, name, xyz)
+                if why:
+                    raise ScenarioError(f"{p}: {why}")
+            zones.append(zone)
+    return dataclasses.replace(scenario, zones=zones)
+
+
 def _parse_params(values: tuple[str, ...]) -> dict:
     """--param KEY=VALUE pairs (numbers, true/false, or comma lists of numbers)."""
     out = {}
@@ -59,9 +77,18 @@ def _parse_params(values: tuple[str, ...]) -> dict:
                    "that the route passes the checker).")
 @click.option("--repair/--no-repair", default=True, show_default=True,
               help="Raise the waypoints of legs the proof finds too low by their deficit, and prove again.")
+@click.option("--no-fly", "no_fly", multiple=True, type=click.Path(dir_okay=False, exists=True), metavar="FILE",
+              help="No-fly zones from a GeoJSON, KML or KMZ file, or the geoFence of a QGroundControl .plan "
+              "(repeatable), added to the scenario's [[no_fly]].")
+@click.option("--fence", is_flag=True,
+              help="Write the no-fly zones into the mission's geofence, so the autopilot enforces them; a "
+              "MAVLink fence has no floor or ceiling, so they are then avoided at every altitude.")
+@click.option("--fence-from-threats", is_flag=True,
+              help="Also fence each threat as an exclusion circle of its radius (avoided at every altitude).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
-         ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, progress):
+         ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
+         fence_from_threats, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -83,6 +110,11 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
                                      iterations=iterations, divisions=divisions,
                                      params={**base_params, **extra})
     _check_algorithm_params("--param", scenario.planner)
+    if no_fly:
+        scenario = add_zone_files(scenario, no_fly)
+    if (fence or fence_from_threats) and fmt != "plan":
+        raise click.BadParameter(f"a {fmt} file holds no geofence; write a .plan (or upload the mission)",
+                                 param_hint="--fence")
     pl = scenario.planner
     ms = scenario.mission
 
@@ -101,7 +133,7 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     try:
         planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
                              altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
-                             callback=callback, repair=repair)
+                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

@@ -43,6 +43,7 @@ import math
 import numpy as np
 from numba import njit
 
+from mission_planner.airspace import segment_penetration
 from mission_planner.cost import (
     PE,
     SegmentMetrics,
@@ -352,16 +353,20 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     threat or has a dividing point under the terrain also pays C (feasibility first, as f_Cturn and
     f_Cslope already do). Shape (Nw, 3)."""
     out = np.empty((problem.n_waypoints, 3))
+    zones = problem.zones
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, problem.threats,
                   problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_max,
-                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args, out)
+                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args,
+                  *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
     return out
 
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min, z_max, max_turn, phi_min,
-                  phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, out):  # pragma: no cover - compiled
+                  phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                  zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
+    n_zones = zshape.shape[0]
     px, py, pz = start[0], start[1], start[2]
     qx, qy = 0.0, 0.0  # heading of the previous segment (horizontal)
     have_heading = False
@@ -401,9 +406,15 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
                 continue
             inside = segment_inside(px, py, pz, nx, ny, nz, threats)
             under = segment_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+            if n_zones > 0:  # no-fly / keep-in zones count as threats (cost.Problem)
+                inside += segment_penetration(px, py, pz, nx, ny, nz, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                                              zstart, zvx, zvy, zbuf)
             if last:
                 inside += segment_inside(nx, ny, nz, tx, ty, tz, threats)
                 under += segment_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+                if n_zones > 0:
+                    inside += segment_penetration(nx, ny, nz, tx, ty, tz, zshape, zinc, zfloor, zceil, zcircle,
+                                                  zbbox, zstart, zvx, zvy, zbuf)
             f += inside / threat_norm + under / nd  # (30), (33)
             if hard and (inside > 0.0 or under > 0.0):
                 f += pen
