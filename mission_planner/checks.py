@@ -101,6 +101,8 @@ class RouteProfile:
     waypoint_distance_m: np.ndarray
     floor_m: np.ndarray | None = None  # height above the ground each sample must keep
     terminal: np.ndarray | None = None  # samples near the takeoff / landing (terminal floor)
+    xy: np.ndarray | None = None  # (n, 2) frame position of each sample
+    zones: list = field(default_factory=list)  # the airspace zones judged (airspace.Zone)
 
 
 @dataclass
@@ -314,7 +316,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
     out.sort(key=lambda x: (x.index if x.element == "waypoint" else x.index - 0.5, order[x.kind]))
     main = path.phase != TURN
     profile = RouteProfile(path.distance_m[main], path.xyz[main, 2], path.ground_m[main], path.leg[main],
-                           path.stop_distance_m, path.floor_m[main], path.terminal[main]) if main.any() else None
+                           path.stop_distance_m, path.floor_m[main], path.terminal[main], path.xyz[main, :2],
+                           list(getattr(scenario, "zones", []) or [])) if main.any() else None
     turn_max = float(theta_deg.max()) if n > 2 else 0.0
     return CheckReport(
         violations=out, n_waypoints=n, length_m=float(length3.sum()),

@@ -62,6 +62,7 @@ def draw_map(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
     ax.clabel(cs, fontsize=6, fmt="%.0f")
     for x, y, _z, r in scenario.threats:
         ax.add_patch(Circle((x / 1e3, y / 1e3), r / 1e3, fill=True, fc=(1, 0, 0, 0.18), ec="red", lw=0.8))
+    _draw_zones_map(ax, scenario)
     for k, (name, pts) in enumerate(routes.items()):
         ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, "-o", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], ms=2.5,
                 lw=1.4, label=name)
@@ -73,6 +74,46 @@ def draw_map(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="best")
+
+
+def _draw_zones_map(ax, scenario) -> None:
+    """No-fly zones hatched purple, keep-in zones as a dashed purple outline, named."""
+    from matplotlib.patches import Circle
+    from matplotlib.patches import Polygon as MPolygon
+
+    from mission_planner.airspace import CIRCLE
+
+    for z in getattr(scenario, "zones", []) or []:
+        style = {"fill": not z.inclusion, "fc": (0.5, 0.25, 0.75, 0.18), "ec": (0.45, 0.2, 0.7), "lw": 1.0,
+                 "hatch": None if z.inclusion else "//", "ls": "--" if z.inclusion else "-"}
+        if z.shape == CIRCLE:
+            patch = Circle((z.centre[0] / 1e3, z.centre[1] / 1e3), z.radius_m / 1e3, **style)
+            at = (z.centre[0] / 1e3, z.centre[1] / 1e3)
+        else:
+            patch = MPolygon(z.ring / 1e3, closed=True, **style)
+            at = tuple(z.ring.mean(axis=0) / 1e3)
+        ax.add_patch(patch)
+        if z.name:
+            ax.annotate(z.name, at, fontsize=7, color=(0.35, 0.1, 0.55), ha="center")
+
+
+def _draw_zones_3d(ax, scenario) -> None:
+    """Each zone as the outline of its prism between floor and ceiling (clipped to the flight space)."""
+    from mission_planner.airspace import CIRCLE
+
+    z_lo, z_hi = scenario.space.z_min_m, scenario.space.z_max_m
+    for z in getattr(scenario, "zones", []) or []:
+        if z.shape == CIRCLE:
+            t = np.linspace(0, 2 * np.pi, 48)
+            ring = np.column_stack([z.centre[0] + z.radius_m * np.cos(t), z.centre[1] + z.radius_m * np.sin(t)])
+        else:
+            ring = np.vstack([z.ring, z.ring[:1]])
+        lo = max(z.floor_m, z_lo) if not z.inclusion else z_lo
+        hi = min(z.ceiling_m, z_hi) if not z.inclusion else z_hi
+        for h in (lo, hi):
+            ax.plot(ring[:, 0] / 1e3, ring[:, 1] / 1e3, np.full(len(ring), h), color=(0.45, 0.2, 0.7), lw=0.7)
+        for x, y in ring[:: max(1, len(ring) // 8)]:
+            ax.plot([x / 1e3, x / 1e3], [y / 1e3, y / 1e3], [lo, hi], color=(0.45, 0.2, 0.7), lw=0.5)
 
 
 def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None, clip: bool = True) -> None:
@@ -90,6 +131,7 @@ def draw_3d(ax, scenario, routes: dict[str, np.ndarray], grid=None, clip: bool =
             zs = np.where((zs >= z_lo) & (zs <= z_hi), zs, np.nan)
         ax.plot_wireframe(x / 1e3 + r / 1e3 * np.cos(u) * np.sin(v), y / 1e3 + r / 1e3 * np.sin(u) * np.sin(v), zs,
                           color="red", linewidth=0.3, alpha=0.5)
+    _draw_zones_3d(ax, scenario)
     for k, (name, pts) in enumerate(routes.items()):
         ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, pts[:, 2], "-", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)],
                 lw=2, label=name)

@@ -324,3 +324,31 @@ def test_zones_from_fence_items_refuses_a_broken_polygon():
     items = [MissionItem(5002, 0, (4.0, 0, 0, 0), 36.5 + k * 0.01, -84.2, 0.0) for k in range(3)]
     with pytest.raises(MissionFileError, match="incomplete"):
         zones_from_fence_items(items, sc.frame, sc.terrain)
+
+
+def test_show_and_profile_draw_the_zones(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle as MCircle
+    from matplotlib.patches import Polygon as MPolygon
+
+    from mission_planner.plots import draw_map
+
+    sc = _load(tmp_path, BAND + "[[no_fly]]\nname = \"C\"\nlat = 36.70\nlon = -84.30\nradius_m = 800\n")
+    fig, ax = plt.subplots()
+    draw_map(ax, sc, {})
+    polys = [p for p in ax.patches if isinstance(p, MPolygon)]
+    circles = [p for p in ax.patches if isinstance(p, MCircle) and p.get_hatch() == "//"]
+    plt.close(fig)
+    assert len(polys) == 1 and np.allclose(polys[0].get_xy()[:4], sc.zones[0].ring / 1e3)
+    assert len(circles) == 1 and circles[0].get_radius() == pytest.approx(0.8)
+    kml = _kml(tmp_path / "r2.kml", R2)
+    out = tmp_path / "f.plan"
+    assert CliRunner().invoke(main, ["plan", str(JACKSBORO), "--no-fly", str(kml), "--fence", "--seed", "2",
+                                     "-o", str(out)]).exit_code == 0
+    for cmd in (["show", str(JACKSBORO), str(out), "-o", str(tmp_path / "s.png")],
+                ["profile", str(JACKSBORO), str(out), "-o", str(tmp_path / "p.png")]):
+        r = CliRunner().invoke(main, cmd)
+        assert r.exit_code == 0 and (tmp_path / cmd[-1].split("/")[-1]).stat().st_size > 10_000, r.output

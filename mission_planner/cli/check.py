@@ -116,7 +116,9 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     if low.any():
         ax.fill_between(km, prof.altitude_m, ground + floor, where=low, color="red", alpha=0.5,
                         label="below the clearance floor")
-    bad_legs = {v.index for v in report.violations if v.element == "leg" and v.kind in ("climb", "dive", "threat")}
+    _draw_zones(ax, prof, base)
+    bad_legs = {v.index for v in report.violations if v.element == "leg" and v.kind in ("climb", "dive", "threat",
+                                                                                          "no_fly")}
     for leg in sorted(bad_legs):
         sel = prof.leg == leg
         ax.plot(km[sel], prof.altitude_m[sel], color="red", lw=3, alpha=0.7)
@@ -127,7 +129,7 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     if bad_wps:
         ax.plot(wp_km[bad_wps], wp_alt[bad_wps], "X", color="red", ms=9, label="turn / waypoint violation")
     for v in report.violations:
-        if v.element == "leg" and v.kind in ("climb", "dive", "threat", "clearance"):
+        if v.element == "leg" and v.kind in ("climb", "dive", "threat", "clearance", "no_fly"):
             s = 0.5 * (wp_km[v.index - 1] + wp_km[v.index]) if v.index < len(wp_km) else wp_km[-1]
             ax.annotate(v.kind, (s, np.interp(s * 1000, prof.distance_m, prof.altitude_m)), color="red",
                         fontsize=8, xytext=(0, 8), textcoords="offset points", ha="center")
@@ -142,6 +144,25 @@ def draw_profile(report, min_clearance_m: float, output: str | Path, title: str 
     from mission_planner.plots import save_figure
 
     return save_figure(fig, output, dpi=120)  # through the atomic writer; closes the figure
+
+
+def _draw_zones(ax, prof, base: float) -> None:
+    """Each no-fly zone's floor-to-ceiling extent where the route passes over (or under) it; keep-in
+    zones where the route is outside them."""
+    import numpy as np
+
+    if prof.xy is None:
+        return
+    top = max(float(np.nanmax(prof.altitude_m)), float(np.nanmax(prof.ground_m))) + 300.0
+    for k, z in enumerate(prof.zones):
+        inside = np.array([z.contains_xy(x, y) for x, y in prof.xy])
+        where = ~inside if z.inclusion else inside
+        if not where.any():
+            continue
+        lo = max(z.floor_m, base) if not z.inclusion else base
+        hi = min(z.ceiling_m, top) if not z.inclusion else top
+        ax.fill_between(prof.distance_m / 1000, lo, hi, where=where, color="#8040c0", alpha=0.22, linewidth=0,
+                        hatch="//", label=("outside " if z.inclusion else "") + (z.name or z.kind) if k < 6 else None)
 
 
 COMMANDS = [check, profile]
