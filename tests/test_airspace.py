@@ -129,7 +129,8 @@ def _load(tmp_path, extra: str):
     return load_scenario(p)
 
 
-BAND = "[[no_fly]]\nname = \"R-2\"\npolygon = [[36.575, -84.255], [36.575, -84.225], [36.545, -84.225], [36.545, -84.255]]\n"
+BAND = ("[[no_fly]]\nname = \"R-2\"\n"
+        "polygon = [[36.575, -84.255], [36.575, -84.225], [36.545, -84.225], [36.545, -84.255]]\n")
 
 
 def test_scenario_zones_and_their_errors(tmp_path):
@@ -184,8 +185,10 @@ def test_zone_files_kml_kmz_geojson_plan(tmp_path):
     gj.write_text(json.dumps({"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": {"name": "R-2 range", "ceiling_m": 2000},
          "geometry": {"type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in R2]]}},
-        {"type": "Feature", "properties": {"radius_m": 400}, "geometry": {"type": "Point", "coordinates": [-84.3, 36.7]}},
-        {"type": "Feature", "properties": {}, "geometry": {"type": "LineString", "coordinates": [[-84.3, 36.7], [-84.2, 36.6]]}},
+        {"type": "Feature", "properties": {"radius_m": 400},
+         "geometry": {"type": "Point", "coordinates": [-84.3, 36.7]}},
+        {"type": "Feature", "properties": {},
+         "geometry": {"type": "LineString", "coordinates": [[-84.3, 36.7], [-84.2, 36.6]]}},
     ]}))
     a, b, c = (read_zone_file(p, sc.frame, sc.terrain) for p in (kml, kmz, gj))
     assert a[0].name == "R-2 range" and len(a[0].ring) == 4  # the closing point is dropped
