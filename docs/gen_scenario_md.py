@@ -31,7 +31,8 @@ def render() -> str:
     parts = [INTRO]
     for table, keys in [("top level", TOP_LEVEL), *SCHEMA.items()]:
         head = {"threats": "[[threats]] (zero or more)", "no_fly": "[[no_fly]] (zero or more: airspace zones)",
-                "rally": "[[rally]] (zero or more)", "top level": "top level"}.get(table, f"[{table}]")
+                "rally": "[[rally]] (zero or more)", "goals": "[[goals]] (instead of [goal]: visited in order)",
+                "top level": "top level"}.get(table, f"[{table}]")
         parts.append(f"## {head}\n\n| key | type | default | range | meaning |\n| --- | --- | --- | --- | --- |")
         for key, spec in keys.items():
             kind = " or ".join(dict.fromkeys(names[t] for t in spec.types))
@@ -41,9 +42,9 @@ def render() -> str:
                 default = f"`{spec.default!r}`"
             elif table in ("no_fly",):
                 default = "—"
-            elif table in REQUIRED_TABLES or table in ("threats", "rally"):
+            elif table in REQUIRED_TABLES or table in ("threats", "rally", "goals"):
                 default = "required" if key in ("dem", "lat", "lon", "alt_amsl_m", "radius_m", "alt_rel_m") else "—"
-                if table in ("start", "goal") and key.startswith("alt_"):
+                if table in ("start", "goal", "goals") and key.startswith("alt_"):
                     default = "one of alt_agl_m / alt_amsl_m"
             else:
                 default = "derived"

@@ -51,18 +51,29 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
             max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / scenario.terrain.resolution_m))))
 
 
-def drop_close_waypoints(points, min_distance_m: float):
+def drop_close_waypoints(points, min_distance_m: float, protected=()):
     """The route without interior waypoints closer than `min_distance_m` (horizontally) to the last one
-    kept, and how many were dropped. S and T stay."""
+    kept, and how many were dropped. S, T and the `protected` indices (goals) stay; with `protected`
+    the new indices of those come back too: (points, dropped[, new protected])."""
+    protected = set(protected)
     keep = [0]
     for k in range(1, len(points) - 1):
-        if float(np.hypot(*(points[k, :2] - points[keep[-1], :2]))) >= min_distance_m:
+        if k in protected:
+            if float(np.hypot(*(points[k, :2] - points[keep[-1], :2]))) < min_distance_m and keep[-1] != 0 \
+                    and keep[-1] not in protected:
+                keep.pop()  # the goal stays; the waypoint just before it goes
             keep.append(k)
+        elif float(np.hypot(*(points[k, :2] - points[keep[-1], :2]))) >= min_distance_m:
+            nxt = min((j for j in protected if j > k), default=None)
+            if nxt is None or float(np.hypot(*(points[k, :2] - points[nxt, :2]))) >= min_distance_m:
+                keep.append(k)
     keep.append(len(points) - 1)
-    return points[keep], len(points) - len(keep)
+    if not protected:
+        return points[keep], len(points) - len(keep)
+    return points[keep], len(points) - len(keep), [keep.index(j) for j in sorted(protected)]
 
 
-def drop_climb_out_waypoints(points, home: np.ndarray, vehicle):
+def drop_climb_out_waypoints(points, home: np.ndarray, vehicle, first_protected: int | None = None):
     """The route without its leading waypoints inside the takeoff climb-out: closer to home than the
     run of the climb from the ground to the start's altitude (`flight.takeoff_climb_end`) plus two
     turn radii. The aircraft is still climbing there; the turn after the climb goes to the next one."""
@@ -73,7 +84,8 @@ def drop_climb_out_waypoints(points, home: np.ndarray, vehicle):
     end = takeoff_climb_end(home, np.array([1.0, 0.0]), float(points[0, 2]), vehicle)
     reach = float(end[0] - home[0]) + 2.0 * vehicle.turn_radius_m
     k = 1
-    while k < len(points) - 1 and float(np.hypot(*(points[k, :2] - home[:2]))) < reach:
+    stop = len(points) - 1 if first_protected is None else first_protected
+    while k < stop and float(np.hypot(*(points[k, :2] - home[:2]))) < reach:
         k += 1
     return np.vstack([points[:1], points[k:]]), k - 1
 
@@ -189,6 +201,70 @@ def user_rally_items(scenario) -> list:
                         round(alt, 2), True, {}) for lat, lon, alt in scenario.rally]
 
 
+def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False):
+    """The optimiser on each leg between consecutive goals ([[goals]]; one leg without them), each with
+    the scenario's [planner] settings and seed + leg index. Returns (result, points S..T with the goals
+    in them, indices of the intermediate goals, dividing points, collision clearance). `home_leg` plans
+    one more leg, from the last goal back to the start, which the goal then joins as an intermediate
+    one."""
+    import dataclasses
+
+    from mission_planner.cost import Problem
+    from mission_planner.optimizers import run_optimizer
+    from mission_planner.optimizers.base import OptimizerResult
+
+    pl = scenario.planner
+    stops = [scenario.start, *np.asarray(scenario.via).reshape(-1, 3), scenario.goal]
+    if home_leg:
+        stops.append(scenario.start)
+    parts, results, goal_idx = [], [], []
+    divisions_used, clearance = None, None
+    for k in range(len(stops) - 1):
+        leg = scenario if len(stops) == 2 else dataclasses.replace(
+            scenario, start=np.asarray(stops[k], float), goal=np.asarray(stops[k + 1], float), via=np.zeros((0, 3)),
+            planner=dataclasses.replace(pl, seed=pl.seed + k))
+        c, d = collision_settings(leg, paper_collision)
+        clearance = c if clearance is None else min(clearance, c)
+        divisions_used = d if divisions_used is None else max(divisions_used, d)
+        problem = Problem(leg, divisions=d, clearance_m=c)
+        r = run_optimizer(pl.algorithm, problem, seed=leg.planner.seed, iterations=pl.iterations,
+                          particles=pl.particles, callback=callback if k == 0 else None, **pl.params)
+        pts = problem.full(r.route[None])[0]
+        if k > 0:
+            goal_idx.append(sum(len(p) for p in parts) - 1)
+        parts.append(pts if k == 0 else pts[1:])
+        results.append(r)
+    if len(results) == 1:
+        return results[0], parts[0], [], divisions_used, clearance
+    points = np.vstack(parts)
+    terms = {t: float(sum(r.terms[t] for r in results)) for t in results[0].terms}
+    gcs = [r.gc for r in results]
+    combined = OptimizerResult(
+        results[0].algorithm, pl.seed, points[1:-1], float(sum(r.cost for r in results)), terms,
+        all(r.feasible for r in results), [float(sum(h)) for h in zip(*(r.history for r in results), strict=False)],
+        None if any(g is None for g in gcs) else max(gcs), int(sum(r.evaluations for r in results)),
+        float(sum(r.runtime_s for r in results)), {**results[0].params, "legs": len(results)})
+    return combined, points, goal_idx, divisions_used, clearance
+
+
+def goal_stops(scenario, points: np.ndarray, goal_idx: list[int]) -> dict[int, tuple[str, int]]:
+    """Route index → (name, loiter turns) of each intermediate goal: the turns the scenario asks for, or
+    one circle where the join's heading change is sharper than max_turn_deg (the legs were planned
+    apart, so the one arriving and the one leaving may meet at any angle)."""
+    from mission_planner.flight import turn_angles_deg
+
+    out = {}
+    names = list(getattr(scenario, "goal_names", []) or [])
+    turns = list(getattr(scenario, "goal_loiter_turns", []) or [])
+    theta = turn_angles_deg(points) if len(points) > 2 else np.zeros(len(points))
+    for n, j in enumerate(goal_idx):
+        want = turns[n] if n < len(turns) else 0
+        if want == 0 and theta[j] > scenario.vehicle.max_turn_deg:
+            want = 1
+        out[j] = (names[n] if n < len(names) else "", want)
+    return out
+
+
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
                paper_collision: bool = False, callback=None, repair: bool = True, fence: bool = False,
                fence_threats: bool = False) -> PlanResult:
@@ -197,26 +273,30 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     threats as circles); see `fence_scenario`."""
     from mission_planner.airspace import fence_items
     from mission_planner.checks import check_mission, check_route
-    from mission_planner.cost import Problem
     from mission_planner.export import build_mission
     from mission_planner.flight import FlightModel, choose_takeoff
-    from mission_planner.optimizers import run_optimizer
 
     scenario, fence_zones = fence_scenario(scenario, fence, fence_threats)
     pl = scenario.planner
-    clearance, divisions_used = collision_settings(scenario, paper_collision)
-    problem = Problem(scenario, divisions=divisions_used, clearance_m=clearance)
-    result = run_optimizer(pl.algorithm, problem, seed=pl.seed, iterations=pl.iterations,
-                           particles=pl.particles, callback=callback, **pl.params)
-    points = problem.full(result.route[None])[0]
+    from mission_planner.export.builder import DEFAULT_ENDING
+
+    # With [[goals]], an RTL ending comes home over a planned last leg (not the whole route flown back).
+    home_leg = len(np.asarray(scenario.via).reshape(-1, 3)) > 0 and (ending or DEFAULT_ENDING.get(firmware)) == "rtl"
+    result, points, goal_idx, divisions_used, clearance = _optimise_legs(scenario, paper_collision, callback,
+                                                                         home_leg)
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
-    points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
+    if goal_idx:
+        points, dropped, goal_idx = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m, goal_idx)
+    else:
+        points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
     model = FlightModel.of(scenario, firmware=firmware)
     notes: list[str] = [f"terrain: {n}" for n in scenario.terrain.dem.notes]
     home = np.array([points[0, 0], points[0, 1],
                      float(scenario.terrain.elevation(points[:1, 0], points[:1, 1], strict=False)[0])])
-    points, climbing = drop_climb_out_waypoints(points, home, scenario.vehicle)
+    points, climbing = drop_climb_out_waypoints(points, home, scenario.vehicle,
+                                                goal_idx[0] if goal_idx else None)
+    goal_idx = [j - climbing for j in goal_idx]
     if climbing:
         notes.append(f"{climbing} waypoint(s) within the takeoff climb-out of home (the climb to the start's "
                      "altitude and a turn) were dropped: the aircraft is still climbing there")
@@ -235,7 +315,8 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         def build(pts):
             lla = scenario.to_geodetic(pts)
             m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
-                                 launch_heading_deg=heading, takeoff_alt_m=takeoff_alt)
+                                 launch_heading_deg=heading, takeoff_alt_m=takeoff_alt,
+                                 goals=goal_stops(scenario, pts, goal_idx), planned_return=home_leg)
             m.fence = fence_items(fence_zones)
             m.rally = user_rally_items(scenario)
             return lla, m, n, check_mission(scenario, m, model)

@@ -64,6 +64,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "start": _POINT,
     "goal": _POINT,
+    "goals": {**_POINT,
+              "name": Key((str,), "", "label shown in reports and the mission"),
+              "loiter_turns": Key((int,), 0, "circles to fly at this goal (NAV_LOITER_TURNS; 0: fly through it — "
+                                  "but a join sharper than max_turn_deg gets one circle)", 0, 100)},
     "threats": {
         "lat": Key(NUM, None, "centre latitude, degrees", -90, 90),
         "lon": Key(NUM, None, "centre longitude, degrees", -180, 180),
@@ -137,7 +141,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 TOP_LEVEL = {"name": Key((str,), "", "scenario name"), "description": Key((str,), "", "free text")}
-REQUIRED_TABLES = ("terrain", "start", "goal")
+REQUIRED_TABLES = ("terrain", "start", "goal")  # [goal], or [[goals]] visited in order
 
 
 @dataclass
@@ -221,6 +225,9 @@ class Scenario:
     vertical_error_m: float = 10.0
     zones: list = field(default_factory=list)  # mission_planner.airspace.Zone: no-fly / keep-in
     rally: list = field(default_factory=list)  # (lat, lon, alt above home) from [[rally]]
+    via: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # [[goals]] before the last, in order
+    goal_names: list = field(default_factory=list)  # names of via goals, then of the goal
+    goal_loiter_turns: list = field(default_factory=list)  # loiter_turns of via goals, then of the goal
 
     @property
     def frame(self):
@@ -295,10 +302,14 @@ def area_points(path: str | Path) -> list[tuple[float, float, float]]:
     path = Path(path)
     data = _read_toml(path)
     out = []
-    for name in ("start", "goal"):
-        if name not in data:
+    goals = data.get("goals") if isinstance(data.get("goals"), list) else None
+    named = [("start", data.get("start"), SCHEMA["start"])]
+    named += ([(f"goals #{k + 1}", g, SCHEMA["goals"]) for k, g in enumerate(goals)] if goals
+              else [("goal", data.get("goal"), SCHEMA["goal"])])
+    for name, table, schema in named:
+        if table is None:
             raise ScenarioError(f"{path}: missing table [{name}]")
-        t = _check_table(path, name, data[name], SCHEMA[name])
+        t = _check_table(path, name, table, schema)
         for k in ("lat", "lon"):
             if k not in t:
                 raise ScenarioError(f"{path}: [{name}] missing key {k!r}")
@@ -377,10 +388,12 @@ def _resolve(data: dict, path: Path) -> Scenario:
             raise ScenarioError(f"{path}: unknown table {key!r}{_suggest(key, [*SCHEMA, *TOP_LEVEL])}; "
                                 f"allowed: {', '.join([*SCHEMA, *TOP_LEVEL])}")
     top = _check_table(path, "", {k: v for k, v in data.items() if k in TOP_LEVEL}, TOP_LEVEL, "top level")
+    if "goal" in data and "goals" in data:
+        raise ScenarioError(f"{path}: give [goal] or [[goals]] (several, visited in order), not both")
     for table in REQUIRED_TABLES:
-        if table not in data:
+        if table not in data and not (table == "goal" and "goals" in data):
             raise ScenarioError(f"{path}: missing table [{table}] (required: "
-                                f"{', '.join('[' + t + ']' for t in REQUIRED_TABLES)})")
+                                f"{', '.join('[' + t + ']' for t in REQUIRED_TABLES)}; or [[goals]])")
     terrain_t = _check_table(path, "terrain", data["terrain"], SCHEMA["terrain"])
     if "dem" not in terrain_t:
         raise ScenarioError(f"{path}: [terrain] missing key 'dem' (a DEM path or \"builtin:jacksboro\")")
@@ -395,14 +408,25 @@ def _resolve(data: dict, path: Path) -> Scenario:
         raise _fail(path, "terrain", "dem", dem_value, f"{auto[0]!r} stands alone: it already covers the scenario")
     sources = [d if d.startswith("builtin:") or auto else str(path.parent / d) for d in dem_list]
     points = {}
-    for name in ("start", "goal"):
-        t = _check_table(path, name, data[name], SCHEMA[name])
+    tables = [("start", data["start"], SCHEMA["start"])]
+    if "goals" in data:
+        goals = data["goals"]
+        if not isinstance(goals, list) or not goals:
+            raise _fail(path, "", "goals", goals, "must be a non-empty array of tables ([[goals]])")
+        for k, g in enumerate(goals[:-1]):
+            tables.append((f"goals #{k + 1}", g, SCHEMA["goals"]))
+        tables.append(("goal", goals[-1], SCHEMA["goals"]))
+    else:
+        tables.append(("goal", data["goal"], SCHEMA["goal"]))
+    for name, raw_t, schema in tables:
+        label = f"goals #{len(data['goals'])}" if name == "goal" and "goals" in data else name
+        t = _check_table(path, label, raw_t, schema)
         for k in ("lat", "lon"):
             if k not in t:
-                raise ScenarioError(f"{path}: [{name}] missing key {k!r}")
+                raise ScenarioError(f"{path}: [{label}] missing key {k!r}")
         alts = [k for k in ("alt_agl_m", "alt_amsl_m") if k in t]
         if len(alts) != 1:
-            raise ScenarioError(f"{path}: [{name}] needs exactly one of alt_agl_m / alt_amsl_m"
+            raise ScenarioError(f"{path}: [{label}] needs exactly one of alt_agl_m / alt_amsl_m"
                                 + (f" (got both: {t['alt_agl_m']}, {t['alt_amsl_m']})" if len(alts) == 2 else ""))
         points[name] = t
     raw_threats = data.get("threats", [])
@@ -492,7 +516,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
     if z_min >= z_max:
         raise _fail(path, "space", "z_max_m", z_max, f"must be above z_min_m ({z_min:g})")
     space = Space(*space_xy, z_min, z_max)
-    for name in ("start", "goal"):
+    for name in points:
         z = resolved[name][2]
         if not (z_min <= z <= z_max):
             key = "alt_agl_m" if "alt_agl_m" in points[name] else "alt_amsl_m"
@@ -506,7 +530,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
             raise _fail(path, f"threats #{i + 1}", "lat/lon", [t["lat"], t["lon"]], f"outside the DEM "
                         f"{dem.source}")
         tarr[i] = (x, y, t["alt_amsl_m"], t["radius_m"])
-        for name in ("start", "goal"):
+        for name in points:
             if np.linalg.norm(resolved[name] - tarr[i, :3]) <= tarr[i, 3]:
                 raise ScenarioError(f"{path}: [{name}] lies inside threat #{i + 1} "
                                     f"{t.get('name') or ''}(radius {t['radius_m']:g} m)".replace("  ", " "))
@@ -530,11 +554,15 @@ def _resolve(data: dict, path: Path) -> Scenario:
     params = planner_t.pop("params", None) or {}
     planner = PlannerSettings(**planner_t, params=dict(params))
     _check_algorithm_params(path, planner)
+    via = [n for n in points if n.startswith("goals #")]
     mission = MissionSettings(**{k: (float(v) if k in ("takeoff_heading_deg", "rtl_altitude_m") else v)
                                  for k, v in mission_t.items()})
     return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
                     tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
-                    float(terrain_t.get("vertical_error_m", 10.0)), zones, rally)
+                    float(terrain_t.get("vertical_error_m", 10.0)), zones, rally,
+                    np.array([resolved[n] for n in via]).reshape(-1, 3),
+                    [points[n].get("name", "") for n in [*via, "goal"]],
+                    [int(points[n].get("loiter_turns", 0)) for n in [*via, "goal"]])
 
 
 def _zones(path, data: dict, frame, terrain, resolved: dict, space) -> list:
@@ -567,7 +595,7 @@ def _zones(path, data: dict, frame, terrain, resolved: dict, space) -> list:
                                      radius_m=t["radius_m"], **kwargs)
         except ScenarioError as exc:
             raise ScenarioError(str(exc).replace(f"{path}: [{label}]: ", f"{path}: [{label}] ")) from None
-        for name in ("start", "goal"):
+        for name in resolved:
             why = endpoint_conflict(zone, f"[{name}]", resolved[name])
             if why:
                 raise ScenarioError(f"{path}: {why} ([{label}])")
@@ -653,7 +681,7 @@ def schema_text() -> str:
     """Every scenario key with its default and meaning (for `--help` and the docs)."""
     lines = []
     for table, keys in SCHEMA.items():
-        head = f"[[{table}]]" if table in ("threats", "no_fly", "rally") else f"[{table}]"
+        head = f"[[{table}]]" if table in ("threats", "no_fly", "rally", "goals") else f"[{table}]"
         lines.append(head)
         for key, spec in keys.items():
             default = "required" if spec.default is None and table in REQUIRED_TABLES else (

@@ -24,6 +24,7 @@ from mission_planner.mission import (
     FRAME_MISSION,
     NAV_LAND,
     NAV_LOITER_TO_ALT,
+    NAV_LOITER_TURNS,
     NAV_LOITER_UNLIM,
     NAV_RETURN_TO_LAUNCH,
     NAV_TAKEOFF,
@@ -80,7 +81,9 @@ def _check_choice(name: str, value: Any, choices) -> None:
 def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot", ending: str | None = None,
                   altitude_frame: str = "amsl", terrain: Any = None,
                   launch_heading_deg: float | None = None,
-                  takeoff_alt_m: float | None = None) -> tuple[Mission, list[str]]:
+                  takeoff_alt_m: float | None = None,
+                  goals: dict[int, tuple[str, int]] | None = None,
+                  planned_return: bool = False) -> tuple[Mission, list[str]]:
     """The fixed-wing mission flying `route_lla` ((N, 3) lat, lon, alt AMSL from S to T) and notes.
 
     The NAV_TAKEOFF is placed where its climb from home on `launch_heading_deg` (default: toward the
@@ -89,8 +92,14 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     position; ArduPlane ignores it and holds the course it is launched on, so the position records
     the heading to point the aircraft (`flight.launch_heading` reads it back).
 
+    `goals` (route index → (name, loiter turns)) marks intermediate goals of a [[goals]] scenario: a
+    goal with turns > 0 is a NAV_LOITER_TURNS (param1 turns, param3 the loiter radius), else a waypoint;
+    the planned return flies the same loiters on the way back. `planned_return`: the route already
+    ends over home (a planned last leg), so the RTL ending is the RTL item alone.
+
     Raises MissionFileError for an unknown firmware/ending/frame and for PX4 with terrain altitudes.
     """
+    goals = dict(goals or {})
     _check_choice("firmware", firmware, DEFAULT_ENDING)
     ending = DEFAULT_ENDING[firmware] if ending is None else ending
     _check_choice("ending", ending, ENDINGS)
@@ -153,13 +162,25 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     add(NAV_TAKEOFF, (pitch, 0.0, 0.0, yaw), t_lat, t_lon, takeoff_alt, t_ground, takeoff_frame)
     notes.append(f"takeoff: launch on {_bearing(start, np.array([t_lat, t_lon, 0.0])):.0f}° true (point the "
                  f"aircraft so), climb to {takeoff_alt:.1f} m AMSL ({takeoff_alt - home_ground:.0f} m above home)")
-    for point, ground in zip(route[1:], route_ground[1:], strict=True):
-        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
+    loiter_r = loiter_radius_m(vehicle)
+    for k, (point, ground) in enumerate(zip(route[1:], route_ground[1:], strict=True), start=1):
+        turns = goals.get(k, ("", 0))[1] if k < len(route) - 1 else 0
+        if turns > 0:
+            add(NAV_LOITER_TURNS, (float(turns), 0.0, loiter_r, 0.0), point[0], point[1], point[2], ground)
+        else:
+            add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
+    for k, (name, turns) in sorted(goals.items()):
+        what = f"{turns} loiter circle(s) of {loiter_r:.0f} m" if turns else "flown through"
+        notes.append(f"goal {name or f'at route point {k}'}: item {k} ({what})")
 
     legs = [(route[k], route[k + 1]) for k in range(len(route) - 1)]
     goal, goal_ground = route[-1], float(route_ground[-1])
     if ending == "rtl":
-        notes.extend(_add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw))
+        if planned_return:
+            notes.append("ending: the last leg, planned like the others, comes back over the start; then RTL: the "
+                         "aircraft circles home at its RTL altitude")
+        else:
+            notes.extend(_add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw, goals))
         items.append(MissionItem(NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
                                  {"doJumpId": len(items) + 1}))
     elif ending == "loiter":
@@ -244,7 +265,7 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     return notes
 
 
-def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw) -> list[str]:
+def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw, goals=None) -> list[str]:
     """The planned return before the RTL item: the outbound route flown back, waypoint by waypoint at
     the same altitudes, so that the RTL that follows starts over home instead of flying home at
     RTL_ALTITUDE through whatever lies between. The route's legs reversed keep their clearance,
@@ -260,8 +281,13 @@ def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add
         float(_ground(terrain, lat_l, lon_l)[0]))
     back = route[-2::-1]  # W_n .. W_1, then the start
     grounds = _ground(terrain, back[:, 0], back[:, 1])
-    for point, ground in zip(back, grounds, strict=True):
-        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], float(ground))
+    n = len(route)
+    for j, (point, ground) in enumerate(zip(back, grounds, strict=True)):
+        turns = (goals or {}).get(n - 2 - j, ("", 0))[1]  # a goal's loiter again: the join is as sharp back
+        if turns > 0:
+            add(NAV_LOITER_TURNS, (1.0, 0.0, radius, 0.0), point[0], point[1], point[2], float(ground))
+        else:
+            add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], float(ground))
     return [f"ending: the route flown back — a turn on a {radius:.0f} m loiter beyond the goal, the {len(back) - 1} "
             f"waypoint(s) in reverse at their altitudes, the start at {route[0][2]:.0f} m AMSL "
             f"({route[0][2] - home_ground:.0f} m above home) — then RTL: the aircraft circles home at its "
