@@ -129,3 +129,64 @@ def _leftover_sitl(out: Path) -> list[str]:
         if "mission-planner-arduplane-" in cmd:
             left.append(cmd)
     return left
+
+
+GOALS_SHORT = """name = "jacksboro_goals_short"
+[terrain]
+dem = "builtin:jacksboro"
+[start]
+lat = 36.60
+lon = -84.38
+alt_agl_m = 80
+[[goals]]
+name = "A"
+lat = 36.615
+lon = -84.355
+alt_agl_m = 120
+loiter_turns = 1
+[[goals]]
+name = "B"
+lat = 36.60
+lon = -84.33
+alt_agl_m = 100
+[vehicle]
+airspeed_ms = 18
+max_bank_deg = 45
+max_turn_deg = 60
+min_clearance_m = 40
+[space]
+z_max_m = 1500
+"""
+
+
+@pytest.mark.timeout(200)
+def test_fly_goals_mission_then_validate(arduplane, tmp_path):
+    """[[goals]] in ArduPlane SITL: a loiter at goal A, goal B, the planned way home, RTL; every item
+    reached in order, and validate passes (clearance judged 10 m below min_clearance_m: ArduPlane's
+    TECS lags the planned profile by about that much on climbs, the subject of the planned-equals-flown
+    work)."""
+    from mission_planner.export import read_mission
+
+    scenario = tmp_path / "goals.toml"
+    scenario.write_text(GOALS_SHORT)
+    plan = tmp_path / "goals.plan"
+    for seed in (2, 3, 4, 5):
+        res = _cli("plan", scenario, "-o", plan, "--waypoints", 3, "--iterations", 40, "--seed", seed, "--no-progress",
+                   timeout=120)
+        if res.returncode == 0:
+            break
+    assert res.returncode == 0, res.stdout + res.stderr
+    mission = read_mission(plan)
+    loiters = [(round(i.x, 5), round(i.y, 5), i.params[0]) for i in mission.items if i.command == 18]
+    assert (36.615, -84.355, 1.0) in loiters and mission.items[-1].command == 20
+    out = tmp_path / "flight"
+    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 170,
+               "--no-progress", timeout=190)
+    report = _check_flight(out, res)
+    val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
+               "--max-cross-track", 300, "--min-clearance", 30, timeout=120)
+    assert val.returncode == 0, val.stdout + val.stderr
+    verdict = json.loads(val.stdout)
+    assert verdict["verdict"] == "pass"
+    assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
+    assert not _leftover_sitl(out)
