@@ -25,13 +25,14 @@ Generated from `mission_planner.scenario.SCHEMA` by `python docs/gen_scenario_md
 
 def render() -> str:
     """The Markdown text: one table per scenario table, every key with its default, range and meaning."""
-    from mission_planner.scenario import REQUIRED_TABLES, SCHEMA, TOP_LEVEL
+    from mission_planner.scenario import LANDING_SCHEMA, REQUIRED_TABLES, SCHEMA, TOP_LEVEL
 
     names = {int: "integer", float: "number", str: "string", list: "list", dict: "table", bool: "boolean"}
     parts = [INTRO]
-    for table, keys in [("top level", TOP_LEVEL), *SCHEMA.items()]:
+    for table, keys in [("top level", TOP_LEVEL), *SCHEMA.items(), ("mission.landing", LANDING_SCHEMA)]:
         head = {"threats": "[[threats]] (zero or more)", "no_fly": "[[no_fly]] (zero or more: airspace zones)",
-                "rally": "[[rally]] (zero or more)", "goals": "[[goals]] (instead of [goal]: visited in order)",
+                "rally": "[[rally]] (zero or more)", "mission.landing": "[mission] landing = { ... } (inline table)",
+                "goals": "[[goals]] (instead of [goal]: visited in order)",
                 "top level": "top level"}.get(table, f"[{table}]")
         parts.append(f"## {head}\n\n| key | type | default | range | meaning |\n| --- | --- | --- | --- | --- |")
         for key, spec in keys.items():
@@ -40,6 +41,9 @@ def render() -> str:
                 kind = "number"
             if spec.default is not None:
                 default = f"`{spec.default!r}`"
+            elif table == "mission.landing":
+                default = "required" if key in ("lat", "lon") else "one of heading_deg / wind_from_deg" \
+                    if key in ("heading_deg", "wind_from_deg") else "—"
             elif table in ("no_fly",):
                 default = "—"
             elif table in REQUIRED_TABLES or table in ("threats", "rally", "goals"):

@@ -635,6 +635,49 @@ def loiter_floor_m(scenario, centre: np.ndarray, radius: float) -> float:
         float(scenario.vehicle.min_clearance_m)
 
 
+@dataclass
+class LandingPattern:
+    """A fixed-wing landing as QGroundControl's fixed-wing landing pattern writes it (and ArduPlane and
+    PX4 fly it): DO_LAND_START, a NAV_LOITER_TO_ALT whose centre lies on the approach line `distance_m`
+    before the touchdown, descending on the circle to the approach altitude, then NAV_LAND. The
+    aircraft leaves the circle on the tangent toward the touchdown (ArduPlane `verify_loiter_to_alt` →
+    `verify_loiter_heading`; PX4 `FixedWingModeManager` lines up from the loiter exit), so the glide
+    runs from that tangent point: the centre is placed at sqrt(glide run² + R²) so the glide itself has
+    the slope asked for."""
+
+    touchdown: np.ndarray  # frame x, y, ground
+    centre: np.ndarray  # loiter centre x, y, approach altitude AMSL
+    radius_m: float
+    heading_deg: float
+    glide_slope_deg: float
+    distance_m: float
+
+
+def landing_pattern(scenario, landing: dict, radius_m: float) -> LandingPattern:
+    """The pattern for a [mission] landing (scenario._landing); MissionPlannerError where its loiter
+    cannot keep min_clearance_m at the approach altitude."""
+    from mission_planner.errors import MissionPlannerError
+
+    x, y = (float(np.ravel(v)[0]) for v in scenario.frame.to_local(np.array([landing["lat"]]),
+                                                                    np.array([landing["lon"]])))
+    ground = float(scenario.terrain.elevation(np.array([x]), np.array([y]))[0])
+    h = math.radians(landing["heading_deg"])
+    u = np.array([math.sin(h), math.cos(h)])
+    approach = ground + landing["approach_agl_m"]
+    run = landing["approach_agl_m"] / math.tan(math.radians(landing["glide_slope_deg"]))
+    distance = math.hypot(run, radius_m)
+    centre = np.array([x - u[0] * distance, y - u[1] * distance, approach])
+    floor = loiter_floor_m(scenario, centre, radius_m)
+    if floor > approach + 1e-6:
+        raise MissionPlannerError(
+            f"landing at {landing['lat']:.6f}, {landing['lon']:.6f} heading {landing['heading_deg']:g}°: the approach "
+            f"loiter {distance:.0f} m before the touchdown needs {floor:.0f} m AMSL to keep min_clearance_m, above the "
+            f"approach altitude {approach:.0f} m ({landing['approach_agl_m']:g} m over the touchdown): raise "
+            "approach_agl_m, steepen glide_slope_deg, or land on another heading")
+    return LandingPattern(np.array([x, y, ground]), centre, float(radius_m), float(landing["heading_deg"]),
+                          float(landing["glide_slope_deg"]), float(distance))
+
+
 def return_is_safe(scenario, start: np.ndarray, dest: np.ndarray, radius: float,
                    loiter_floor: float | None = None) -> bool:
     """The RTL from `start` to `dest` (x, y, altitude AMSL; `rtl_path`) and the loiter there keep

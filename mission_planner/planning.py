@@ -201,7 +201,7 @@ def user_rally_items(scenario) -> list:
                         round(alt, 2), True, {}) for lat, lon, alt in scenario.rally]
 
 
-def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False):
+def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False, last=None):
     """The optimiser on each leg between consecutive goals ([[goals]]; one leg without them), each with
     the scenario's [planner] settings and seed + leg index. Returns (result, points S..T with the goals
     in them, indices of the intermediate goals, dividing points, collision clearance). `home_leg` plans
@@ -217,6 +217,8 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
     stops = [scenario.start, *np.asarray(scenario.via).reshape(-1, 3), scenario.goal]
     if home_leg:
         stops.append(scenario.start)
+    if last is not None:  # a landing: one more planned leg, to the approach loiter's centre
+        stops.append(np.asarray(last, float))
     parts, results, goal_idx = [], [], []
     divisions_used, clearance = None, None
     for k in range(len(stops) - 1):
@@ -245,6 +247,20 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
         None if any(g is None for g in gcs) else max(gcs), int(sum(r.evaluations for r in results)),
         float(sum(r.runtime_s for r in results)), {**results[0].params, "legs": len(results)})
     return combined, points, goal_idx, divisions_used, clearance
+
+
+def landing_for(scenario, ending: str | None):
+    """The landing pattern of the scenario's [mission] landing (None without one)."""
+    from mission_planner.export.builder import loiter_radius_m
+    from mission_planner.flight import landing_pattern
+
+    landing = getattr(scenario.mission, "landing", None)
+    if landing is None:
+        return None
+    if ending not in (None, "land"):
+        raise MissionPlannerError(f"ending {ending!r}: the scenario's [mission] landing ends the mission with a "
+                                  "landing; leave --ending out (or use land)")
+    return landing_pattern(scenario, landing, loiter_radius_m(scenario.vehicle))
 
 
 def goal_stops(scenario, points: np.ndarray, goal_idx: list[int]) -> dict[int, tuple[str, int]]:
@@ -280,10 +296,13 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     pl = scenario.planner
     from mission_planner.export.builder import DEFAULT_ENDING
 
+    landing = landing_for(scenario, ending)
+    if landing is not None:
+        ending = "land"
     # With [[goals]], an RTL ending comes home over a planned last leg (not the whole route flown back).
     home_leg = len(np.asarray(scenario.via).reshape(-1, 3)) > 0 and (ending or DEFAULT_ENDING.get(firmware)) == "rtl"
-    result, points, goal_idx, divisions_used, clearance = _optimise_legs(scenario, paper_collision, callback,
-                                                                         home_leg)
+    result, points, goal_idx, divisions_used, clearance = _optimise_legs(
+        scenario, paper_collision, callback, home_leg, None if landing is None else landing.centre)
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
     if goal_idx:
@@ -316,7 +335,8 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
             lla = scenario.to_geodetic(pts)
             m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
                                  launch_heading_deg=heading, takeoff_alt_m=takeoff_alt,
-                                 goals=goal_stops(scenario, pts, goal_idx), planned_return=home_leg)
+                                 goals=goal_stops(scenario, pts, goal_idx), planned_return=home_leg,
+                                 landing=landing)
             m.fence = fence_items(fence_zones)
             m.rally = user_rally_items(scenario)
             return lla, m, n, check_mission(scenario, m, model)

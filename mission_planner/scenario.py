@@ -138,7 +138,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                    "first waypoint; point the aircraft so)", 0, 360),
         "rtl_altitude_m": Key(NUM, None, "the vehicle's RTL altitude above home, m (ArduPlane RTL_ALTITUDE, PX4 "
                               "RTL_RETURN_ALT; default: the firmware's, 100 m / 60 m)", 0, 10000),
+        "landing": Key((dict,), None, "a fixed-wing landing after the goal: { lat, lon, heading_deg (or "
+                       "wind_from_deg), glide_slope_deg, approach_agl_m } — DO_LAND_START, a LOITER_TO_ALT "
+                       "approach, NAV_LAND (sets ending = land)"),
     },
+}
+LANDING_SCHEMA = {
+    "lat": Key(NUM, None, "touchdown latitude, degrees", -90, 90),
+    "lon": Key(NUM, None, "touchdown longitude, degrees", -180, 180),
+    "heading_deg": Key(NUM, None, "landing direction, deg true (the runway heading flown on final)", 0, 360),
+    "wind_from_deg": Key(NUM, None, "or: the wind's direction (from), deg true; the landing is into it", 0, 360),
+    "glide_slope_deg": Key(NUM, 4.5, "glide from the approach altitude to touchdown, deg (PX4 FW_LND_ANG "
+                           "allows 5)", 1, 10),
+    "approach_agl_m": Key(NUM, 60.0, "approach altitude above the touchdown, m: the LOITER_TO_ALT descends to "
+                          "it", 10, 1000),
 }
 TOP_LEVEL = {"name": Key((str,), "", "scenario name"), "description": Key((str,), "", "free text")}
 REQUIRED_TABLES = ("terrain", "start", "goal")  # [goal], or [[goals]] visited in order
@@ -205,6 +218,7 @@ class MissionSettings:
     altitude_frame: str = "amsl"
     takeoff_heading_deg: float | None = None
     rtl_altitude_m: float | None = None
+    landing: dict | None = None  # resolved [mission] landing: lat, lon, heading_deg, glide_slope_deg, approach_agl_m
 
 
 @dataclass
@@ -555,6 +569,8 @@ def _resolve(data: dict, path: Path) -> Scenario:
     planner = PlannerSettings(**planner_t, params=dict(params))
     _check_algorithm_params(path, planner)
     via = [n for n in points if n.startswith("goals #")]
+    if "landing" in mission_t:
+        mission_t["landing"] = _landing(path, mission_t, frame, terrain, inside_xy)
     mission = MissionSettings(**{k: (float(v) if k in ("takeoff_heading_deg", "rtl_altitude_m") else v)
                                  for k, v in mission_t.items()})
     return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
@@ -563,6 +579,31 @@ def _resolve(data: dict, path: Path) -> Scenario:
                     np.array([resolved[n] for n in via]).reshape(-1, 3),
                     [points[n].get("name", "") for n in [*via, "goal"]],
                     [int(points[n].get("loiter_turns", 0)) for n in [*via, "goal"]])
+
+
+def _landing(path, mission_t: dict, frame, terrain, inside_xy) -> dict:
+    """[mission] landing, checked: the touchdown inside the flight space over valid ground, one of
+    heading_deg / wind_from_deg (landing into the wind), and the ending land."""
+    t = _check_table(path, "mission.landing", mission_t["landing"], LANDING_SCHEMA)
+    for k in ("lat", "lon"):
+        if k not in t:
+            raise ScenarioError(f"{path}: [mission.landing] missing key {k!r}")
+    given = [k for k in ("heading_deg", "wind_from_deg") if k in t]
+    if len(given) != 1:
+        raise ScenarioError(f"{path}: [mission.landing] needs exactly one of heading_deg (the runway heading) and "
+                            "wind_from_deg (landing into the wind)")
+    if mission_t.get("ending") not in (None, "land"):
+        raise _fail(path, "mission", "ending", mission_t["ending"], "a [mission] landing ends the mission with it: "
+                    "use ending = \"land\" or leave ending out")
+    x, y = (float(v) for v in frame.to_local(t["lat"], t["lon"]))
+    if not inside_xy(x, y):
+        raise _fail(path, "mission.landing", "lat/lon", [t["lat"], t["lon"]], "outside the flight space")
+    if not math.isfinite(float(terrain.elevation(x, y, strict=False))):
+        raise _fail(path, "mission.landing", "lat/lon", [t["lat"], t["lon"]], "the DEM has no data there")
+    return {"lat": float(t["lat"]), "lon": float(t["lon"]),
+            "heading_deg": float(t["heading_deg"] if "heading_deg" in t else t["wind_from_deg"]) % 360.0,
+            "glide_slope_deg": float(t.get("glide_slope_deg", 4.5)),
+            "approach_agl_m": float(t.get("approach_agl_m", 60.0))}
 
 
 def _zones(path, data: dict, frame, terrain, resolved: dict, space) -> list:

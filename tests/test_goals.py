@@ -106,8 +106,9 @@ def test_a_sharp_join_gets_a_loiter(tmp_path):
     from mission_planner.planning import plan_route
     from mission_planner.scenario import load_scenario
 
+    back = "[[goals]]\nname = \"back\"\nlat = 36.56\nlon = -84.33\nalt_agl_m = 100\n"
     text = GOALS.replace("lat = 36.52\nlon = -84.11", "lat = 36.61\nlon = -84.34").replace(
-        "loiter_turns = 2\n", "").replace("[[goals]]\nname = \"back\"\nlat = 36.56\nlon = -84.33\nalt_agl_m = 100\n", "")
+        "loiter_turns = 2\n", "").replace(back, "")
     sc = load_scenario(_write(tmp_path, text))
     res = plan_route(sc, firmware="ardupilot", ending="loiter", altitude_frame="amsl")
     assert res.feasible, [v.message for v in res.check.violations]

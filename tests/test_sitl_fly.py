@@ -190,3 +190,36 @@ def test_fly_goals_mission_then_validate(arduplane, tmp_path):
     assert verdict["verdict"] == "pass"
     assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
     assert not _leftover_sitl(out)
+
+
+@pytest.mark.timeout(200)
+def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
+    """[mission] landing: goals A and B, then DO_LAND_START, LOITER_TO_ALT and NAV_LAND back at the
+    start on heading 180°, flown in ArduPlane SITL to touchdown (disarmed, landed), and validate passes
+    (clearance judged 10 m below min_clearance_m, as for the goals flight)."""
+    from mission_planner.export import read_mission
+
+    scenario = tmp_path / "land.toml"
+    scenario.write_text(GOALS_SHORT.replace("[vehicle]", "[mission]\nlanding = { lat = 36.60, lon = -84.38, "
+                                                         "heading_deg = 180 }\n\n[vehicle]"))
+    plan = tmp_path / "land.plan"
+    for seed in (2, 3, 4, 5):
+        res = _cli("plan", scenario, "-o", plan, "--waypoints", 3, "--iterations", 40, "--seed", seed, "--no-progress",
+                   timeout=120)
+        if res.returncode == 0:
+            break
+    assert res.returncode == 0, res.stdout + res.stderr
+    commands = [i.command for i in read_mission(plan).items]
+    assert commands[-3:] == [189, 31, 21]  # DO_LAND_START, NAV_LOITER_TO_ALT, NAV_LAND
+    out = tmp_path / "flight"
+    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 170,
+               "--no-progress", timeout=190)
+    assert res.returncode == 0, res.stdout + res.stderr
+    report = json.loads((out / "flight.json").read_text())
+    assert report["completed"] and "landed" in report["ended_by"], report["ended_by"]
+    assert report["params"]["RTL_AUTOLAND"] == 3.0  # else ArduPlane refuses to arm with a DO_LAND_START
+    val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
+               "--max-cross-track", 300, "--min-clearance", 30, timeout=120)
+    assert val.returncode == 0, val.stdout + val.stderr
+    assert json.loads(val.stdout)["verdict"] == "pass"
+    assert not _leftover_sitl(out)

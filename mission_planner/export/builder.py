@@ -83,7 +83,7 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
                   launch_heading_deg: float | None = None,
                   takeoff_alt_m: float | None = None,
                   goals: dict[int, tuple[str, int]] | None = None,
-                  planned_return: bool = False) -> tuple[Mission, list[str]]:
+                  planned_return: bool = False, landing=None) -> tuple[Mission, list[str]]:
     """The fixed-wing mission flying `route_lla` ((N, 3) lat, lon, alt AMSL from S to T) and notes.
 
     The NAV_TAKEOFF is placed where its climb from home on `launch_heading_deg` (default: toward the
@@ -95,7 +95,9 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     `goals` (route index → (name, loiter turns)) marks intermediate goals of a [[goals]] scenario: a
     goal with turns > 0 is a NAV_LOITER_TURNS (param1 turns, param3 the loiter radius), else a waypoint;
     the planned return flies the same loiters on the way back. `planned_return`: the route already
-    ends over home (a planned last leg), so the RTL ending is the RTL item alone.
+    ends over home (a planned last leg), so the RTL ending is the RTL item alone. `landing`
+    (flight.LandingPattern): the route ends at its loiter centre; the ending is DO_LAND_START, the
+    NAV_LOITER_TO_ALT there down to the approach altitude and NAV_LAND at the touchdown.
 
     Raises MissionFileError for an unknown firmware/ending/frame and for PX4 with terrain altitudes.
     """
@@ -163,7 +165,8 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     notes.append(f"takeoff: launch on {_bearing(start, np.array([t_lat, t_lon, 0.0])):.0f}° true (point the "
                  f"aircraft so), climb to {takeoff_alt:.1f} m AMSL ({takeoff_alt - home_ground:.0f} m above home)")
     loiter_r = loiter_radius_m(vehicle)
-    for k, (point, ground) in enumerate(zip(route[1:], route_ground[1:], strict=True), start=1):
+    body = route[1:-1] if landing is not None else route[1:]
+    for k, (point, ground) in enumerate(zip(body, route_ground[1:len(body) + 1], strict=True), start=1):
         turns = goals.get(k, ("", 0))[1] if k < len(route) - 1 else 0
         if turns > 0:
             add(NAV_LOITER_TURNS, (float(turns), 0.0, loiter_r, 0.0), point[0], point[1], point[2], ground)
@@ -183,6 +186,8 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
             notes.extend(_add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw, goals))
         items.append(MissionItem(NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
                                  {"doJumpId": len(items) + 1}))
+    elif landing is not None:
+        notes.extend(_add_landing_pattern(scenario, terrain, route, landing, add, items, firmware, yaw))
     elif ending == "loiter":
         radius = loiter_radius_m(vehicle)
         add(NAV_LOITER_UNLIM, (0.0, 0.0, radius, 0.0), goal[0], goal[1], goal[2], goal_ground)
@@ -197,6 +202,10 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     if firmware == "ardupilot":
         notes.append("ArduPilot: the uploaded list starts with home as item 0 (a .plan keeps it in "
                      "plannedHomePosition, a .waypoints file in row 0)")
+        if any(i.command == DO_LAND_START for i in items):
+            notes.append("ArduPlane will not arm with a DO_LAND_START while RTL_AUTOLAND is 0 "
+                         "(AP_Arming_Plane::mission_checks): set RTL_AUTOLAND 3 to keep RTL going home as the "
+                         "failsafe proof assumes (1 or 2 land through this sequence after an RTL instead)")
     if altitude_frame == "relative":
         notes.append(f"altitudes relative to home: {home_ground:.1f} m AMSL subtracted")
     elif altitude_frame == "terrain":
@@ -263,6 +272,29 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     legs[-1] = (previous, approach)
     legs.append((approach, touchdown))
     return notes
+
+
+def _add_landing_pattern(scenario, terrain, route, landing, add, items, firmware, yaw) -> list[str]:
+    """DO_LAND_START, NAV_LOITER_TO_ALT at the pattern's centre (the route's last point) down to the
+    approach altitude, NAV_LAND at the touchdown (see flight.LandingPattern). ArduPilot's DO_LAND_START
+    carries the loiter's position (as Mission Planner writes it); PX4's is frame 2 with zeros."""
+    lat_c, lon_c = float(route[-1][0]), float(route[-1][1])
+    ground_c = float(_ground(terrain, lat_c, lon_c)[0])
+    approach = float(landing.centre[2])
+    lla = scenario.to_geodetic(np.array([landing.touchdown]))[0]
+    if firmware == "px4":
+        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                 {"doJumpId": len(items) + 1}))
+    else:
+        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat_c, lon_c, approach, ground_c)
+    add(NAV_LOITER_TO_ALT, (0.0, landing.radius_m, 0.0, 0.0), lat_c, lon_c, approach, ground_c)
+    add(NAV_LAND, (0.0, 0.0, 0.0, yaw), float(lla[0]), float(lla[1]), float(landing.touchdown[2]),
+        float(landing.touchdown[2]))
+    return [f"ending: landing at {lla[0]:.6f}, {lla[1]:.6f} ({landing.touchdown[2]:.1f} m AMSL) on heading "
+            f"{landing.heading_deg:.0f}°: DO_LAND_START, a {landing.radius_m:.0f} m LOITER_TO_ALT "
+            f"{landing.distance_m:.0f} m before the touchdown down to {approach:.0f} m AMSL "
+            f"({approach - landing.touchdown[2]:.0f} m above it), "
+            f"then a {landing.glide_slope_deg:g}° glide to NAV_LAND"]
 
 
 def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add, yaw, goals=None) -> list[str]:

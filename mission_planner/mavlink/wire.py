@@ -21,6 +21,7 @@ from mission_planner.mission import (
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_GLOBAL_TERRAIN_ALT_INT,
     MISSION_TYPE_MISSION,
+    NAV_LAND,
     NAV_RETURN_TO_LAUNCH,
     NAV_WAYPOINT,
     MissionItem,
@@ -111,11 +112,17 @@ def home_item(home: tuple[float, float, float] | None) -> MissionItem:
 
 
 def ardupilot_returned(wire: WireItem) -> WireItem:
-    """What ArduPilot sends back for an item it stored: INT frames as their float numbers, RTL in frame 0."""
+    """What ArduPilot sends back for an item it stored: INT frames as their float numbers, RTL in frame 0,
+    and a NAV_LAND's param4 as ±1: `AP_Mission::mavlink_int_to_mission_cmd` keeps only its sign (the
+    deepstall yaw direction, `loiter_ccw = is_negative(param4)`, unchanged for NaN) and
+    `mission_cmd_to_mavlink_int` writes `loiter_ccw ? -1 : 1` (seen in ArduPlane SITL: 0 came back 1)."""
     frame = FRAME_FROM_INT.get(wire.frame, wire.frame)
     if wire.command == NAV_RETURN_TO_LAUNCH:
         frame = FRAME_GLOBAL
-    return replace(wire, frame=frame)
+    out = replace(wire, frame=frame)
+    if wire.command == NAV_LAND:
+        out = replace(out, param4=-1.0 if (not math.isnan(wire.param4) and wire.param4 < 0) else 1.0)
+    return out
 
 
 FRAME_TO_INT = {v: k for k, v in FRAME_FROM_INT.items()}

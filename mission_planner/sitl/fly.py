@@ -41,6 +41,7 @@ from pymavlink import mavutil  # noqa: E402
 import mission_planner.mavlink as mp_mavlink  # noqa: E402
 from mission_planner.errors import MavlinkError, MissionPlannerError  # noqa: E402
 from mission_planner.mission import (  # noqa: E402
+    DO_LAND_START,  # noqa: E402
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_GLOBAL_TERRAIN_ALT_INT,
     NAV_LAND,
@@ -375,6 +376,12 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
     for warning in mission_warnings(mission, want):
         echo(f"warning: {warning}")
     params = derive_params(scenario.vehicle, sitl)
+    if sitl == "arduplane" and any(i.command == DO_LAND_START for i in mission.items):
+        # ArduPlane (AP_Arming_Plane::mission_checks) refuses to arm with a DO_LAND_START while
+        # RTL_AUTOLAND is 0; 3 ("only for go-around") arms and keeps RTL going home, as the proof models.
+        params.values["RTL_AUTOLAND"] = 3.0
+        params.notes.append("RTL_AUTOLAND 3: the mission has a DO_LAND_START (ArduPlane will not arm with 0); "
+                            "RTL still goes home")
     for note in params.notes:
         echo(f"note: {note}")
     params.write(out_dir / ("vehicle.parm" if sitl == "arduplane" else "vehicle.params"))
