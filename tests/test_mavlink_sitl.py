@@ -98,6 +98,20 @@ ARDUPILOT_CLIENT = """
     signed = upload(mission, "tcp:127.0.0.1:5762", signing_key=key, heartbeat_timeout_s=30)
     assert signed.verified
     print(signed.summary())
+    # A planned mission's geofence (plan --fence --fence-from-threats) back vertex for vertex.
+    import os
+    from mission_planner.export import read_mission
+    if os.path.exists("fenced.plan"):
+        fenced = read_mission("fenced.plan")
+        # planned over Jacksboro, uploaded to a SITL at CMAC: the home check would rightly refuse it
+        res = upload(fenced, "tcp:127.0.0.1:5762", signing_key=key, heartbeat_timeout_s=30, timeout_s=120,
+                     home_tolerance_m=None)
+        assert res.verified and res.counts["geofence"] == len(fenced.fence), res
+        back = download("tcp:127.0.0.1:5762", signing_key=key, heartbeat_timeout_s=30).mission
+        sent = [(m.command, round(m.x, 7), round(m.y, 7), m.params[0]) for m in fenced.fence]
+        got = [(b.command, round(b.x, 7), round(b.y, 7), b.params[0]) for b in back.fence]
+        assert got == sent, (got, sent)
+        print("FENCE", len(got), "items back vertex for vertex")
     print("ARDUPILOT-SITL-OK")
 """
 
@@ -105,8 +119,21 @@ ARDUPILOT_CLIENT = """
 @pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
                                                   "arduplane on PATH")
 def test_arduplane_sitl_upload_verify_download_signing(tmp_path):
-    out = _run_in_netns(_arduplane_start(), ARDUPILOT_CLIENT, tmp_path)
-    assert "ARDUPILOT-SITL-OK" in out
+    """Upload, verify, download and signing on ArduPlane SITL; then, in the same session, the geofence
+    of a planned mission (plan --no-fly KML --fence --fence-from-threats: an exclusion polygon and three
+    circles) uploaded with the fence protocol and downloaded back vertex for vertex."""
+    from click.testing import CliRunner
+    from test_airspace import R2, _kml
+
+    from mission_planner.cli import main
+
+    kml = _kml(tmp_path / "r2.kml", R2)
+    r = CliRunner().invoke(main, ["plan", str(REPO / "examples" / "jacksboro.toml"), "--no-fly", str(kml), "--fence",
+                                  "--fence-from-threats", "--seed", "2", "-o", str(tmp_path / "fenced.plan")])
+    assert r.exit_code == 0, r.output
+    client = ARDUPILOT_CLIENT.replace('"fenced.plan"', repr(str(tmp_path / "fenced.plan")))
+    out = _run_in_netns(_arduplane_start(), client, tmp_path)
+    assert "ARDUPILOT-SITL-OK" in out and "FENCE 7 items back vertex for vertex" in out
 
 
 PX4_CLIENT = """
@@ -205,3 +232,4 @@ ARDUPILOT_PREFLIGHT_CLIENT = """
 def test_arduplane_sitl_refuses_terrain_frame_without_data_and_another_home(tmp_path):
     out = _run_in_netns(_arduplane_start(), ARDUPILOT_PREFLIGHT_CLIENT, tmp_path)
     assert "ARDUPILOT-PREFLIGHT-OK" in out
+

@@ -160,43 +160,12 @@ z_max_m = 1500
 
 
 @pytest.mark.timeout(200)
-def test_fly_goals_mission_then_validate(arduplane, tmp_path):
-    """[[goals]] in ArduPlane SITL: a loiter at goal A, goal B, the planned way home, RTL; every item
-    reached in order, and validate passes (clearance judged 10 m below min_clearance_m: ArduPlane's
-    TECS lags the planned profile by about that much on climbs, the subject of the planned-equals-flown
-    work)."""
-    from mission_planner.export import read_mission
-
-    scenario = tmp_path / "goals.toml"
-    scenario.write_text(GOALS_SHORT)
-    plan = tmp_path / "goals.plan"
-    for seed in (2, 3, 4, 5):
-        res = _cli("plan", scenario, "-o", plan, "--waypoints", 3, "--iterations", 40, "--seed", seed, "--no-progress",
-                   timeout=120)
-        if res.returncode == 0:
-            break
-    assert res.returncode == 0, res.stdout + res.stderr
-    mission = read_mission(plan)
-    loiters = [(round(i.x, 5), round(i.y, 5), i.params[0]) for i in mission.items if i.command == 18]
-    assert (36.615, -84.355, 1.0) in loiters and mission.items[-1].command == 20
-    out = tmp_path / "flight"
-    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 170,
-               "--no-progress", timeout=190)
-    report = _check_flight(out, res)
-    val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
-               "--max-cross-track", 300, "--min-clearance", 30, timeout=120)
-    assert val.returncode == 0, val.stdout + val.stderr
-    verdict = json.loads(val.stdout)
-    assert verdict["verdict"] == "pass"
-    assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
-    assert not _leftover_sitl(out)
-
-
-@pytest.mark.timeout(200)
 def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
-    """[mission] landing: goals A and B, then DO_LAND_START, LOITER_TO_ALT and NAV_LAND back at the
-    start on heading 180°, flown in ArduPlane SITL to touchdown (disarmed, landed), and validate passes
-    (clearance judged 10 m below min_clearance_m, as for the goals flight)."""
+    """[[goals]] and [mission] landing in one flight: a loiter at goal A, goal B, then DO_LAND_START,
+    LOITER_TO_ALT and NAV_LAND back at the start on heading 180°, flown in ArduPlane SITL to touchdown
+    (every item reached in order, disarmed, landed), and validate passes — with the clearance judged
+    10 m below min_clearance_m: ArduPlane's TECS lags the planned profile by about that much where a
+    climb turns into a descent (the planned-equals-flown work); at 40 m it fails by under a metre."""
     from mission_planner.export import read_mission
 
     scenario = tmp_path / "land.toml"
@@ -209,17 +178,24 @@ def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
         if res.returncode == 0:
             break
     assert res.returncode == 0, res.stdout + res.stderr
-    commands = [i.command for i in read_mission(plan).items]
+    mission = read_mission(plan)
+    commands = [i.command for i in mission.items]
     assert commands[-3:] == [189, 31, 21]  # DO_LAND_START, NAV_LOITER_TO_ALT, NAV_LAND
+    loiters = [(round(i.x, 5), round(i.y, 5), i.params[0]) for i in mission.items if i.command == 18]
+    assert (36.615, -84.355, 1.0) in loiters  # goal A's loiter_turns = 1
     out = tmp_path / "flight"
     res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 170,
                "--no-progress", timeout=190)
     assert res.returncode == 0, res.stdout + res.stderr
     report = json.loads((out / "flight.json").read_text())
     assert report["completed"] and "landed" in report["ended_by"], report["ended_by"]
+    reached = [r["seq"] for r in report["reached"]]
+    assert reached == sorted(reached) and len(reached) >= report["final_seq"] - 3
     assert report["params"]["RTL_AUTOLAND"] == 3.0  # else ArduPlane refuses to arm with a DO_LAND_START
     val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
                "--max-cross-track", 300, "--min-clearance", 30, timeout=120)
     assert val.returncode == 0, val.stdout + val.stderr
-    assert json.loads(val.stdout)["verdict"] == "pass"
+    verdict = json.loads(val.stdout)
+    assert verdict["verdict"] == "pass"
+    assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
     assert not _leftover_sitl(out)
