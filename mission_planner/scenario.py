@@ -248,23 +248,38 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def _read_toml(path: Path) -> dict:
-    """A scenario file's TOML table; ScenarioError naming the file when it cannot be read."""
+    """A scenario file's TOML table; ScenarioError naming the file when it cannot be read: missing, a
+    folder, not a regular file (a FIFO is never waited on, /dev/zero never read), larger than
+    MAX_SCENARIO_BYTES, not UTF-8 (a byte-order mark is dropped), not TOML, or nested too deeply."""
+    import errno
+    import os
+    import stat
+
+    from mission_planner.export.atomic import MAX_SCENARIO_BYTES, read_input_bytes
+
     try:
-        raw = path.read_bytes()
+        st = os.stat(path)
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+        if exc.errno == errno.ELOOP:
+            raise ScenarioError(f"{path}: cannot read: a symlink loop") from None
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
+    # "-" is a file named "-" here, not standard input: the DEM path is relative to the scenario's folder
+    raw = read_input_bytes(path if os.fspath(path) != "-" else "./-", MAX_SCENARIO_BYTES,
+                           "scenario file", ScenarioError)
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}); a scenario is a TOML file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None
     return data
 
 

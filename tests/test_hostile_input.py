@@ -438,3 +438,61 @@ def test_stdout_on_a_full_disk_is_one_error_line(tmp_path) -> None:
         err = res.stderr.decode()
         assert res.returncode == 2, err
         assert err.splitlines() == ["error: cannot write to standard output: No space left on device"], err
+
+
+# ------------------------------------------------------------------------------------------------ scenario files
+
+def _presidential(tmp_path, prefix: bytes = b"") -> tuple[Path, str]:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_bytes(prefix + scenario_text(str(require_shared("dems/N44W072.hgt"))).encode())
+    return scenario, write_plan(tmp_path / "clean.plan", clean_lla())
+
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/urandom"])
+def test_a_device_as_scenario_is_refused_in_one_line(tmp_path, device) -> None:
+    _, plan = _presidential(tmp_path)
+    for args in (["plan", device, "-o", str(tmp_path / "x.plan")], ["check", device, plan]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, device, "character device, not a regular scenario file")
+    assert not (tmp_path / "x.plan").exists()
+
+
+def test_a_fifo_as_scenario_is_refused_without_waiting_for_a_writer(tmp_path) -> None:
+    fifo = tmp_path / "in.toml"
+    os.mkfifo(fifo)
+    res = _cli("plan", fifo, "-o", tmp_path / "x.plan", timeout=60)
+    err = res.stderr.decode()
+    assert res.returncode == 2, err
+    assert err.splitlines() == [f"error: {fifo}: is a named pipe (FIFO), not a regular scenario file"], err
+
+
+def test_a_scenario_larger_than_the_cap_is_refused(tmp_path) -> None:
+    from mission_planner.export import atomic
+
+    big = tmp_path / "big.toml"
+    with big.open("wb") as handle:  # sparse
+        handle.truncate(atomic.MAX_SCENARIO_BYTES + 1)
+    res = CliRunner().invoke(main, ["plan", str(big), "-o", str(tmp_path / "x.plan")])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.toml", "more than the 16 MiB a scenario file may be")
+
+
+def test_a_scenario_with_a_utf8_byte_order_mark_is_read(tmp_path) -> None:
+    scenario, plan = _presidential(tmp_path, prefix=b"\xef\xbb\xbf")
+    res = CliRunner().invoke(main, ["check", str(scenario), plan])
+    assert res.exit_code == 0, res.output
+    assert "summary: feasible" in res.output
+
+
+@pytest.mark.parametrize("text", ["a = " + "[" * 100000, "a = " + "{b = " * 100000, "a = " + "[{b = " * 50000])
+def test_a_deeply_nested_scenario_is_one_error_line(tmp_path, text) -> None:
+    deep = tmp_path / "deep.toml"
+    deep.write_text(text)
+    res = _cli("plan", deep, "-o", tmp_path / "x.plan")
+    err = res.stderr.decode()
+    assert res.returncode == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: {deep}: not valid TOML"), err
+    assert not (tmp_path / "x.plan").exists()

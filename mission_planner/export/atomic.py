@@ -266,6 +266,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 MAX_INPUT_BYTES = 256 * 1024 * 1024  # a mission file, report or key: far above any real one
 MAX_LOG_BYTES = 1024 * 1024 * 1024  # a flight log (.BIN of hours of flight at high rates)
+MAX_SCENARIO_BYTES = 16 * 1024 * 1024  # a scenario is a few kB of TOML
 
 
 def _mib(n: int) -> str:
