@@ -496,3 +496,49 @@ def test_a_deeply_nested_scenario_is_one_error_line(tmp_path, text) -> None:
     assert res.returncode == 2, err
     assert len(err.splitlines()) == 1 and err.startswith(f"error: {deep}: not valid TOML"), err
     assert not (tmp_path / "x.plan").exists()
+
+
+# ------------------------------------------------------------------------------------------------ planner runs
+
+def _jacksboro_with_goal_at_start(tmp_path) -> Path:
+    text = (ROOT / "examples" / "jacksboro.toml").read_text()
+    goal = text.index("[goal]")
+    head, tail = text[:goal], text[goal:]
+    tail = tail.replace("lat = 36.52", "lat = 36.60", 1).replace("lon = -84.11", "lon = -84.38", 1)
+    scenario = tmp_path / "same.toml"
+    scenario.write_text(head + tail)
+    return scenario
+
+
+@pytest.mark.parametrize("algorithm", ["dcastar-pso", "pso"])
+def test_a_goal_at_the_start_is_refused_before_optimising(tmp_path, algorithm) -> None:
+    scenario = _jacksboro_with_goal_at_start(tmp_path)
+    out = tmp_path / "same.plan"
+    res = CliRunner().invoke(main, ["plan", str(scenario), "-o", str(out), "--algorithm", algorithm,
+                                    "--iterations", "3", "--particles", "8"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "same.toml", "[goal] is at [start]", "36.600000, -84.380000", "nothing to plan")
+    assert not out.exists()
+
+
+def test_the_largest_swarm_is_refused_with_its_memory_estimate(tmp_path) -> None:
+    from mission_planner.optimizers import machine_memory, memory_estimate
+
+    need = memory_estimate(100000, 1000)
+    if (machine_memory() or 0) > 2 * need:
+        pytest.skip("this machine has room for the largest swarm")
+    out = tmp_path / "big.plan"
+    for args in (["--particles", "100000", "--waypoints", "1000"], []):
+        scenario = tmp_path / "big.toml"
+        text = (ROOT / "examples" / "jacksboro.toml").read_text()
+        if not args:  # the same as [planner] keys
+            text = text.replace("waypoints = 12", "waypoints = 1000").replace("particles = 100\n",
+                                                                             "particles = 100000\n")
+        scenario.write_text(text)
+        res = _cli("plan", scenario, "-o", out, *args, timeout=120)
+        err = res.stderr.decode()
+        assert res.returncode == 2, err
+        assert len(err.splitlines()) == 1, err
+        assert "particles = 100000 and waypoints = 1000" in err and f"about {need / 1e9:.1f} GB of memory" in err
+        assert "more than half of this machine's" in err
+    assert not out.exists()
