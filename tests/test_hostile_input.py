@@ -542,3 +542,20 @@ def test_the_largest_swarm_is_refused_with_its_memory_estimate(tmp_path) -> None
         assert "particles = 100000 and waypoints = 1000" in err and f"about {need / 1e9:.1f} GB of memory" in err
         assert "more than half of this machine's" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("out", ["/proc/bench-out", "/proc/self", "/proc/self/bench/quick", "/sys/kernel/bench"])
+def test_bench_out_into_a_folder_that_refuses_writes_is_one_error_line(out) -> None:
+    """/proc and /sys refuse what their permission bits (and root) appear to allow: the folder is probed."""
+    res = CliRunner().invoke(main, ["bench", "--out", out, "--runs", "1", "--no-report"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "--out", out, "cannot")
+    assert not os.path.exists("/proc/bench-out")
+
+
+def test_bench_out_probe_leaves_nothing_behind(tmp_path) -> None:
+    from mission_planner.cli.options import OutputFolder
+
+    for given in (tmp_path, tmp_path / "new" / "deeper"):
+        assert OutputFolder().convert(str(given), None, None) == str(given)
+    assert list(tmp_path.iterdir()) == []

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from mission_planner.cli.options import OutputFile
+from mission_planner.cli.options import OutputFile, OutputFolder
 from mission_planner.errors import MissionPlannerError
 
 
@@ -42,7 +42,7 @@ def _progress_reporter(total: int, skipped: int, bar: bool):
               help="Independent runs per configuration (seeds 0..runs-1; default 30 for paper, 3 for quick).")
 @click.option("--jobs", type=click.IntRange(1, 1024), default=None,
               help="Local worker processes (default: the CPU count).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=OutputFolder(), default=None,
               help="Output directory (default bench-out/SUITE); an existing one is resumed.")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
               help="local: a process pool; dask: an existing Dask cluster (--scheduler) whose workers see this "
@@ -75,8 +75,11 @@ def bench(suite, runs, jobs, out_dir, executor, scheduler, docs_path, report, pr
         raise MissionPlannerError(f"suite {suite}: no configuration has its algorithm in the registry")
     from mission_planner.bench.suite import ResultWriter
 
-    with ResultWriter(out) as w:  # validates (and repairs) an existing results.csv before any work
-        skipped = sum(s.key in w.done for s in specs)
+    try:
+        with ResultWriter(out) as w:  # validates (and repairs) an existing results.csv before any work
+            skipped = sum(s.key in w.done for s in specs)
+    except OSError as exc:  # a default bench-out/ in a folder that refuses it, or --out changed since
+        raise MissionPlannerError(f"{out}: cannot write the results: {exc.strerror or exc}") from None
     todo = len(specs) - skipped
     click.echo(f"bench: suite {suite}, {len(specs)} runs ({skipped} already in {out / 'results.csv'}), "
                f"{executor} executor{'' if executor == 'dask' else f', {jobs} job(s)'}", err=True)

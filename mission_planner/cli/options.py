@@ -44,3 +44,40 @@ class OutputFile(click.Path):
         except MissionFileError as exc:
             self.fail(str(exc), param, ctx)
         return super().convert(value, param, ctx)
+
+
+class OutputFolder(click.Path):
+    """A folder the command will write into (created when missing), checked when the command line is read:
+    it is a folder (or missing, and the nearest existing folder above it is one) and a file or folder can
+    actually be created there: a probe, removed at once, since the permission bits do not bind root and
+    /proc, /sys or a read-only mount refuse what they appear to allow."""
+
+    name = "output folder"
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("file_okay", False)
+        super().__init__(**kwargs)
+
+    def convert(self, value, param, ctx):
+        import os
+        import tempfile
+        from pathlib import Path
+
+        path = Path(os.fspath(value))
+        folder = path
+        while not folder.exists() and folder != folder.parent:
+            if folder.is_symlink():
+                self.fail(f"{path}: cannot write: {folder} is a dangling symlink", param, ctx)
+            folder = folder.parent
+        if not folder.is_dir():
+            self.fail(f"{path}: cannot write: {folder} is not a folder", param, ctx)
+        try:
+            if folder == path:
+                probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".probe.")
+                probe.close()
+            else:
+                os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".probe."))
+        except OSError as exc:
+            what = "write in" if folder == path else "create a folder in"
+            self.fail(f"{path}: cannot {what} {folder}: {exc.strerror or exc}", param, ctx)
+        return super().convert(value, param, ctx)
