@@ -559,3 +559,47 @@ def test_bench_out_probe_leaves_nothing_behind(tmp_path) -> None:
     for given in (tmp_path, tmp_path / "new" / "deeper"):
         assert OutputFolder().convert(str(given), None, None) == str(given)
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------------ damaged logs
+
+def _flipped(src: Path, dst: Path, start: int, count: int, seed: int = 2) -> Path:
+    import random
+
+    data = bytearray(src.read_bytes())
+    rng = random.Random(seed)
+    for _ in range(count):
+        data[rng.randrange(start, len(data))] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize(("source", "plan", "start", "count", "cut"), [
+    ("sitl/arduplane-cmac-box/00000001.BIN", "sitl/arduplane-cmac-box/mission_flown.waypoints", 200000, 2000, None),
+    ("fixtures/logs/pymavlink__test.BIN", "fixtures/plans/qgc__simple_square.plan", 200, 200, None),
+    ("fixtures/logs/pymavlink__test.BIN", "fixtures/plans/qgc__simple_square.plan", 200, 200, 30000),
+], ids=["sitl-flipped", "fixture-flipped", "fixture-flipped-cut"])
+def test_a_damaged_bin_log_is_one_error_line_and_pymavlink_says_nothing(tmp_path, source, plan, start, count,
+                                                                        cut) -> None:
+    log = _flipped(require_shared(source), tmp_path / "damaged.BIN", start, count)
+    if cut:
+        log.write_bytes(log.read_bytes()[:cut])
+    res = _cli("validate", "--plan", require_shared(plan), "--log", log)
+    err = res.stderr.decode()
+    assert res.returncode == 2, (res.stdout, err)
+    assert res.stdout == b""  # pymavlink's "bad header" / "Skipped N bad bytes" / printf lines are silenced
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"error: {log}: "), err
+    assert ("damaged log: the parser reported " in err and "a damaged log is not validated" in err) or \
+        "not a readable DataFlash log" in err, err
+
+
+def test_a_bin_log_cut_at_the_end_is_still_read(tmp_path) -> None:
+    """A log cut mid-record (power lost) is not damaged: the last record is dropped quietly, as before."""
+    src = require_shared("sitl/arduplane-cmac-box/00000001.BIN")
+    log = tmp_path / "cut.BIN"
+    data = src.read_bytes()
+    log.write_bytes(data[:len(data) * 3 // 4 + 17])
+    res = _cli("validate", "--plan", require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints"), "--log", log)
+    assert res.returncode == 0, res.stderr
+    assert b"verdict: PASS" in res.stdout and res.stderr == b""

@@ -12,6 +12,7 @@ raises `LogError` (a `MissionPlannerError`, exit status 2) naming the file and w
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -93,16 +94,99 @@ def read_log(path: str | Path) -> FlightLog:
             reader = _read_ulg
         else:
             raise LogError(f"{path}: not a DataFlash .BIN, MAVLink .tlog or PX4 .ulg log")
+    sink = _Sink()
     try:
-        log = reader(path)
+        # pymavlink prints a line per corrupt record ("bad header", "Skipped N bad bytes", "Unsupported
+        # format char") to stdout and stderr: counted here, said once in the notes, never mixed into ours
+        with _quiet(sink):
+            log = reader(path)
     except LogError:
         raise
     except MissionPlannerError as exc:
         raise LogError(f"{path}: {exc}") from None
     except Exception as exc:  # a corrupt file inside a third-party parser
         raise LogError(f"{path}: cannot parse the log ({type(exc).__name__}: {exc})") from None
+    if sink.lines:  # pymavlink stops or resynchronises at a damaged record: what follows is lost or doubtful
+        raise LogError(f"{path}: damaged log: the parser reported {sink.lines} corrupt record(s) (first: "
+                       f"{sink.first.strip()[:120]!r}); a damaged log is not validated")
     _finish(log)
     return log
+
+
+def _flush_c_stdio() -> None:
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+
+
+@contextlib.contextmanager
+def _quiet(sink: _Sink):
+    """Python's sys.stdout/sys.stderr into `sink`, and file descriptors 1 and 2 (where pymavlink's compiled
+    indexer prints with printf) into a temporary file whose lines are added to `sink.lines`."""
+    import sys
+    import tempfile
+
+    for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    _flush_c_stdio()
+    saved = []
+    spill = None
+    try:
+        spill = tempfile.TemporaryFile()
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+            except OSError:
+                continue
+            os.dup2(spill.fileno(), fd)
+    except OSError:
+        pass
+    try:
+        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+            yield sink
+    finally:
+        _flush_c_stdio()
+        for fd, copy in saved:
+            with contextlib.suppress(OSError):
+                os.dup2(copy, fd)
+            with contextlib.suppress(OSError):
+                os.close(copy)
+        if spill is not None:
+            with contextlib.suppress(OSError):
+                spill.seek(0)
+                data = spill.read(1 << 20)
+                if not sink.first.strip():
+                    sink.first = data[:200].decode("utf-8", "replace").split("\n", 1)[0]
+                sink.lines += data.count(b"\n") + (1 if data and not data.endswith(b"\n") else 0)
+            spill.close()
+
+
+class _Sink:
+    """A text stream that keeps nothing but the count of lines written to it."""
+
+    def __init__(self) -> None:
+        self.lines = 0
+        self.first = ""
+        self._open = False
+
+    def write(self, text: str) -> int:
+        if not self.first.strip():
+            self.first += str(text)[:200]
+        for part in str(text).split("\n")[:-1] if "\n" in str(text) else ():
+            if part or self._open:
+                self.lines += 1
+            self._open = False
+        tail = str(text).rsplit("\n", 1)[-1]
+        self._open = self._open or bool(tail)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
 
 
 # --------------------------------------------------------------------------------------------------
