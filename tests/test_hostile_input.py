@@ -603,3 +603,46 @@ def test_a_bin_log_cut_at_the_end_is_still_read(tmp_path) -> None:
     res = _cli("validate", "--plan", require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints"), "--log", log)
     assert res.returncode == 0, res.stderr
     assert b"verdict: PASS" in res.stdout and res.stderr == b""
+
+
+def _bin_without_mode_records(tmp_path) -> Path:
+    """The real SITL .BIN with its MODE format renamed (as with mode logging off): no MODE record is read."""
+    import re
+
+    data = bytearray(require_shared("sitl/arduplane-cmac-box/00000001.BIN").read_bytes())
+    fmts = [m.start() for m in re.finditer(rb"\xa3\x95\x80..MODE", bytes(data), re.S)]
+    assert fmts
+    for at in fmts:
+        data[at + 5:at + 9] = b"XODE"
+    out = tmp_path / "nomode.BIN"
+    out.write_bytes(bytes(data))
+    return out
+
+
+def _gps_only_tlog(tmp_path) -> Path:
+    """The real SITL tlog reduced to its GLOBAL_POSITION_INT and ATTITUDE messages (no HEARTBEAT)."""
+    import struct
+
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(require_shared("sitl/arduplane-cmac-box/flight.tlog")),
+                                      dialect="ardupilotmega")
+    out = tmp_path / "gps_only.tlog"
+    with out.open("wb") as handle:
+        while (m := conn.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE"])) is not None:
+            handle.write(struct.pack(">Q", int(m._timestamp * 1e6)) + m.get_msgbuf())
+    conn.close()
+    return out
+
+
+@pytest.mark.parametrize(("make", "source"), [(_bin_without_mode_records, "no MODE records"),
+                                              (_gps_only_tlog, "no HEARTBEAT messages from the vehicle")],
+                         ids=["bin-no-mode", "tlog-gps-only"])
+def test_a_log_without_flight_modes_is_not_validated_as_flown_in_auto(tmp_path, make, source) -> None:
+    log = make(tmp_path)
+    plan = require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints")
+    for extra in ([], ["--json"]):
+        res = CliRunner().invoke(main, ["validate", "--plan", str(plan), "--log", str(log), *extra])
+        assert res.exit_code == 2, res.output
+        assert "PASS" not in res.output and "flown in AUTO while armed" not in res.output
+        _one_error_line(res, log.name, f"no flight-mode information ({source})", "not validated")

@@ -124,13 +124,15 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
             raise LogError(f"{log.path}: the vehicle was never armed in this log ({log.duration_s:.1f} s of track)")
     else:
         missing.append("arming state (whole track used)")
-    if log.has_modes:
-        windows = _intersect(windows, log.auto)
-        if not windows:
-            raise LogError(f"{log.path}: never flown in the mission mode (AUTO / AUTO.MISSION) while armed; "
-                           f"nothing of the mission to validate")
-    else:
-        missing.append("flight mode (whole armed track used)")
+    if not log.has_modes:  # the whole track would pass for a flight in AUTO: a hand-flown one, a ground test
+        source = {"bin": "MODE records", "tlog": "HEARTBEAT messages from the vehicle",
+                  "ulg": "vehicle_status messages"}.get(log.format, "flight-mode records")
+        raise LogError(f"{log.path}: no flight-mode information (no {source}): cannot tell whether the mission "
+                       f"was flown in AUTO; not validated")
+    windows = _intersect(windows, log.auto)
+    if not windows:
+        raise LogError(f"{log.path}: never flown in the mission mode (AUTO / AUTO.MISSION) while armed; "
+                       f"nothing of the mission to validate")
     sel = _in_windows(t, windows)
     if sel.sum() < 2:
         raise LogError(f"{log.path}: fewer than 2 position samples flown in AUTO while armed")
