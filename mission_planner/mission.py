@@ -115,6 +115,52 @@ def float_or_nan(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
+def position_problem(item: MissionItem, altitude: bool = False, qgc_altitude: bool = False) -> str | None:
+    """What makes position item `item` unwritable, or None: a latitude or longitude that is not a real number
+    or lies outside ±90 / ±180 degrees (0, 0 on a takeoff or land is "here" and fine), or, with `altitude`,
+    an altitude that is not a real number (null / NaN: unknown). With `qgc_altitude` (a .plan), QGC's own
+    "Altitude" stands in for a null z (AltitudeMode 3: QGC computes the AMSL altitude from its terrain)."""
+    if not item.is_position:
+        return None
+    try:
+        lat, lon, z = float(item.x), float(item.y), float(item.z)
+    except (TypeError, ValueError):
+        return f"position {item.x}, {item.y}, {item.z} is not numbers"
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        here = " (0, 0 means \"here\" on a takeoff or land)" if item.command in (NAV_TAKEOFF, NAV_LAND) else ""
+        return f"latitude/longitude {lat}, {lon} are not real numbers{here}"
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return f"latitude/longitude {lat}, {lon} out of range (±90, ±180 degrees)"
+    if altitude and math.isnan(z):  # (±inf: refused by each writer as not a JSON / WPL number)
+        qgc = item.extra.get("Altitude")
+        if not (qgc_altitude and isinstance(qgc, (int, float)) and not isinstance(qgc, bool) and math.isfinite(qgc)):
+            return f"altitude {item.z} is not a real number (unknown)"
+    return None
+
+
+def check_positions(mission: Mission, where: str, altitude: bool = False, qgc_altitude: bool = False) -> None:
+    """MissionFileError naming `where` and the first item (mission, fence or rally) whose position
+    `position_problem` refuses; the planned home too (a real latitude/longitude within range; a real
+    altitude with `altitude`)."""
+    from mission_planner.errors import MissionFileError
+
+    where = f"{where}: " if where else ""
+    if mission.home is not None:
+        try:
+            h = [float(v) for v in mission.home]
+        except (TypeError, ValueError):
+            h = [math.nan] * 3
+        if not (all(math.isfinite(v) for v in h[:2]) and -90 <= h[0] <= 90 and -180 <= h[1] <= 180) or (
+                altitude and not math.isfinite(h[2])):
+            raise MissionFileError(f"{where}planned home {tuple(mission.home)} is not a position")
+    for label, items in (("mission item", mission.items), ("fence item", mission.fence),
+                         ("rally point", mission.rally)):
+        for k, item in enumerate(items):
+            problem = position_problem(item, altitude, qgc_altitude)
+            if problem:
+                raise MissionFileError(f"{where}{label} {k} (command {item.command}): {problem}")
+
+
 def position_items(mission: Mission) -> list[tuple[int, MissionItem]]:
     """(index, item) of the mission items that are positions (takeoff, waypoints, loiters, land)."""
     return [(i, it) for i, it in enumerate(mission.items) if it.is_position]

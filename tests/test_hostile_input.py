@@ -646,3 +646,78 @@ def test_a_log_without_flight_modes_is_not_validated_as_flown_in_auto(tmp_path, 
         assert res.exit_code == 2, res.output
         assert "PASS" not in res.output and "flown in AUTO while armed" not in res.output
         _one_error_line(res, log.name, f"no flight-mode information ({source})", "not validated")
+
+
+# ------------------------------------------------------------------------------------------------ positions
+
+def _square_with(tmp_path, index: int, lat=None, lon=None, z="keep", altitude="keep") -> Path:
+    import json
+
+    plan = json.loads(_square().read_text())
+    item = plan["mission"]["items"][index]
+    if lat is not None:
+        item["params"][4] = lat
+    if lon is not None:
+        item["params"][5] = lon
+    if z != "keep":
+        item["params"][6] = z
+    if altitude != "keep":
+        item["Altitude"] = altitude
+    out = tmp_path / "edited.plan"
+    out.write_text(json.dumps(plan))
+    return out
+
+
+def _cmac_rows_with(tmp_path, row: int, column: int, value: str) -> Path:
+    """The real MAVProxy CMAC mission with one field of one row replaced."""
+    lines = require_shared("fixtures/waypoints/mavproxy__cmac-foamy-mission-ccw.txt").read_text().splitlines()
+    fields = lines[row].split("\t")
+    fields[column] = value
+    lines[row] = "\t".join(fields)
+    out = tmp_path / "edited.waypoints"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("make", [
+    lambda tmp: _square_with(tmp, 1, lat=91.0, lon=181.0, z=None),
+    lambda tmp: _square_with(tmp, 1, lat=-91.0),
+    lambda tmp: _cmac_rows_with(tmp, 3, 9, "181.000000"),
+    lambda tmp: _cmac_rows_with(tmp, 3, 8, "-91.000000"),
+], ids=["plan-91-181-null", "plan-lat-minus-91", "waypoints-lon-181", "waypoints-lat-minus-91"])
+@pytest.mark.parametrize("to", ["plan", "waypoints", "kml", "geojson"])
+def test_export_refuses_coordinates_out_of_range(tmp_path, make, to) -> None:
+    src = make(tmp_path)
+    out = tmp_path / f"out.{to}"
+    res = CliRunner().invoke(main, ["export", str(src), "-o", str(out), "--to", to])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, src.name, "mission item", "out of range")
+    assert not out.exists()
+
+
+def test_export_to_plan_refuses_an_unknown_altitude(tmp_path) -> None:
+    src = _square_with(tmp_path, 1, z=None, altitude=None)
+    out = tmp_path / "out.plan"
+    res = CliRunner().invoke(main, ["export", str(src), "-o", str(out)])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "mission item 1 (command 16): altitude nan is not a real number")
+    assert not out.exists()
+
+
+def test_export_keeps_qgc_calc_above_terrain_items() -> None:
+    """QGC's AltitudeMode 3 leaves param7 null and gives "Altitude": a real file, still exported to .plan."""
+    src = require_shared("fixtures/plans/qgc__ArduPilotSITL-ArduPlane.plan")
+    with CliRunner().isolated_filesystem():
+        res = CliRunner().invoke(main, ["export", str(src), "-o", "out.plan"])
+        assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize(("column", "value"), [(8, "nan"), (9, "nan")])
+def test_a_nan_takeoff_position_does_not_pass_check(tmp_path, column, value) -> None:
+    src = _cmac_rows_with(tmp_path, 2, column, value)  # row 2: the NAV_TAKEOFF
+    assert src.read_text().splitlines()[2].split("\t")[3] == "22"
+    scenario, _ = _presidential(tmp_path)
+    for args in (["check", str(scenario), str(src)], ["export", str(src), "-o", str(tmp_path / "o.plan")]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "edited.waypoints", "mission item 0 (command 22)", "not real numbers")

@@ -18,7 +18,7 @@ from mission_planner.export.kml import kml_text
 from mission_planner.export.qgc_plan import parse_plan, plan_text
 from mission_planner.export.waypoints import HEADER as WPL_HEADER
 from mission_planner.export.waypoints import parse_waypoints, waypoints_text
-from mission_planner.mission import Mission
+from mission_planner.mission import Mission, check_positions
 
 FORMATS = ("plan", "waypoints", "geojson", "kml")
 SUFFIXES = {".plan": "plan", ".waypoints": "waypoints", ".txt": "waypoints", ".geojson": "geojson",
@@ -47,15 +47,22 @@ def read_mission(path: str | os.PathLike) -> Mission:
     text = read_text(path, "; not a mission file")
     head = text.lstrip()
     if head.startswith("QGC WPL"):
-        return parse_waypoints(head, str(path))
-    if head.startswith(("{", "[")) or (head and path.suffix.lower() in (".plan", ".json")):
-        return parse_plan(text, str(path))
-    raise MissionFileError(f"{path}: neither a QGroundControl .plan (JSON) nor a {WPL_HEADER!r} file")
+        mission = parse_waypoints(head, str(path))
+    elif head.startswith(("{", "[")) or (head and path.suffix.lower() in (".plan", ".json")):
+        mission = parse_plan(text, str(path))
+    else:
+        raise MissionFileError(f"{path}: neither a QGroundControl .plan (JSON) nor a {WPL_HEADER!r} file")
+    check_positions(mission, "standard input" if os.fspath(path) == "-" else str(path))  # NaN, ±91, 181
+    return mission
 
 
 def mission_text(mission: Mission, fmt: str, *, threats_lla: Any = None, name: str = "mission") -> str:
-    """The text of `mission` in format `fmt` (plan, waypoints, geojson, kml)."""
+    """The text of `mission` in format `fmt` (plan, waypoints, geojson, kml); MissionFileError naming the item
+    whose latitude/longitude is not real or out of range, or whose altitude is unknown (null, NaN) where the
+    format would carry the null on (a .plan: QGroundControl refuses the file)."""
     fmt = format_for("", fmt)
+    # (an unknown altitude in the other formats is refused by their writers, saying what each needs)
+    check_positions(mission, "", altitude=fmt == "plan", qgc_altitude=True)
     if fmt == "plan":
         return plan_text(mission)
     if fmt == "waypoints":
