@@ -721,3 +721,41 @@ def test_a_nan_takeoff_position_does_not_pass_check(tmp_path, column, value) -> 
         res = CliRunner().invoke(main, args)
         assert res.exit_code == 2, res.output
         _one_error_line(res, "edited.waypoints", "mission item 0 (command 22)", "not real numbers")
+
+
+# ------------------------------------------------------------------------------------------------ DEMs
+
+def _geotiff(path: Path, low: float, high: float) -> Path:
+    """A 64 x 64 EPSG:4326 GeoTIFF over the Presidential Range (the checks' scenario), no nodata declared,
+    ramping from `low` to `high` metres."""
+    import numpy as np
+    import rasterio
+    from rasterio.transform import from_origin
+
+    z = np.linspace(low, high, 64 * 64, dtype=np.float32).reshape(64, 64)
+    with rasterio.open(path, "w", driver="GTiff", width=64, height=64, count=1, dtype="float32",
+                       crs="EPSG:4326", transform=from_origin(-71.6, 44.4, 0.8 / 64, 0.3 / 64)) as ds:
+        ds.write(z, 1)
+    return path
+
+
+@pytest.mark.parametrize(("low", "high", "shown"), [(-1e6, 2000.0, "-1e+06 .. 2000 m"),
+                                                    (100.0, 9500.0, "100 .. 9500 m"),
+                                                    (-600.0, 300.0, "-600 .. 300 m")])
+def test_a_dem_with_implausible_elevations_is_an_error_naming_it(tmp_path, low, high, shown) -> None:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    dem = _geotiff(tmp_path / "wild.tif", low, high)
+    scenario = tmp_path / "wild.toml"
+    scenario.write_text(scenario_text(str(dem)))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    for args in (["dem", "info", str(dem)], ["check", str(scenario), plan]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "wild.tif", f"elevations {shown}", "outside the plausible -500 .. 9000 m")
+
+
+def test_a_dem_with_plausible_extremes_is_read(tmp_path) -> None:
+    dem = _geotiff(tmp_path / "deadsea_everest.tif", -430.0, 8849.0)
+    res = CliRunner().invoke(main, ["dem", "info", str(dem)])
+    assert res.exit_code == 0, res.output

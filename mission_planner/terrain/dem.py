@@ -152,6 +152,7 @@ def _open_builtin(name: str) -> Dem:
 
 
 def _read_dataset(ds, source: str) -> tuple[np.ndarray, int]:
+    MIN_ELEVATION_M, MAX_ELEVATION_M = -500.0, 9000.0  # the Dead Sea shore is -430 m, Everest 8849 m
     if ds.count < 1:
         raise DemError(f"{source}: the raster has no band")
     if ds.width == 0 or ds.height == 0:
@@ -167,6 +168,12 @@ def _read_dataset(ds, source: str) -> tuple[np.ndarray, int]:
         # Without a declared nodata value, only the float sentinels GeoTIFF writers use are voids.
         bad |= np.abs(z) > 1e30
     z[bad] = np.nan
+    if not bad.all():
+        lo, hi = float(np.nanmin(z)), float(np.nanmax(z))
+        if lo < MIN_ELEVATION_M or hi > MAX_ELEVATION_M:
+            raise DemError(f"{source}: elevations {lo:g} .. {hi:g} m, outside the plausible {MIN_ELEVATION_M:g} .. "
+                           f"{MAX_ELEVATION_M:g} m (an undeclared nodata value, or heights not in metres?); "
+                           "set the nodata value (gdal_edit.py -a_nodata) or convert the heights")
     return z, int(bad.sum())
 
 
