@@ -759,3 +759,31 @@ def test_a_dem_with_plausible_extremes_is_read(tmp_path) -> None:
     dem = _geotiff(tmp_path / "deadsea_everest.tif", -430.0, 8849.0)
     res = CliRunner().invoke(main, ["dem", "info", str(dem)])
     assert res.exit_code == 0, res.output
+
+
+# ------------------------------------------------------------------------------------------------ Ctrl-C
+
+def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_path) -> None:
+    """SIGINT while the CLI is still importing (click, numpy, the commands' modules) or reading its command line.
+    A signal inside the interpreter's own start-up (site, before any of this package runs) is its own
+    matter, reported by Python as "init_import_site": such a delay is not counted, and most must reach us."""
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    reached = 0
+    for delay in (0.1, 0.13, 0.16, 0.2, 0.23, 0.26, 0.3):
+        out = tmp_path / f"x{delay}.plan"
+        proc = subprocess.Popen([sys.executable, "-m", "mission_planner", "plan", "examples/jacksboro.toml", "-o",
+                                 str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        text = err.decode()
+        if "init_import_site" in text:
+            continue
+        reached += 1
+        assert (proc.returncode, text) == (130, "interrupted\n"), (delay, proc.returncode, text)
+        assert not out.exists()
+    assert reached >= 4
+    assert list(tmp_path.iterdir()) == []

@@ -93,6 +93,9 @@ class _Group(click.Group):
             _usage_failure(exc)
         except OSError as exc:  # --help, --version into a full disk
             _output_failure(exc)
+        except KeyboardInterrupt:  # Ctrl-C while the command line is read (click would say "Aborted!", exit 1)
+            click.echo("interrupted", err=True)
+            sys.exit(130)
 
     def invoke(self, ctx: click.Context):
         try:
