@@ -45,6 +45,8 @@ def run_case(family: str, argv: list[str], files: dict[str, bytes], timeout_s: f
             err = res.stderr.decode("utf-8", "replace")
         except subprocess.TimeoutExpired:
             outcome, found, err = "hang", [f"hang (> {timeout_s:g} s)"], ""
+        except (ValueError, OSError) as exc:  # an argument no exec can pass (a NUL byte): not a case
+            return family, "not run", [] if "null byte" in str(exc) else [f"could not run: {exc}"]
         if found and keep is not None:
             case = keep / f"{index:05d}-{family}"
             shutil.copytree(tmp, case / "files", dirs_exist_ok=True)

@@ -81,7 +81,7 @@ def commands(group: click.Group | None = None, prefix: str = "") -> dict[str, cl
 
 # ------------------------------------------------------------------------------------------------ values
 _NASTY = ["nan", "-nan", "inf", "-inf", "1e400", "-1e400", "1e308", "-0", "0", "-1", "99999999999999999999",
-          "0x10", "1_000", " 5", "", "\x00", "é", "--", "-", "a" * 300, "../../..", "/dev/zero", "/proc"]
+          "0x10", "1_000", " 5", "", "\x01", "é", "--", "-", "a" * 300, "../../..", "/dev/zero", "/proc"]
 
 
 def option_value(rnd: random.Random, param: click.Parameter) -> str:
