@@ -438,3 +438,352 @@ def test_stdout_on_a_full_disk_is_one_error_line(tmp_path) -> None:
         err = res.stderr.decode()
         assert res.returncode == 2, err
         assert err.splitlines() == ["error: cannot write to standard output: No space left on device"], err
+
+
+# ------------------------------------------------------------------------------------------------ scenario files
+
+def _presidential(tmp_path, prefix: bytes = b"") -> tuple[Path, str]:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    scenario = tmp_path / "presidential.toml"
+    scenario.write_bytes(prefix + scenario_text(str(require_shared("dems/N44W072.hgt"))).encode())
+    return scenario, write_plan(tmp_path / "clean.plan", clean_lla())
+
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/urandom"])
+def test_a_device_as_scenario_is_refused_in_one_line(tmp_path, device) -> None:
+    _, plan = _presidential(tmp_path)
+    for args in (["plan", device, "-o", str(tmp_path / "x.plan")], ["check", device, plan]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, device, "character device, not a regular scenario file")
+    assert not (tmp_path / "x.plan").exists()
+
+
+def test_a_fifo_as_scenario_is_refused_without_waiting_for_a_writer(tmp_path) -> None:
+    fifo = tmp_path / "in.toml"
+    os.mkfifo(fifo)
+    res = _cli("plan", fifo, "-o", tmp_path / "x.plan", timeout=60)
+    err = res.stderr.decode()
+    assert res.returncode == 2, err
+    assert err.splitlines() == [f"error: {fifo}: is a named pipe (FIFO), not a regular scenario file"], err
+
+
+def test_a_scenario_larger_than_the_cap_is_refused(tmp_path) -> None:
+    from mission_planner.export import atomic
+
+    big = tmp_path / "big.toml"
+    with big.open("wb") as handle:  # sparse
+        handle.truncate(atomic.MAX_SCENARIO_BYTES + 1)
+    res = CliRunner().invoke(main, ["plan", str(big), "-o", str(tmp_path / "x.plan")])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "big.toml", "more than the 16 MiB a scenario file may be")
+
+
+def test_a_scenario_with_a_utf8_byte_order_mark_is_read(tmp_path) -> None:
+    scenario, plan = _presidential(tmp_path, prefix=b"\xef\xbb\xbf")
+    res = CliRunner().invoke(main, ["check", str(scenario), plan])
+    assert res.exit_code == 0, res.output
+    assert "summary: feasible" in res.output
+
+
+@pytest.mark.parametrize("text", ["a = " + "[" * 100000, "a = " + "{b = " * 100000, "a = " + "[{b = " * 50000])
+def test_a_deeply_nested_scenario_is_one_error_line(tmp_path, text) -> None:
+    deep = tmp_path / "deep.toml"
+    deep.write_text(text)
+    res = _cli("plan", deep, "-o", tmp_path / "x.plan")
+    err = res.stderr.decode()
+    assert res.returncode == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: {deep}: not valid TOML"), err
+    assert not (tmp_path / "x.plan").exists()
+
+
+# ------------------------------------------------------------------------------------------------ planner runs
+
+def _jacksboro_with_goal_at_start(tmp_path) -> Path:
+    text = (ROOT / "examples" / "jacksboro.toml").read_text()
+    goal = text.index("[goal]")
+    head, tail = text[:goal], text[goal:]
+    tail = tail.replace("lat = 36.52", "lat = 36.60", 1).replace("lon = -84.11", "lon = -84.38", 1)
+    scenario = tmp_path / "same.toml"
+    scenario.write_text(head + tail)
+    return scenario
+
+
+@pytest.mark.parametrize("algorithm", ["dcastar-pso", "pso"])
+def test_a_goal_at_the_start_is_refused_before_optimising(tmp_path, algorithm) -> None:
+    scenario = _jacksboro_with_goal_at_start(tmp_path)
+    out = tmp_path / "same.plan"
+    res = CliRunner().invoke(main, ["plan", str(scenario), "-o", str(out), "--algorithm", algorithm,
+                                    "--iterations", "3", "--particles", "8"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "same.toml", "[goal] is at [start]", "36.600000, -84.380000", "nothing to plan")
+    assert not out.exists()
+
+
+def test_the_largest_swarm_is_refused_with_its_memory_estimate(tmp_path) -> None:
+    from mission_planner.optimizers import machine_memory, memory_estimate
+
+    need = memory_estimate(100000, 1000)
+    if (machine_memory() or 0) > 2 * need:
+        pytest.skip("this machine has room for the largest swarm")
+    out = tmp_path / "big.plan"
+    for args in (["--particles", "100000", "--waypoints", "1000"], []):
+        scenario = tmp_path / "big.toml"
+        text = (ROOT / "examples" / "jacksboro.toml").read_text()
+        if not args:  # the same as [planner] keys
+            text = text.replace("waypoints = 12", "waypoints = 1000").replace("particles = 100\n",
+                                                                             "particles = 100000\n")
+        scenario.write_text(text)
+        res = _cli("plan", scenario, "-o", out, *args, timeout=120)
+        err = res.stderr.decode()
+        assert res.returncode == 2, err
+        assert len(err.splitlines()) == 1, err
+        assert "particles = 100000 and waypoints = 1000" in err and f"about {need / 1e9:.1f} GB of memory" in err
+        assert "more than half of this machine's" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("out", ["/proc/bench-out", "/proc/self", "/proc/self/bench/quick", "/sys/kernel/bench"])
+def test_bench_out_into_a_folder_that_refuses_writes_is_one_error_line(out) -> None:
+    """/proc and /sys refuse what their permission bits (and root) appear to allow: the folder is probed."""
+    res = CliRunner().invoke(main, ["bench", "--out", out, "--runs", "1", "--no-report"])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "--out", out, "cannot")
+    assert not os.path.exists("/proc/bench-out")
+
+
+def test_bench_out_probe_leaves_nothing_behind(tmp_path) -> None:
+    from mission_planner.cli.options import OutputFolder
+
+    for given in (tmp_path, tmp_path / "new" / "deeper"):
+        assert OutputFolder().convert(str(given), None, None) == str(given)
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------------ damaged logs
+
+def _flipped(src: Path, dst: Path, start: int, count: int, seed: int = 2) -> Path:
+    import random
+
+    data = bytearray(src.read_bytes())
+    rng = random.Random(seed)
+    for _ in range(count):
+        data[rng.randrange(start, len(data))] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize(("source", "plan", "start", "count", "cut"), [
+    ("sitl/arduplane-cmac-box/00000001.BIN", "sitl/arduplane-cmac-box/mission_flown.waypoints", 200000, 2000, None),
+    ("fixtures/logs/pymavlink__test.BIN", "fixtures/plans/qgc__simple_square.plan", 200, 200, None),
+    ("fixtures/logs/pymavlink__test.BIN", "fixtures/plans/qgc__simple_square.plan", 200, 200, 30000),
+], ids=["sitl-flipped", "fixture-flipped", "fixture-flipped-cut"])
+def test_a_damaged_bin_log_is_one_error_line_and_pymavlink_says_nothing(tmp_path, source, plan, start, count,
+                                                                        cut) -> None:
+    log = _flipped(require_shared(source), tmp_path / "damaged.BIN", start, count)
+    if cut:
+        log.write_bytes(log.read_bytes()[:cut])
+    res = _cli("validate", "--plan", require_shared(plan), "--log", log)
+    err = res.stderr.decode()
+    assert res.returncode == 2, (res.stdout, err)
+    assert res.stdout == b""  # pymavlink's "bad header" / "Skipped N bad bytes" / printf lines are silenced
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"error: {log}: "), err
+    assert ("damaged log: the parser reported " in err and "a damaged log is not validated" in err) or \
+        "not a readable DataFlash log" in err, err
+
+
+def test_a_bin_log_cut_at_the_end_is_still_read(tmp_path) -> None:
+    """A log cut mid-record (power lost) is not damaged: the last record is dropped quietly, as before."""
+    src = require_shared("sitl/arduplane-cmac-box/00000001.BIN")
+    log = tmp_path / "cut.BIN"
+    data = src.read_bytes()
+    log.write_bytes(data[:len(data) * 3 // 4 + 17])
+    res = _cli("validate", "--plan", require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints"), "--log", log)
+    assert res.returncode == 0, res.stderr
+    assert b"verdict: PASS" in res.stdout and res.stderr == b""
+
+
+def _bin_without_mode_records(tmp_path) -> Path:
+    """The real SITL .BIN with its MODE format renamed (as with mode logging off): no MODE record is read."""
+    import re
+
+    data = bytearray(require_shared("sitl/arduplane-cmac-box/00000001.BIN").read_bytes())
+    fmts = [m.start() for m in re.finditer(rb"\xa3\x95\x80..MODE", bytes(data), re.S)]
+    assert fmts
+    for at in fmts:
+        data[at + 5:at + 9] = b"XODE"
+    out = tmp_path / "nomode.BIN"
+    out.write_bytes(bytes(data))
+    return out
+
+
+def _gps_only_tlog(tmp_path) -> Path:
+    """The real SITL tlog reduced to its GLOBAL_POSITION_INT and ATTITUDE messages (no HEARTBEAT)."""
+    import struct
+
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(require_shared("sitl/arduplane-cmac-box/flight.tlog")),
+                                      dialect="ardupilotmega")
+    out = tmp_path / "gps_only.tlog"
+    with out.open("wb") as handle:
+        while (m := conn.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE"])) is not None:
+            handle.write(struct.pack(">Q", int(m._timestamp * 1e6)) + m.get_msgbuf())
+    conn.close()
+    return out
+
+
+@pytest.mark.parametrize(("make", "source"), [(_bin_without_mode_records, "no MODE records"),
+                                              (_gps_only_tlog, "no HEARTBEAT messages from the vehicle")],
+                         ids=["bin-no-mode", "tlog-gps-only"])
+def test_a_log_without_flight_modes_is_not_validated_as_flown_in_auto(tmp_path, make, source) -> None:
+    log = make(tmp_path)
+    plan = require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints")
+    for extra in ([], ["--json"]):
+        res = CliRunner().invoke(main, ["validate", "--plan", str(plan), "--log", str(log), *extra])
+        assert res.exit_code == 2, res.output
+        assert "PASS" not in res.output and "flown in AUTO while armed" not in res.output
+        _one_error_line(res, log.name, f"no flight-mode information ({source})", "not validated")
+
+
+# ------------------------------------------------------------------------------------------------ positions
+
+def _square_with(tmp_path, index: int, lat=None, lon=None, z="keep", altitude="keep") -> Path:
+    import json
+
+    plan = json.loads(_square().read_text())
+    item = plan["mission"]["items"][index]
+    if lat is not None:
+        item["params"][4] = lat
+    if lon is not None:
+        item["params"][5] = lon
+    if z != "keep":
+        item["params"][6] = z
+    if altitude != "keep":
+        item["Altitude"] = altitude
+    out = tmp_path / "edited.plan"
+    out.write_text(json.dumps(plan))
+    return out
+
+
+def _cmac_rows_with(tmp_path, row: int, column: int, value: str) -> Path:
+    """The real MAVProxy CMAC mission with one field of one row replaced."""
+    lines = require_shared("fixtures/waypoints/mavproxy__cmac-foamy-mission-ccw.txt").read_text().splitlines()
+    fields = lines[row].split("\t")
+    fields[column] = value
+    lines[row] = "\t".join(fields)
+    out = tmp_path / "edited.waypoints"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("make", [
+    lambda tmp: _square_with(tmp, 1, lat=91.0, lon=181.0, z=None),
+    lambda tmp: _square_with(tmp, 1, lat=-91.0),
+    lambda tmp: _cmac_rows_with(tmp, 3, 9, "181.000000"),
+    lambda tmp: _cmac_rows_with(tmp, 3, 8, "-91.000000"),
+], ids=["plan-91-181-null", "plan-lat-minus-91", "waypoints-lon-181", "waypoints-lat-minus-91"])
+@pytest.mark.parametrize("to", ["plan", "waypoints", "kml", "geojson"])
+def test_export_refuses_coordinates_out_of_range(tmp_path, make, to) -> None:
+    src = make(tmp_path)
+    out = tmp_path / f"out.{to}"
+    res = CliRunner().invoke(main, ["export", str(src), "-o", str(out), "--to", to])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, src.name, "mission item", "out of range")
+    assert not out.exists()
+
+
+def test_export_to_plan_refuses_an_unknown_altitude(tmp_path) -> None:
+    src = _square_with(tmp_path, 1, z=None, altitude=None)
+    out = tmp_path / "out.plan"
+    res = CliRunner().invoke(main, ["export", str(src), "-o", str(out)])
+    assert res.exit_code == 2, res.output
+    _one_error_line(res, "mission item 1 (command 16): altitude nan is not a real number")
+    assert not out.exists()
+
+
+def test_export_keeps_qgc_calc_above_terrain_items() -> None:
+    """QGC's AltitudeMode 3 leaves param7 null and gives "Altitude": a real file, still exported to .plan."""
+    src = require_shared("fixtures/plans/qgc__ArduPilotSITL-ArduPlane.plan")
+    with CliRunner().isolated_filesystem():
+        res = CliRunner().invoke(main, ["export", str(src), "-o", "out.plan"])
+        assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize(("column", "value"), [(8, "nan"), (9, "nan")])
+def test_a_nan_takeoff_position_does_not_pass_check(tmp_path, column, value) -> None:
+    src = _cmac_rows_with(tmp_path, 2, column, value)  # row 2: the NAV_TAKEOFF
+    assert src.read_text().splitlines()[2].split("\t")[3] == "22"
+    scenario, _ = _presidential(tmp_path)
+    for args in (["check", str(scenario), str(src)], ["export", str(src), "-o", str(tmp_path / "o.plan")]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "edited.waypoints", "mission item 0 (command 22)", "not real numbers")
+
+
+# ------------------------------------------------------------------------------------------------ DEMs
+
+def _geotiff(path: Path, low: float, high: float) -> Path:
+    """A 64 x 64 EPSG:4326 GeoTIFF over the Presidential Range (the checks' scenario), no nodata declared,
+    ramping from `low` to `high` metres."""
+    import numpy as np
+    import rasterio
+    from rasterio.transform import from_origin
+
+    z = np.linspace(low, high, 64 * 64, dtype=np.float32).reshape(64, 64)
+    with rasterio.open(path, "w", driver="GTiff", width=64, height=64, count=1, dtype="float32",
+                       crs="EPSG:4326", transform=from_origin(-71.6, 44.4, 0.8 / 64, 0.3 / 64)) as ds:
+        ds.write(z, 1)
+    return path
+
+
+@pytest.mark.parametrize(("low", "high", "shown"), [(-1e6, 2000.0, "-1e+06 .. 2000 m"),
+                                                    (100.0, 9500.0, "100 .. 9500 m"),
+                                                    (-600.0, 300.0, "-600 .. 300 m")])
+def test_a_dem_with_implausible_elevations_is_an_error_naming_it(tmp_path, low, high, shown) -> None:
+    from tests.test_checks import clean_lla, scenario_text, write_plan
+
+    dem = _geotiff(tmp_path / "wild.tif", low, high)
+    scenario = tmp_path / "wild.toml"
+    scenario.write_text(scenario_text(str(dem)))
+    plan = write_plan(tmp_path / "clean.plan", clean_lla())
+    for args in (["dem", "info", str(dem)], ["check", str(scenario), plan]):
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 2, res.output
+        _one_error_line(res, "wild.tif", f"elevations {shown}", "outside the plausible -500 .. 9000 m")
+
+
+def test_a_dem_with_plausible_extremes_is_read(tmp_path) -> None:
+    dem = _geotiff(tmp_path / "deadsea_everest.tif", -430.0, 8849.0)
+    res = CliRunner().invoke(main, ["dem", "info", str(dem)])
+    assert res.exit_code == 0, res.output
+
+
+# ------------------------------------------------------------------------------------------------ Ctrl-C
+
+def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_path) -> None:
+    """SIGINT while the CLI is still importing (click, numpy, the commands' modules) or reading its command line.
+    A signal inside the interpreter's own start-up (site, before any of this package runs) is its own
+    matter, reported by Python as "init_import_site": such a delay is not counted, and most must reach us."""
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    reached = 0
+    for delay in (0.1, 0.13, 0.16, 0.2, 0.23, 0.26, 0.3):
+        out = tmp_path / f"x{delay}.plan"
+        proc = subprocess.Popen([sys.executable, "-m", "mission_planner", "plan", "examples/jacksboro.toml", "-o",
+                                 str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        text = err.decode()
+        if "init_import_site" in text:
+            continue
+        reached += 1
+        assert (proc.returncode, text) == (130, "interrupted\n"), (delay, proc.returncode, text)
+        assert not out.exists()
+    assert reached >= 4
+    assert list(tmp_path.iterdir()) == []
