@@ -352,9 +352,7 @@ def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
     if judged.any():
         k = int(np.flatnonzero(judged)[np.argmin(clearance[judged])])
         best = (float(clearance[k]), (float(path.xyz[k, 0]), float(path.xyz[k, 1])), int(path.leg[k]))
-    keys = sorted(set(zip(path.leg.tolist(), path.phase.tolist(), strict=True)))
-    for leg, phase in keys:
-        sel = (path.leg == leg) & (path.phase == phase)
+    for (leg, phase), idx in _groups(path.leg, path.phase):
         ends_inside = leg > nlegs or bool(inside[leg] and (phase == TURN or inside[leg - 1]))
         if not ends_inside:
             continue
@@ -367,17 +365,17 @@ def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
             element, index = "leg", leg
             what = f"{PHASE_TEXT[name]}leg {leg}{_leg_label(labels, leg)}"
         label = "RTL" if phase == RTL else None
-        void = sel & ~np.isfinite(path.ground_m)
-        if void.any():
-            k = int(np.flatnonzero(void)[0])
-            add("nodata", index, float(void.sum() * scenario.terrain.resolution_m), 0.0,
+        void = idx[~np.isfinite(path.ground_m[idx])]
+        if void.size:
+            k = int(void[0])
+            add("nodata", index, float(void.size * scenario.terrain.resolution_m), 0.0,
                 f"{what} crosses a DEM void at {_latlon_text(lla(*path.xyz[k, :2]))}; its clearance cannot be "
                 "checked there", lla(*path.xyz[k, :2]), element=element, label=label)
-        low = sel & np.isfinite(clearance) & (clearance < path.floor_m - CLEARANCE_TOLERANCE_M)
-        if not low.any():
+        c = clearance[idx]
+        low = idx[np.isfinite(c) & (c < path.floor_m[idx] - CLEARANCE_TOLERANCE_M)]
+        if not low.size:
             continue
-        idx = np.flatnonzero(low)
-        k = int(idx[np.argmin(clearance[idx] - path.floor_m[idx])])
+        k = int(low[np.argmin(clearance[low] - path.floor_m[low])])
         where = lla(*path.xyz[k, :2])
         floor = float(path.floor_m[k])
         terminal = " (terminal: near the takeoff/landing, floor min(vertical_error_m, half the height above the " \
@@ -387,6 +385,17 @@ def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
             f"it must keep {floor:.1f} m{terminal if terminal else ' (min_clearance_m)'}", where,
             element=element, label=label)
     return best
+
+
+def _groups(leg: np.ndarray, phase: np.ndarray):
+    """[((leg, phase), sample indices)] in (leg, phase) order — one sort, where a mask per group made
+    judging a long mission quadratic in its length."""
+    if len(leg) == 0:
+        return []
+    key = np.asarray(leg, dtype=np.int64) * 16 + np.asarray(phase, dtype=np.int64)
+    order = np.argsort(key, kind="stable")
+    cuts = np.flatnonzero(np.diff(key[order])) + 1
+    return [((int(leg[g[0]]), int(phase[g[0]])), g) for g in np.split(order, cuts)]
 
 
 def _judge_zones(scenario, path, nlegs: int, add, lla) -> None:
@@ -402,15 +411,18 @@ def _judge_zones(scenario, path, nlegs: int, add, lla) -> None:
     seg_leg = path.leg[1:]
     seg_phase = path.phase[1:]
     per_zone = [np.where(flown, penetration(path.xyz, ZoneArrays.of([z])), 0.0) for z in zones]
-    keys = sorted(set(zip(seg_leg.tolist(), seg_phase.tolist(), strict=True)))
-    for leg, phase in keys:
-        sel = (seg_leg == leg) & (seg_phase == phase)
+    any_hit = np.sum(per_zone, axis=0) > 1e-6
+    if not any_hit.any():
+        return
+    for (leg, phase), sel in _groups(seg_leg, seg_phase):
+        if not any_hit[sel].any():
+            continue
         hits = [(z, float(p[sel].sum()), p) for z, p in zip(zones, per_zone, strict=True) if p[sel].sum() > 1e-6]
         if not hits:
             continue
         total = sum(h for _, h, _ in hits)
         z0, _, p0 = max(hits, key=lambda h: h[1])
-        k = int(np.flatnonzero(sel)[np.argmax(p0[sel])])
+        k = int(sel[np.argmax(p0[sel])])
         where = lla(*(0.5 * (path.xyz[k, :2] + path.xyz[k + 1, :2])))
         if phase == TURN:
             what, element, index = f"the turn arc at waypoint {leg}", "waypoint", leg

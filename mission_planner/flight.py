@@ -318,9 +318,11 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
     home = stops[0].xyz
     launch_z = float(home[2])
     stop_at: list[int] = [0]  # sample count at which each route stop is reached
+    count = [0]  # samples in `pieces` so far (a running total: summing them per stop was quadratic)
 
     def add(p: np.ndarray, phase: int, leg: int, agl: np.ndarray | None = None) -> None:
         pieces.append((p, phase, leg, agl))
+        count[0] += len(p)
 
     k = 1
     while k < len(route):
@@ -328,11 +330,11 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
         if b.kind == "takeoff" and a.kind == "home":
             # `b.xyz` is where the climb ends (`takeoff_climb_end`); the climb runs straight there.
             add(_line(a.xyz, b.xyz, step), TAKEOFF, k)
-            stop_at.append(sum(len(p[0]) for p in pieces))
+            stop_at.append(count[0])
             if k + 1 < len(route) and float(np.hypot(*(b.xyz[:2] - a.xyz[:2]))) > 0:
                 heading = (b.xyz[:2] - a.xyz[:2]) / float(np.hypot(*(b.xyz[:2] - a.xyz[:2])))
                 add(departure(b.xyz, heading, route[k + 1].xyz, radius, step), DEPARTURE, k + 1)
-                stop_at.append(sum(len(p[0]) for p in pieces))
+                stop_at.append(count[0])
                 k += 2
                 continue
             k += 1
@@ -356,7 +358,7 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
             arrival = float(pieces[-1][0][-1, 2])
             circle = _circle(b.xyz, r, min(arrival, float(b.xyz[2])), step)
             add(circle, LOITER, k, None if b.agl_m is None else np.full(len(circle), b.agl_m))
-        stop_at.append(sum(len(p[0]) for p in pieces))
+        stop_at.append(count[0])
         k += 1
 
     # Turn arcs at the corners (flown instead of the corner; both are judged).
@@ -537,7 +539,8 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
     pieces = [(exact_minimum_points(terrain, pc[0]), pc[1], pc[2], None) if pc[3] is None else pc for pc in pieces]
     grown = np.cumsum([0] + [len(pc[0]) for pc in pieces])
     starts = np.cumsum([0] + count0)
-    stop_at = [int(grown[np.searchsorted(starts, n, side="left")]) if n in starts else n for n in stop_at]
+    known = set(starts.tolist())
+    stop_at = [int(grown[np.searchsorted(starts, n, side="left")]) if n in known else n for n in stop_at]
     arcs = [(exact_minimum_points(terrain, a), i) for a, i in arcs]
     xyz = np.vstack([p[0] for p in pieces]) if pieces else np.zeros((0, 3))
     phase = np.concatenate([np.full(len(p[0]), p[1]) for p in pieces]) if pieces else np.zeros(0, int)
