@@ -232,6 +232,7 @@ import os  # noqa: E402
 import stat  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from tests.conftest import require_shared  # noqa: E402
@@ -787,3 +788,22 @@ def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_pa
         assert not out.exists()
     assert reached >= 4
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("every", [200, 997])
+def test_a_byte_flipped_tlog_is_refused_quickly_not_hung_on(tmp_path: Path, every: int) -> None:
+    """The long fuzz run's one hang: a real tlog with bytes flipped kept pymavlink re-scanning one
+    place for ever. Now: one error line naming the damage, exit 2, in seconds."""
+    import numpy as np
+
+    raw = bytearray(require_shared("fixtures/logs/uavlogviewer__vtol.tlog").read_bytes())
+    rng = np.random.default_rng(every)
+    for k in range(every, len(raw), every):
+        raw[k] ^= int(rng.integers(1, 256))
+    log = tmp_path / "flipped.tlog"
+    log.write_bytes(bytes(raw))
+    plan = require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints")
+    started = time.monotonic()
+    res = _cli("validate", "--plan", plan, "--log", log, timeout=60)
+    assert res.returncode == 2 and b"damaged log" in res.stderr and b"Traceback" not in res.stderr, res.stderr
+    assert res.stderr.count(b"\n") == 1 and time.monotonic() - started < 30

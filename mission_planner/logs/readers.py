@@ -357,6 +357,9 @@ def _read_bin(path: Path) -> FlightLog:
 
 
 # --------------------------------------------------------------------------------------------------
+TLOG_MAX_BAD = 20  # corrupt frames a tlog may hold (a lossy radio link) before it counts as damaged
+
+
 def _read_tlog(path: Path) -> FlightLog:
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
@@ -366,7 +369,9 @@ def _read_tlog(path: Path) -> FlightLog:
     except Exception as exc:
         raise LogError(f"{path}: not a readable tlog ({type(exc).__name__}: {exc})") from None
     types = ["HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "MISSION_ITEM_REACHED", "MISSION_CURRENT",
-             "PARAM_VALUE"]
+             "PARAM_VALUE", "BAD_DATA"]
+    good = bad = stuck = 0
+    last_error_at = -1
     vehicle = None  # (sys, comp)
     autopilot = None
     vtype = None
@@ -385,10 +390,27 @@ def _read_tlog(path: Path) -> FlightLog:
             try:
                 m = conn.recv_match(type=types)
             except Exception:
+                # A parse error: go on from where pymavlink got to — but never twice from one place
+                # (a fuzzed tlog looped here for ever) and not for long.
+                here = conn.f.tell()
+                stuck = stuck + 1 if here == last_error_at else 0
+                last_error_at = here
+                bad += 1
+                if stuck or bad > TLOG_MAX_BAD:
+                    raise LogError(f"{path}: damaged log: {bad} unreadable record(s) near byte {here}; a damaged "
+                                   "log is not validated") from None
                 continue
             if m is None:
                 break
             typ = m.get_type()
+            if typ == "BAD_DATA":
+                # Radio telemetry logs carry some corrupt frames; many mean the file itself is damaged.
+                bad += 1
+                if bad > TLOG_MAX_BAD and bad > 0.01 * good:
+                    raise LogError(f"{path}: damaged log: {bad} corrupt record(s) against {good} readable ones "
+                                   f"(more than 1 %) by byte {conn.f.tell()}; a damaged log is not validated")
+                continue
+            good += 1
             src = (m.get_srcSystem(), m.get_srcComponent())
             if typ == "HEARTBEAT":
                 if m.autopilot == 8 or m.type == 6 or src[0] == 255:  # a GCS or other non-autopilot
