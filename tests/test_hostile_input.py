@@ -807,3 +807,12 @@ def test_a_byte_flipped_tlog_is_refused_quickly_not_hung_on(tmp_path: Path, ever
     res = _cli("validate", "--plan", plan, "--log", log, timeout=60)
     assert res.returncode == 2 and b"damaged log" in res.stderr and b"Traceback" not in res.stderr, res.stderr
     assert res.stderr.count(b"\n") == 1 and time.monotonic() - started < 30
+
+
+def test_a_fifo_or_device_as_dem_is_refused_without_blocking(tmp_path: Path) -> None:
+    fifo = tmp_path / "dem.tif"
+    os.mkfifo(fifo)
+    for dem in (fifo, "/dev/zero"):
+        res = _cli("dem", "info", dem, timeout=30)
+        assert res.returncode == 2 and b"not a regular file" in res.stderr, res.stderr
+        assert res.stderr.count(b"\n") == 1

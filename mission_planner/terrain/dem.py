@@ -193,6 +193,15 @@ def _check_path(path: str) -> None:
         raise DemError(f"{path}: no such file")
     if Path(path).is_dir():
         raise DemError(f"{path}: is a directory, not a DEM file")
+    import stat
+
+    try:
+        mode = Path(path).stat().st_mode
+    except OSError as exc:
+        raise DemError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(mode):
+        # GDAL would block on a FIFO waiting for a writer, or read a device without end.
+        raise DemError(f"{path}: not a regular file (a pipe or a device); a DEM is read from a file")
 
 
 def _open_file(path: str) -> Dem:
