@@ -197,5 +197,7 @@ def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
     assert val.returncode == 0, val.stdout + val.stderr
     verdict = json.loads(val.stdout)
     assert verdict["verdict"] == "pass"
-    assert verdict["waypoints_reached"][:report["final_seq"]] == list(range(1, report["final_seq"] + 1))
+    # every position item, in order (DO_LAND_START, item 12 on the vehicle, is a command, not a place)
+    positions = [k for k, item in enumerate(mission.items, start=1) if item.is_position]
+    assert [s for s in verdict["waypoints_reached"] if s in positions] == positions
     assert not _leftover_sitl(out)
