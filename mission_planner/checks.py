@@ -625,7 +625,12 @@ def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True)
         scenario = dataclasses.replace(scenario, zones=list(scenario.zones) + fence)
     report = check_route(scenario, route.points, route.labels, route.stops, model)
     report.notes.extend(route.notes)
-    if failsafe and mission.home is not None and report.flown is not None:
+    outside = any(v.kind == "outside" for v in report.violations)
+    if failsafe and outside:
+        # Returns from waypoints off the DEM cannot be judged (and from a position thousands of km
+        # away the sweep would run for hours): the mission already fails for the positions themselves.
+        report.notes.append("failsafe RTL not judged: the mission has waypoints outside the DEM")
+    if failsafe and not outside and mission.home is not None and report.flown is not None:
         home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
         report.failsafe = failsafe_coverage(scenario, report.flown, home, model, rally_points(scenario, mission))
     return report

@@ -634,8 +634,10 @@ class FailsafeCoverage:
 def loiter_floor_m(scenario, centre: np.ndarray, radius: float) -> float:
     """The lowest altitude AMSL at which a loiter circle around `centre` keeps min_clearance_m."""
     ring = _circle(centre, radius, 0.0, float(scenario.terrain.resolution_m))
-    return float(np.nanmax(scenario.terrain.elevation(ring[:, 0], ring[:, 1], strict=False))) + \
-        float(scenario.vehicle.min_clearance_m)
+    ground = np.asarray(scenario.terrain.elevation(ring[:, 0], ring[:, 1], strict=False), dtype=float)
+    if not np.isfinite(ground).any():  # the circle lies off the DEM: no altitude is proven safe there
+        return math.inf
+    return float(np.nanmax(ground)) + float(scenario.vehicle.min_clearance_m)
 
 
 @dataclass

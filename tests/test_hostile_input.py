@@ -816,3 +816,22 @@ def test_a_fifo_or_device_as_dem_is_refused_without_blocking(tmp_path: Path) -> 
         res = _cli("dem", "info", dem, timeout=30)
         assert res.returncode == 2 and b"not a regular file" in res.stderr, res.stderr
         assert res.stderr.count(b"\n") == 1
+
+
+def test_a_waypoint_thousands_of_km_off_the_dem_is_checked_in_seconds(tmp_path: Path) -> None:
+    """The second long fuzz run's one hang: a mission with a longitude of −1 (a number replaced) made the
+    failsafe sweep fly home from every 200 m of a 7,400 km leg. Now: its 'outside' violations, the
+    failsafe not judged (said so), exit 1, in seconds, and no numpy warning on stderr."""
+    rows = ["QGC WPL 110", "0\t1\t0\t16\t0\t0\t0\t0\t36.6000000\t-84.3800000\t471.00\t1",
+            "1\t0\t3\t22\t15\t0\t0\t0\t36.6062882\t-84.3700000\t100.0\t1",
+            "2\t0\t3\t16\t0\t0\t0\t0\t36.6179663\t-84.3399294\t140.0\t1",
+            "3\t0\t3\t16\t0\t0\t0\t0\t36.6008983\t-1\t170.0\t1",
+            "4\t0\t3\t16\t0\t0\t0\t0\t36.5919152\t-84.3287399\t150.0\t1",
+            "5\t0\t2\t20\t0\t0\t0\t0\t0\t0\t0\t1"]
+    mission = tmp_path / "far.waypoints"
+    mission.write_text("\n".join(rows) + "\n")
+    started = time.monotonic()
+    res = _cli("check", ROOT / "examples" / "jacksboro.toml", mission, timeout=120)
+    assert res.returncode == 1 and time.monotonic() - started < 60, res.stderr
+    assert b"outside the DEM" in res.stdout and b"failsafe RTL not judged" in res.stdout
+    assert b"Warning" not in res.stderr and b"Traceback" not in res.stderr, res.stderr
