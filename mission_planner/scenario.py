@@ -343,14 +343,7 @@ def area_points(path: str | Path) -> list[tuple[float, float, float]]:
             if k not in t:
                 raise ScenarioError(f"{path}: [{name}] missing key {k!r}")
         out.append((float(t["lat"]), float(t["lon"]), 0.0))
-    raw = data.get("threats", [])
-    if not isinstance(raw, list):
-        raise _fail(path, "", "threats", raw, "must be an array of tables ([[threats]])")
-    for i, th in enumerate(raw):
-        t = _check_table(path, "threats", th, SCHEMA["threats"], f"threats #{i + 1}")
-        for k in ("lat", "lon", "radius_m"):
-            if k not in t:
-                raise ScenarioError(f"{path}: [threats #{i + 1}] missing key {k!r}")
+    for _, t in _array_of_tables(path, data, "threats", ("lat", "lon", "radius_m")):
         out.append((float(t["lat"]), float(t["lon"]), float(t["radius_m"])))
     return out
 
@@ -458,16 +451,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
             raise ScenarioError(f"{path}: [{label}] needs exactly one of alt_agl_m / alt_amsl_m"
                                 + (f" (got both: {t['alt_agl_m']}, {t['alt_amsl_m']})" if len(alts) == 2 else ""))
         points[name] = t
-    raw_threats = data.get("threats", [])
-    if not isinstance(raw_threats, list):
-        raise _fail(path, "", "threats", raw_threats, "must be an array of tables ([[threats]])")
-    threats = []
-    for i, th in enumerate(raw_threats):
-        t = _check_table(path, "threats", th, SCHEMA["threats"], f"threats #{i + 1}")
-        for k in ("lat", "lon", "alt_amsl_m", "radius_m"):
-            if k not in t:
-                raise ScenarioError(f"{path}: [threats #{i + 1}] missing key {k!r}")
-        threats.append(t)
+    threats = [t for _, t in _array_of_tables(path, data, "threats", ("lat", "lon", "alt_amsl_m", "radius_m"))]
     vehicle_t = _check_table(path, "vehicle", data.get("vehicle", {}), SCHEMA["vehicle"])
     space_t = _check_table(path, "space", data.get("space", {}), SCHEMA["space"])
     planner_t = _check_table(path, "planner", data.get("planner", {}), SCHEMA["planner"])
@@ -566,17 +550,10 @@ def _resolve(data: dict, path: Path) -> Scenario:
 
     zones = _zones(path, data, frame, terrain, resolved, space)
     rally = []
-    raw_rally = data.get("rally", [])
-    if not isinstance(raw_rally, list):
-        raise _fail(path, "", "rally", raw_rally, "must be an array of tables ([[rally]])")
-    for i, r in enumerate(raw_rally):
-        t = _check_table(path, "rally", r, SCHEMA["rally"], f"rally #{i + 1}")
-        for k in ("lat", "lon", "alt_rel_m"):
-            if k not in t:
-                raise ScenarioError(f"{path}: [rally #{i + 1}] missing key {k!r}")
+    for label, t in _array_of_tables(path, data, "rally", ("lat", "lon", "alt_rel_m")):
         x, y = frame.to_local(t["lat"], t["lon"])
         if not bool(terrain.contains(float(x), float(y))[0]):
-            raise _fail(path, f"rally #{i + 1}", "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
+            raise _fail(path, label, "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
         rally.append((float(t["lat"]), float(t["lon"]), float(t["alt_rel_m"])))
 
     vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
@@ -621,17 +598,29 @@ def _landing(path, mission_t: dict, frame, terrain, inside_xy) -> dict:
             "approach_agl_m": float(t.get("approach_agl_m", 60.0))}
 
 
+def _array_of_tables(path, data: dict, name: str, required: tuple[str, ...] = ()) -> list[tuple[str, dict]]:
+    """A `[[name]]` array checked table by table: (label "name #k", table with defaults) each, every
+    key of `required` present."""
+    raw = data.get(name, [])
+    if not isinstance(raw, list):
+        raise _fail(path, "", name, raw, f"must be an array of tables ([[{name}]])")
+    out = []
+    for i, item in enumerate(raw):
+        label = f"{name} #{i + 1}"
+        t = _check_table(path, name, item, SCHEMA[name], label)
+        for k in required:
+            if k not in t:
+                raise ScenarioError(f"{path}: [{label}] missing key {k!r}")
+        out.append((label, t))
+    return out
+
+
 def _zones(path, data: dict, frame, terrain, resolved: dict, space) -> list:
     """[[no_fly]] tables as airspace zones; the start and the goal may lie in none (nor outside a keep-in)."""
     from mission_planner.airspace import endpoint_conflict, zone_from_lla
 
-    raw = data.get("no_fly", [])
-    if not isinstance(raw, list):
-        raise _fail(path, "", "no_fly", raw, "must be an array of tables ([[no_fly]])")
     zones = []
-    for i, z in enumerate(raw):
-        label = f"no_fly #{i + 1}"
-        t = _check_table(path, "no_fly", z, SCHEMA["no_fly"], label)
+    for label, t in _array_of_tables(path, data, "no_fly"):
         circle = [k for k in ("lat", "lon", "radius_m") if k in t]
         if ("polygon" in t) == bool(circle) or (circle and len(circle) != 3):
             raise ScenarioError(f"{path}: [{label}] needs either polygon = [[lat, lon], ...] or lat, lon and "
