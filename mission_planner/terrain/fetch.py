@@ -145,17 +145,33 @@ def offline_from_env() -> bool:
 
 @dataclass
 class FetchReport:
-    """What one fetch did: the tile files (cache paths) and, per tile, what happened."""
+    """What one fetch did: per tile (in order) its name, what happened to it (fetched, cached or sea
+    level) and its file in the cache."""
 
     source: str
     cache: Path
-    paths: list[Path] = field(default_factory=list)
-    fetched: list[str] = field(default_factory=list)
-    cached: list[str] = field(default_factory=list)
-    ocean: list[str] = field(default_factory=list)
+    states: list[tuple[str, str, Path]] = field(default_factory=list)  # (tile, fetched|cached|sea level, path)
     bytes_downloaded: int = 0
     notes: list[str] = field(default_factory=list)
-    states: list[tuple[str, str, Path]] = field(default_factory=list)  # (tile, fetched|cached|sea level, path)
+
+    @property
+    def paths(self) -> list[Path]:
+        return [p for _, _, p in self.states]
+
+    def _named(self, state: str) -> list[str]:
+        return [t for t, st, _ in self.states if st == state]
+
+    @property
+    def fetched(self) -> list[str]:
+        return self._named("fetched")
+
+    @property
+    def cached(self) -> list[str]:
+        return self._named("cached")
+
+    @property
+    def ocean(self) -> list[str]:
+        return self._named("sea level")
 
     def to_dict(self) -> dict:
         return {"source": self.source, "cache": str(self.cache),
@@ -236,54 +252,44 @@ class TileCache:
         """Every tile in the cache (fetched where missing); refuses offline when one is missing."""
         tiles = sorted(set(tiles))
         report = FetchReport(self.source.name, self.dir)
-        missing = [t for t in tiles if self.cached(t) is None]
+        have = {t: self.cached(t) for t in tiles}
+        missing = [t for t in tiles if have[t] is None]
         if missing and self.offline:
             raise DemError(f"offline: {len(missing)} {self.source.name} tile(s) not in the cache {self.dir}: "
                            f"{', '.join(t.hgt_name for t in missing)}; run `mission-planner dem fetch --source "
                            f"{self.source.name} ...` with a network (or a --mirror) first")
         for tile in tiles:
-            path = self.cached(tile)
-            if path is not None:
-                report.cached.append(tile.hgt_name)
-            else:
-                path = self._fetch(tile, report)
-            report.paths.append(path)
-            state = ("fetched" if tile.hgt_name in report.fetched else
-                     "sea level" if tile.hgt_name in report.ocean else "cached")
+            path, state = (have[tile], "cached") if have[tile] is not None else self._fetch(tile, report)
             report.states.append((tile.hgt_name, state, path))
-        if tiles and len(report.ocean) == len(tiles) and report.fetched == []:
+        if tiles and len(report.ocean) == len(tiles):
             for t in tiles:
                 self.ocean_path(t).unlink(missing_ok=True)
             raise DemError(f"none of the {len(tiles)} {self.source.name} tile(s) exists at {self.base_url} "
                            f"({', '.join(report.ocean)}): check the area and the mirror; open sea alone needs no DEM")
         return report
 
-    def _fetch(self, tile: Tile, report: FetchReport) -> Path:
+    def _fetch(self, tile: Tile, report: FetchReport) -> tuple[Path, str]:
         try:
             return self._fetch_locked(tile, report)
         except OSError as exc:  # the cache folder: missing parent, read-only, full disk
             raise DemError(f"tile cache {self.dir}: cannot write ({exc.strerror or exc}); choose another "
                            f"folder with --cache or ${CACHE_ENV}") from None
 
-    def _fetch_locked(self, tile: Tile, report: FetchReport) -> Path:
+    def _fetch_locked(self, tile: Tile, report: FetchReport) -> tuple[Path, str]:
+        """(the tile's file, "fetched" / "cached" / "sea level")."""
         self.dir.mkdir(parents=True, exist_ok=True)
         with _Lock(self.dir / f".{tile.hgt_name}.lock"):
             path = self.cached(tile)  # another process may have fetched it meanwhile
             if path is not None:
-                report.cached.append(tile.hgt_name)
-                return path
+                return path, "cached"
             for url in self.urls(tile):
                 try:
-                    path = self._download_checked(url, tile, report)
+                    return self._download_checked(url, tile, report), "fetched"
                 except _NotFound:
                     continue
-                report.fetched.append(tile.hgt_name)
-                return path
-            path = self._write_sea_level(tile)
-            report.ocean.append(tile.hgt_name)
             report.notes.append(f"{tile.hgt_name}: no {self.source.name} tile (HTTP 404 at {self.urls(tile)[-1]}): "
                                 "open sea, taken as sea level (0 m)")
-            return path
+            return self._write_sea_level(tile), "sea level"
 
     def _download_checked(self, url: str, tile: Tile, report: FetchReport) -> Path:
         """Download, check and move into place; a corrupt download is fetched once more from scratch."""
