@@ -131,9 +131,19 @@ def convert(dem, dst: str) -> None:
         lon, lat = warp(dem.crs, "EPSG:4326", x.ravel(), y.ravel())
         x, y = np.reshape(lon, gr.shape), np.reshape(lat, gr.shape)
     coarse = offset(x.ravel(), y.ravel()).reshape(gr.shape)
-    from scipy.interpolate import RegularGridInterpolator
-
-    interp = RegularGridInterpolator((rr, cc), coarse, method="linear", bounds_error=False, fill_value=None)
-    full_r, full_c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-    dem.elevation = dem.elevation + interp(np.stack([full_r.ravel(), full_c.ravel()], axis=1)).reshape(rows, cols)
+    # Bilinear on the coarse grid, one axis after the other (no full-size coordinate arrays).
+    j0, j1, wc = _lerp(cc, cols)
+    along = coarse[:, j0] * (1.0 - wc) + coarse[:, j1] * wc  # (len(rr), cols)
+    i0, i1, wr = _lerp(rr, rows)
+    dem.elevation = dem.elevation + along[i0] * (1.0 - wr)[:, None] + along[i1] * wr[:, None]
     dem.vertical_datum = dst
+
+
+def _lerp(knots: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For 0..n-1: the knots on either side (indices into `knots`, which starts at 0 and ends at n-1)
+    and the weight of the upper one."""
+    x = np.arange(n)
+    hi = np.clip(np.searchsorted(knots, x, side="right"), 1, len(knots) - 1)
+    lo = hi - 1
+    span = np.maximum(knots[hi] - knots[lo], 1)
+    return lo, hi, np.clip((x - knots[lo]) / span, 0.0, 1.0)
