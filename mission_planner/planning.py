@@ -53,8 +53,8 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
 
 def drop_close_waypoints(points, min_distance_m: float, protected=()):
     """The route without interior waypoints closer than `min_distance_m` (horizontally) to the last one
-    kept, and how many were dropped. S, T and the `protected` indices (goals) stay; with `protected`
-    the new indices of those come back too: (points, dropped[, new protected])."""
+    kept: (points, how many were dropped, the new indices of `protected`). S, T and the `protected`
+    indices (goals) stay."""
     protected = set(protected)
     keep = [0]
     for k in range(1, len(points) - 1):
@@ -68,8 +68,6 @@ def drop_close_waypoints(points, min_distance_m: float, protected=()):
             if nxt is None or float(np.hypot(*(points[k, :2] - points[nxt, :2]))) >= min_distance_m:
                 keep.append(k)
     keep.append(len(points) - 1)
-    if not protected:
-        return points[keep], len(points) - len(keep)
     return points[keep], len(points) - len(keep), [keep.index(j) for j in sorted(protected)]
 
 
@@ -134,7 +132,6 @@ def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str
     import dataclasses
 
     from mission_planner.flight import failsafe_coverage, propose_rally_points
-    from mission_planner.mission import FRAME_GLOBAL_RELATIVE_ALT, NAV_RALLY_POINT, MissionItem
 
     home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
     before = check.failsafe
@@ -147,9 +144,7 @@ def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str
             model = dataclasses.replace(model, rtl_altitude_m=rtl_m)
     rally, cover = propose_rally_points(scenario, check.flown, home, model)
     for p in scenario.to_geodetic(rally) if len(rally) else []:
-        mission.rally.append(MissionItem(NAV_RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0),
-                                         round(float(p[0]), 7), round(float(p[1]), 7),
-                                         round(float(p[2]) - float(home[2]), 2), True, {}))
+        mission.rally.append(rally_item(float(p[0]), float(p[1]), float(p[2]) - float(home[2])))
     check.failsafe = failsafe_coverage(scenario, check.flown, home, model,
                                        scenario.to_local(rally_lla(mission)) if mission.rally else None)
     fs = check.failsafe
@@ -193,12 +188,17 @@ def fence_scenario(scenario, fence: bool, fence_threats: bool):
     return dataclasses.replace(scenario, zones=zones), written
 
 
-def user_rally_items(scenario) -> list:
-    """[[rally]] points as NAV_RALLY_POINT items (altitude relative to home)."""
+def rally_item(lat: float, lon: float, alt_rel_m: float):
+    """A NAV_RALLY_POINT item (altitude relative to home; positions to 1e-7°, altitude to 1 cm)."""
     from mission_planner.mission import FRAME_GLOBAL_RELATIVE_ALT, NAV_RALLY_POINT, MissionItem
 
-    return [MissionItem(NAV_RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), round(lat, 7), round(lon, 7),
-                        round(alt, 2), True, {}) for lat, lon, alt in scenario.rally]
+    return MissionItem(NAV_RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), round(lat, 7), round(lon, 7),
+                       round(alt_rel_m, 2), True, {})
+
+
+def user_rally_items(scenario) -> list:
+    """[[rally]] points as rally items."""
+    return [rally_item(lat, lon, alt) for lat, lon, alt in scenario.rally]
 
 
 def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False, last=None):
@@ -305,10 +305,7 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         scenario, paper_collision, callback, home_leg, None if landing is None else landing.centre)
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
-    if goal_idx:
-        points, dropped, goal_idx = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m, goal_idx)
-    else:
-        points, dropped = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m)
+    points, dropped, goal_idx = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m, goal_idx)
     model = FlightModel.of(scenario, firmware=firmware)
     notes: list[str] = [f"terrain: {n}" for n in scenario.terrain.dem.notes]
     home = np.array([points[0, 0], points[0, 1],
