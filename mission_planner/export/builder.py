@@ -168,10 +168,7 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     body = route[1:-1] if landing is not None else route[1:]
     for k, (point, ground) in enumerate(zip(body, route_ground[1:len(body) + 1], strict=True), start=1):
         turns = goals.get(k, ("", 0))[1] if k < len(route) - 1 else 0
-        if turns > 0:
-            add(NAV_LOITER_TURNS, (float(turns), 0.0, loiter_r, 0.0), point[0], point[1], point[2], ground)
-        else:
-            add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
+        _add_position(add, point, ground, turns, loiter_r, acceptance_m, yaw)
     for k, (name, turns) in sorted(goals.items()):
         what = f"{turns} loiter circle(s) of {loiter_r:.0f} m" if turns else "flown through"
         notes.append(f"goal {name or f'at route point {k}'}: item {k} ({what})")
@@ -252,11 +249,7 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     # last waypoint, taken out and put back after it).
     items.pop()
     last = None if replace_goal else items.pop()
-    if firmware == "px4":
-        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
-                                 {"doJumpId": len(items) + 1}))
-    else:
-        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), approach[0], approach[1], approach[2], approach_ground)
+    _add_land_start(add, items, firmware, approach[0], approach[1], approach[2], approach_ground)
     if last is None:
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), approach[0], approach[1], approach[2], approach_ground)
     else:
@@ -274,6 +267,24 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     return notes
 
 
+def _add_position(add, point, ground: float, turns: int, loiter_radius: float, acceptance_m: float, yaw) -> None:
+    """A route point: NAV_LOITER_TURNS (param1 turns, param3 radius) where `turns` > 0, else NAV_WAYPOINT."""
+    if turns > 0:
+        add(NAV_LOITER_TURNS, (float(turns), 0.0, loiter_radius, 0.0), point[0], point[1], point[2], ground)
+    else:
+        add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], ground)
+
+
+def _add_land_start(add, items, firmware: str, lat: float, lon: float, alt: float, ground: float) -> None:
+    """DO_LAND_START: positioned for ArduPilot (as Mission Planner writes it); frame 2 with zeros for PX4,
+    which refuses a positioned one ("Invalid item" in 1.16), as QGroundControl writes it."""
+    if firmware == "px4":
+        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
+                                 {"doJumpId": len(items) + 1}))
+    else:
+        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat, lon, alt, ground)
+
+
 def _add_landing_pattern(scenario, terrain, route, landing, add, items, firmware, yaw) -> list[str]:
     """DO_LAND_START, NAV_LOITER_TO_ALT at the pattern's centre (the route's last point) down to the
     approach altitude, NAV_LAND at the touchdown (see flight.LandingPattern). ArduPilot's DO_LAND_START
@@ -282,11 +293,7 @@ def _add_landing_pattern(scenario, terrain, route, landing, add, items, firmware
     ground_c = float(_ground(terrain, lat_c, lon_c)[0])
     approach = float(landing.centre[2])
     lla = scenario.to_geodetic(np.array([landing.touchdown]))[0]
-    if firmware == "px4":
-        items.append(MissionItem(DO_LAND_START, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True,
-                                 {"doJumpId": len(items) + 1}))
-    else:
-        add(DO_LAND_START, (0.0, 0.0, 0.0, 0.0), lat_c, lon_c, approach, ground_c)
+    _add_land_start(add, items, firmware, lat_c, lon_c, approach, ground_c)
     add(NAV_LOITER_TO_ALT, (0.0, landing.radius_m, 0.0, 0.0), lat_c, lon_c, approach, ground_c)
     add(NAV_LAND, (0.0, 0.0, 0.0, yaw), float(lla[0]), float(lla[1]), float(landing.touchdown[2]),
         float(landing.touchdown[2]))
@@ -316,10 +323,7 @@ def _add_return(scenario, terrain, route, home_ground, step_m, acceptance_m, add
     n = len(route)
     for j, (point, ground) in enumerate(zip(back, grounds, strict=True)):
         turns = (goals or {}).get(n - 2 - j, ("", 0))[1]  # a goal's loiter again: the join is as sharp back
-        if turns > 0:
-            add(NAV_LOITER_TURNS, (1.0, 0.0, radius, 0.0), point[0], point[1], point[2], float(ground))
-        else:
-            add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), point[0], point[1], point[2], float(ground))
+        _add_position(add, point, float(ground), min(turns, 1), radius, acceptance_m, yaw)
     return [f"ending: the route flown back — a turn on a {radius:.0f} m loiter beyond the goal, the {len(back) - 1} "
             f"waypoint(s) in reverse at their altitudes, the start at {route[0][2]:.0f} m AMSL "
             f"({route[0][2] - home_ground:.0f} m above home) — then RTL: the aircraft circles home at its "
