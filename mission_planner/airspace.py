@@ -135,9 +135,6 @@ class ZoneArrays:
         return len(self.shape)
 
 
-EMPTY = ZoneArrays.of([])
-
-
 # --- geometry (compiled) --------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
 def _point_in_ring(x, y, vx, vy):  # pragma: no cover - compiled

@@ -131,6 +131,7 @@ def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str
     altitude to set on the vehicle and notes."""
     import dataclasses
 
+    from mission_planner.checks import rally_points
     from mission_planner.flight import failsafe_coverage, propose_rally_points
 
     home = scenario.to_local(np.array([[mission.home[0], mission.home[1], float(mission.home[2])]]))[0]
@@ -145,8 +146,7 @@ def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str
     rally, cover = propose_rally_points(scenario, check.flown, home, model)
     for p in scenario.to_geodetic(rally) if len(rally) else []:
         mission.rally.append(rally_item(float(p[0]), float(p[1]), float(p[2]) - float(home[2])))
-    check.failsafe = failsafe_coverage(scenario, check.flown, home, model,
-                                       scenario.to_local(rally_lla(mission)) if mission.rally else None)
+    check.failsafe = failsafe_coverage(scenario, check.flown, home, model, rally_points(scenario, mission))
     fs = check.failsafe
     notes.append(f"failsafe: a link-loss RTL at {before.rtl_altitude_m:.0f} m above home was safe from "
                  f"{100 * before.share_safe:.1f} % of the route; with RTL altitude {rtl_m:.0f} m"
@@ -158,11 +158,6 @@ def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str
                      f"{fs.unsafe_from[0]:.5f}, {fs.unsafe_from[1]:.5f}) a link-loss return is not proven safe"
                      + (": PX4's default RTL_TYPE 0 goes home only" if model.firmware == "px4" else ""))
     return rtl_m, notes
-
-
-def rally_lla(mission) -> np.ndarray:
-    """Rally points as lat, lon, alt AMSL (relative altitudes over the planned home)."""
-    return np.array([[i.x, i.y, i.z + float(mission.home[2])] for i in mission.rally])
 
 
 def fence_scenario(scenario, fence: bool, fence_threats: bool):
