@@ -577,6 +577,18 @@ def zones_from_fence_items(items: list, frame, terrain, source: str = "the missi
     return zones
 
 
+def with_mission_fence(scenario, fence: list):
+    """The scenario with a mission's geofence (MAVLink fence items) among its zones — full height, as
+    the autopilot enforces it; a zone the scenario already has at full height is not added twice."""
+    if not fence:
+        return scenario
+    import dataclasses
+
+    have = {z.key() for z in scenario.zones if z.full_height().key() == z.key()}
+    extra = [z for z in zones_from_fence_items(fence, scenario.frame, scenario.terrain) if z.key() not in have]
+    return dataclasses.replace(scenario, zones=list(scenario.zones) + extra)
+
+
 def threat_circles(scenario) -> list[Zone]:
     """The threat spheres as full-height exclusion circles (their horizontal extent) — for a geofence."""
     out = []

@@ -615,14 +615,10 @@ def check_mission(scenario, mission: Mission, model=None, failsafe: bool = True)
     route = mission_route(scenario, mission, model)
     if len(route.points) < 2:
         raise MissionFileError("the mission has one position item and an RTL; a route needs at least two points")
-    if mission.fence:
-        # The mission's own geofence is airspace too: the route must not breach what the autopilot enforces.
-        from mission_planner.airspace import zones_from_fence_items
+    # The mission's own geofence is airspace too: the route must not breach what the autopilot enforces.
+    from mission_planner.airspace import with_mission_fence
 
-        have = {z.key() for z in scenario.zones if z.full_height().key() == z.key()}
-        fence = [z for z in zones_from_fence_items(mission.fence, scenario.frame, scenario.terrain)
-                 if z.key() not in have]
-        scenario = dataclasses.replace(scenario, zones=list(scenario.zones) + fence)
+    scenario = with_mission_fence(scenario, mission.fence)
     report = check_route(scenario, route.points, route.labels, route.stops, model)
     report.notes.extend(route.notes)
     outside = any(v.kind == "outside" for v in report.violations)

@@ -203,13 +203,9 @@ def show(scenario_path, mission_path, output, as_html):
 
     scenario = load_scenario(scenario_path)
     mission = read_mission(mission_path)
-    if mission.fence:  # the mission's own geofence is drawn with the scenario's zones
-        import dataclasses
+    from mission_planner.airspace import with_mission_fence
 
-        from mission_planner.airspace import zones_from_fence_items
-
-        scenario = dataclasses.replace(scenario, zones=list(scenario.zones)
-                                       + zones_from_fence_items(mission.fence, scenario.frame, scenario.terrain))
+    scenario = with_mission_fence(scenario, mission.fence)  # the mission's own geofence drawn with the zones
     route_lla = mission_route_lla(scenario, mission)
     title = f"{scenario.name}: {Path(mission_path).name}"
     if as_html:
