@@ -310,7 +310,7 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
             add("threat", leg, total, 0.0, f"leg {leg}{_leg_label(labels, leg)} flies {total:.0f} m inside "
                 f"threat {', '.join(names)}", where)
 
-    _judge_zones(scenario, path, nlegs, add, lla)
+    _judge_zones(scenario, path, nlegs, labels, add, lla)
 
     order = {k: j for j, k in enumerate(KINDS)}
     out.sort(key=lambda x: (x.index if x.element == "waypoint" else x.index - 0.5, order[x.kind]))
@@ -344,7 +344,7 @@ PHASE_TEXT = {"cruise": "", "turn": "the turn arc at ", "takeoff": "the takeoff 
 def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
     """Clearance and nodata violations of a flown path, one per leg and phase (its lowest sample);
     returns (lowest clearance outside the terminal samples, its (x, y), its leg)."""
-    from mission_planner.flight import PHASES, RTL, TURN
+    from mission_planner.flight import TURN
 
     clearance = path.clearance_m
     best = (math.inf, None, None)
@@ -356,15 +356,7 @@ def _judge_clearance(scenario, path, inside, labels, nlegs: int, add, lla):
         ends_inside = leg > nlegs or bool(inside[leg] and (phase == TURN or inside[leg - 1]))
         if not ends_inside:
             continue
-        name = PHASES[phase]
-        if phase == TURN:
-            element, index, what = "waypoint", leg, f"the turn arc at waypoint {leg}{_label(labels, leg)}"
-        elif phase == RTL:
-            element, index, what = "leg", nlegs + 1, "the return to launch (RTL) from the last position"
-        else:
-            element, index = "leg", leg
-            what = f"{PHASE_TEXT[name]}leg {leg}{_leg_label(labels, leg)}"
-        label = "RTL" if phase == RTL else None
+        element, index, what, label = _flown_piece(leg, phase, nlegs, labels)
         void = idx[~np.isfinite(path.ground_m[idx])]
         if void.size:
             k = int(void[0])
@@ -398,11 +390,21 @@ def _groups(leg: np.ndarray, phase: np.ndarray):
     return [((int(leg[g[0]]), int(phase[g[0]])), g) for g in np.split(order, cuts)]
 
 
-def _judge_zones(scenario, path, nlegs: int, add, lla) -> None:
+def _flown_piece(leg: int, phase: int, nlegs: int, labels) -> tuple[str, int, str, str | None]:
+    """(element, index, what it is in words, label) of the flown path's (leg, phase) for a violation."""
+    from mission_planner.flight import PHASES, RTL, TURN
+
+    if phase == TURN:
+        return "waypoint", leg, f"the turn arc at waypoint {leg}{_label(labels, leg)}", None
+    if phase == RTL:
+        return "leg", nlegs + 1, "the return to launch (RTL) from the last position", "RTL"
+    return "leg", leg, f"{PHASE_TEXT[PHASES[phase]]}leg {leg}{_leg_label(labels, leg)}", None
+
+
+def _judge_zones(scenario, path, nlegs: int, labels, add, lla) -> None:
     """No-fly and keep-in zones against the flown path (turn arcs, loiters, takeoff, landing and RTL
     included): one violation per leg and phase, naming the zones and the metres flown in them."""
     from mission_planner.airspace import ZoneArrays, penetration
-    from mission_planner.flight import PHASES, RTL, TURN
 
     zones = list(getattr(scenario, "zones", []) or [])
     if not zones or len(path.xyz) < 2:
@@ -424,15 +426,10 @@ def _judge_zones(scenario, path, nlegs: int, add, lla) -> None:
         z0, _, p0 = max(hits, key=lambda h: h[1])
         k = int(sel[np.argmax(p0[sel])])
         where = lla(*(0.5 * (path.xyz[k, :2] + path.xyz[k + 1, :2])))
-        if phase == TURN:
-            what, element, index = f"the turn arc at waypoint {leg}", "waypoint", leg
-        elif phase == RTL:
-            what, element, index = "the return to launch (RTL)", "leg", nlegs + 1
-        else:
-            what, element, index = f"{PHASE_TEXT[PHASES[phase]]}leg {leg}", "leg", leg
+        element, index, what, label = _flown_piece(leg, phase, nlegs, labels)
         names = ", ".join(f"{z.label()} ({h:.0f} m {'outside' if z.inclusion else 'inside'})" for z, h, _ in hits)
         add("no_fly", index, total, 0.0, f"{what} flies {total:.0f} m in breach of {names}", where,
-            element=element, label="RTL" if phase == RTL else None)
+            element=element, label=label)
 
 
 def _label(labels: list[str] | None, k: int) -> str:
