@@ -196,8 +196,6 @@ def _progress():
 
     if not sys.stderr.isatty():
         return None
-    state = {"name": None}
-
     def show(name: str, got: int, total: int | None) -> None:
         if total:
             width = 30
@@ -207,7 +205,6 @@ def _progress():
         else:
             line = f"\r{name}  {got / 1e6:6.1f} MB"
         click.echo(line, err=True, nl=got == total)
-        state["name"] = name
 
     return show
 
@@ -304,10 +301,10 @@ def clip(paths, bbox, output) -> None:
     from mission_planner.errors import DemError
     from mission_planner.terrain import open_dem
     from mission_planner.terrain.dem import native_bounds
-    from mission_planner.terrain.fetch import tiles_for_bbox
+    from mission_planner.terrain.fetch import check_bbox
 
     s, w, n, e = bbox
-    tiles_for_bbox(s, w, n, e)  # checks the box
+    check_bbox(s, w, n, e)
     dem_obj = open_dem(list(paths), bounds=native_bounds(paths[0], (w, s, e, n)))
     if not (dem_obj.elevation.size and (dem_obj.elevation == dem_obj.elevation).any()):
         raise DemError(f"{' + '.join(paths)}: no data inside S {s:g} W {w:g} N {n:g} E {e:g}")

@@ -87,8 +87,9 @@ class Tile:
                 f"{'E' if self.lon >= 0 else 'W'}{abs(self.lon):03d}_00_DEM")
 
 
-def tiles_for_bbox(south: float, west: float, north: float, east: float) -> list[Tile]:
-    """The tiles covering the box (degrees; west > east is refused, the antimeridian is not crossed)."""
+def check_bbox(south: float, west: float, north: float, east: float) -> None:
+    """A DemError unless (south, west, north, east) is a box of finite degrees with south < north and
+    west < east (the antimeridian is not crossed)."""
     for name, v, lo, hi in (("south", south, -90, 90), ("north", north, -90, 90),
                             ("west", west, -180, 180), ("east", east, -180, 180)):
         if not (math.isfinite(v) and lo <= v <= hi):
@@ -96,6 +97,11 @@ def tiles_for_bbox(south: float, west: float, north: float, east: float) -> list
     if not (south < north and west < east):
         raise DemError(f"area: need south < north and west < east (got S {south:g} W {west:g} N {north:g} "
                        f"E {east:g}); an area across the antimeridian is not supported")
+
+
+def tiles_for_bbox(south: float, west: float, north: float, east: float) -> list[Tile]:
+    """The tiles covering the box (see `check_bbox`), at most MAX_TILES."""
+    check_bbox(south, west, north, east)
     lats = range(math.floor(south), min(math.ceil(north), 90))
     lons = range(math.floor(west), min(math.ceil(east), 180))
     tiles = [Tile(a, o) for a in lats for o in lons]
