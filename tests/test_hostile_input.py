@@ -814,7 +814,7 @@ def test_a_fifo_or_device_as_dem_is_refused_without_blocking(tmp_path: Path) -> 
     os.mkfifo(fifo)
     for dem in (fifo, "/dev/zero"):
         res = _cli("dem", "info", dem, timeout=30)
-        assert res.returncode == 2 and b"not a regular file" in res.stderr, res.stderr
+        assert res.returncode == 2 and b"not a regular DEM file" in res.stderr, res.stderr
         assert res.stderr.count(b"\n") == 1
 
 

@@ -193,15 +193,11 @@ def _check_path(path: str) -> None:
         raise DemError(f"{path}: no such file")
     if Path(path).is_dir():
         raise DemError(f"{path}: is a directory, not a DEM file")
-    import stat
+    from mission_planner.export.atomic import check_input_file
 
-    try:
-        mode = Path(path).stat().st_mode
-    except OSError as exc:
-        raise DemError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if not stat.S_ISREG(mode):
-        # GDAL would block on a FIFO waiting for a writer, or read a device without end.
-        raise DemError(f"{path}: not a regular file (a pipe or a device); a DEM is read from a file")
+    # GDAL would block on a FIFO waiting for a writer, or read a device without end. (No size cap: a DEM
+    # may be large, and only the part needed is read.)
+    check_input_file(path, max_bytes=1 << 62, what="DEM file", error=DemError)
 
 
 def _open_file(path: str) -> Dem:
