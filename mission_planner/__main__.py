@@ -1,28 +1,69 @@
 """`python -m mission_planner` (and the `mission-planner` script): the CLI, with Ctrl-C at any moment, the
-imports at start-up included, ending as `interrupted` on stderr and exit status 130, never a traceback."""
+imports at start-up included, ending as `interrupted` on stderr and exit status 130, never a traceback.
 
+Three things make a plain `except KeyboardInterrupt` around the CLI not enough, each seen under load:
+- a KeyboardInterrupt raised inside a class body's `__set_name__` (numpy's `finfo` while numpy is
+  imported) reaches us as a RuntimeError;
+- after a KeyboardInterrupt was handled and `sys.exit(130)` called, CPython can still end the process
+  by re-raising SIGINT at exit (status -2 instead of 130): `Py_RunMain` checks its "unhandled keyboard
+  interrupt" flag after finalisation;
+- nothing can be cleaned up wrongly while the modules are still being imported: no file is open yet.
+So while importing, the SIGINT handler ends the process itself; afterwards a handler records that the
+signal came and raises KeyboardInterrupt as Python's own does (the commands' `finally` blocks remove
+their temporary files as it propagates); whatever exception then arrives here ends the process with
+`os._exit(130)`, after stdout and stderr are flushed, which leaves CPython no say in the status."""
+
+import os
+import signal
 import sys
 
+_INTERRUPTED = 130
+_sigint_seen = False
 
-def _interrupted() -> None:
-    try:
-        sys.stderr.write("interrupted\n")
-        sys.stderr.flush()
-    except Exception:  # a closed or full stderr: the status still says it
-        pass
-    sys.exit(130)
+
+def _exit_interrupted(say: bool = True) -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if say and stream is sys.stderr:
+                stream.write("interrupted\n")
+            stream.flush()
+        except Exception:  # a closed or full stream: the status still says it
+            pass
+    os._exit(_INTERRUPTED)
+
+
+def _on_sigint_while_importing(signum, frame) -> None:
+    _exit_interrupted()
+
+
+def _on_sigint(signum, frame) -> None:
+    global _sigint_seen
+    _sigint_seen = True
+    raise KeyboardInterrupt
 
 
 def run() -> None:
-    """Import the CLI (click, the commands' modules: most of a short command's time) and run it."""
-    try:
-        from mission_planner.cli import main
-    except KeyboardInterrupt:
-        _interrupted()
+    """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
+    ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler  # SIG_IGN (a background job) is kept
+    if ours:
+        signal.signal(signal.SIGINT, _on_sigint_while_importing)
+    from mission_planner.cli import main
+    if ours:
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         main()
     except KeyboardInterrupt:  # before or after the root group's own handler (parsing, click's exit)
-        _interrupted()
+        _exit_interrupted()
+    except SystemExit as exc:
+        if exc.code == _INTERRUPTED:  # the root group said `interrupted` already
+            _exit_interrupted(say=False)
+        if _sigint_seen and exc.code not in (0, None):
+            _exit_interrupted()
+        raise
+    except BaseException:
+        if _sigint_seen:  # a KeyboardInterrupt that came out as another exception
+            _exit_interrupted()
+        raise
 
 
 if __name__ == "__main__":

@@ -766,8 +766,11 @@ def test_a_dem_with_plausible_extremes_is_read(tmp_path) -> None:
 
 def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_path) -> None:
     """SIGINT while the CLI is still importing (click, numpy, the commands' modules) or reading its command line.
-    A signal inside the interpreter's own start-up (site, before any of this package runs) is its own
-    matter, reported by Python as "init_import_site": such a delay is not counted, and most must reach us."""
+    A signal inside the interpreter's own start-up is its own matter: in `site` (Python reports
+    "init_import_site") or while runpy compiles `mission_planner/__main__.py` (a traceback with no frame
+    of this package). Such a delay is not counted, and most must reach us. What reaches us must end
+    as `interrupted`, 130, whatever exception the signal surfaced as (numpy's import turns it into a
+    RuntimeError from `__set_name__`) and although CPython may re-raise SIGINT at exit (-2)."""
     import signal
     import time
 
@@ -781,7 +784,7 @@ def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_pa
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
         text = err.decode()
-        if "init_import_site" in text:
+        if "init_import_site" in text or ("Traceback" in text and "mission_planner" not in text):
             continue
         reached += 1
         assert (proc.returncode, text) == (130, "interrupted\n"), (delay, proc.returncode, text)
