@@ -18,8 +18,12 @@ from numba import njit
 from mission_planner.airspace import ZoneArrays, swarm_penetration
 from mission_planner.terrain.grid import ground_at, locate
 
-PE = 3.5  # penalty constant Pe of (13)–(17)
+PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
+# G, the constraint violations beside F (as pymoo's out["G"]): dividing points at or under the collision
+# surface, waypoints turning more than θ_max, segments outside [φ_min, φ_max], metres inside threats
+# and no-fly zones. A route is feasible (SPEC §3) exactly where every one is 0.
+CONSTRAINTS = ("collision", "turn", "slope", "threat")
 
 
 @dataclass
@@ -135,12 +139,21 @@ class Problem:
             "slope": np.where(b > 0, PE + b / nseg, 0.0),  # (16)–(17)
         }
 
+    def violations_from(self, mt: SegmentMetrics) -> np.ndarray:
+        """G (m, 4) in the order of CONSTRAINTS, each ≥ 0."""
+        return np.stack([mt.under.sum(axis=1), mt.turn_bad.sum(axis=1), mt.slope_bad.sum(axis=1),
+                         mt.inside.sum(axis=1)], axis=1)
+
+    def evaluate_from(self, mt: SegmentMetrics) -> tuple[np.ndarray, np.ndarray]:
+        """F (5) and feasibility (every constraint of G at 0) from precomputed segment metrics: the one
+        place the feasibility rule is written."""
+        t = self.terms_from(mt)
+        total = t["length"] + t["altitude"] + t["threat"] + t["collision"] + t["turn"] + t["slope"]
+        return total, ~(self.violations_from(mt) > 0).any(axis=1)
+
     def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (5) and feasibility (SPEC §3: no collision, turn or slope penalty, J_threat = 0)."""
-        t = self.terms(routes)
-        total = sum(t[k] for k in TERMS)
-        feasible = (t["collision"] == 0) & (t["turn"] == 0) & (t["slope"] == 0) & (t["threat"] == 0)
-        return total, feasible
+        return self.evaluate_from(self.metrics(routes))
 
     def group_costs(self, routes: np.ndarray, n_groups: int, mt: SegmentMetrics | None = None,
                     threat_penalty: float = 0.0, threat_weight: float = 0.0) -> np.ndarray:
@@ -222,20 +235,6 @@ def reuse_known(from_other: np.ndarray, base_inside, base_under, other_inside, o
     inside = np.where(use_other, other_inside, base_inside)
     under = np.where(use_other, other_under, base_under)
     return same, inside, under
-
-
-def turn_flags(pts: np.ndarray, max_turn_rad: float) -> np.ndarray:
-    """a_i (14): 1 where the horizontal heading change at W_i (i = 1..Nw) exceeds θ_max. (m, Nw)."""
-    return (turn_angles(pts) > max_turn_rad).astype(np.float64)
-
-
-def turn_angles(pts: np.ndarray) -> np.ndarray:
-    """Horizontal heading change (rad) at every interior point of routes (m, n, 3) → (m, n−2)."""
-    d = np.diff(pts[..., :2], axis=-2)
-    d1, d2 = d[..., :-1, :], d[..., 1:, :]
-    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-    dot = (d1 * d2).sum(axis=-1)
-    return np.abs(np.arctan2(cross, dot))
 
 
 def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: float, z_max: float,

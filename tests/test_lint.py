@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -11,7 +12,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_ruff_clean() -> None:
-    pytest.importorskip("ruff", reason="ruff is not installed (pip install -e '.[test]')")
+    if not os.environ.get("CI"):  # under CI a missing ruff is a failure: it is one of the test extras
+        pytest.importorskip("ruff", reason="ruff is not installed (pip install -e '.[test]')")
     from ruff.__main__ import find_ruff_bin
 
     targets = [t for t in ("mission_planner", "tests", "benchmarks") if (ROOT / t).exists()]

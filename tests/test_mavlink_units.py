@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import pytest
 from conftest import require_shared
@@ -147,8 +146,7 @@ def test_px4_event_id_is_fnv1a_with_autopilot_component():
 
 def test_real_arduplane_download_verifies_against_its_upload():
     """ArduPlane 4.8 SITL's own upload and download, read from its tlog: they agree under the rules."""
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
+    from mission_planner.mavlink.mav2 import mavutil
 
     tlog = require_shared("sitl/arduplane-cmac-box/flight.tlog")
     log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")

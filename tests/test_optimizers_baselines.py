@@ -143,11 +143,11 @@ def test_papers_parameters_are_the_defaults():
     assert (d["aiwpso"]["w_min"], d["aiwpso"]["w_max"]) == (0.0, 1.0)
     assert (d["psopc"]["w_start"], d["psopc"]["w_end"], d["psopc"]["c1"], d["psopc"]["c2"]) == (0.9, 0.7, 0.5, 0.5)
     assert (d["psopc"]["c3_min"], d["psopc"]["c3_max"]) == (0.4, 0.6)
-    assert d["cso"]["phi"] == 0.15 and REGISTRY["cso"].paper_particles == 200
+    assert d["cso"]["phi"] == 0.15
     assert d["ccpso2"]["p"] == 0.5 and d["ccpso2"]["group_sizes"] == [2, 5, 10, 20, 50, 100]
     assert (d["dmspso"]["w"], d["dmspso"]["c1"], d["dmspso"]["c2"]) == (0.729, 1.49445, 1.49445)
-    assert (d["dmspso"]["subswarm"], d["dmspso"]["regroup"], REGISTRY["dmspso"].paper_particles) == (3, 5, 60)
-    assert (d["slpso"]["alpha"], d["slpso"]["beta"], REGISTRY["slpso"].paper_particles) == (0.5, 0.01, 100)
+    assert (d["dmspso"]["subswarm"], d["dmspso"]["regroup"]) == (3, 5)
+    assert (d["slpso"]["alpha"], d["slpso"]["beta"]) == (0.5, 0.01)
 
 
 def test_parameters_change_the_run(problem):

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-os.environ["MAVLINK20"] = "1"
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from mission_planner.scenario import load_scenario  # noqa: E402
 from mission_planner.sitl.terrain_server import MASK_ALL, TerrainServer, block_posts, offset_e7  # noqa: E402

@@ -132,12 +132,7 @@ def main(offline: bool) -> None:
         os.environ[OFFLINE_ENV] = "1"
 
 
-for _name in COMMAND_MODULES:
-    try:
-        _module = importlib.import_module(f"mission_planner.cli.{_name}")
-    except ModuleNotFoundError as _exc:  # a stage not written yet
-        if _exc.name != f"mission_planner.cli.{_name}":
-            raise
-        continue
+for _name in COMMAND_MODULES:  # a name missing here is an ImportError at start-up, never a silently lost command
+    _module = importlib.import_module(f"mission_planner.cli.{_name}")
     for _command in _module.COMMANDS:
         main.add_command(_command)

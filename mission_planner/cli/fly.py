@@ -58,7 +58,7 @@ def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_ti
                 "--arm-timeout", repr(arm_timeout_s), "--progress" if show else "--no-progress"]
         sys.exit(reexec_in_netns(argv))
 
-    from mission_planner.sitl.fly import fly as do_fly
+    from mission_planner.sitl.sortie import fly as do_fly
 
     if sitl is not None:  # SIGTERM unwinds like Ctrl-C, through the finally blocks that stop the SITL
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))

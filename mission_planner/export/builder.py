@@ -16,6 +16,7 @@ import numpy as np
 
 from mission_planner.errors import MissionFileError
 from mission_planner.export.qgc_plan import ALT_MODE_OF_FRAME
+from mission_planner.geodesy import EARTH_RADIUS_M, offset_latlon
 from mission_planner.mission import (
     DO_LAND_START,
     FRAME_GLOBAL,
@@ -38,7 +39,6 @@ DEFAULT_ENDING = {"ardupilot": "rtl", "px4": "land"}
 ALTITUDE_FRAMES = {"amsl": FRAME_GLOBAL, "relative": FRAME_GLOBAL_RELATIVE_ALT, "terrain": FRAME_GLOBAL_TERRAIN_ALT}
 LANDING_GLIDE_DEG = 4.5  # below PX4's 5° fixed-wing landing slope limit (FW_LND_ANG)
 MAX_GLIDE_DEG = 5.0
-EARTH_RADIUS_M = 6371008.8
 DEFAULT_SAMPLE_M = 30.0
 
 
@@ -51,9 +51,8 @@ def _ground(terrain: Any, lat, lon) -> np.ndarray:
 
 def _offset(lat: float, lon: float, east_m: float, north_m: float) -> tuple[float, float]:
     """(lat, lon) moved by east/north metres (local tangent plane; fine over a few km)."""
-    dlat = math.degrees(north_m / EARTH_RADIUS_M)
-    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
-    return lat + dlat, lon + dlon
+    moved = offset_latlon(lat, lon, east_m, north_m)
+    return float(moved[0]), float(moved[1])
 
 
 def _east_north(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:

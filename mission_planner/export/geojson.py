@@ -24,9 +24,9 @@ from mission_planner.export.qgc_plan import (
     describe_passthrough,
     is_item_passthrough,
 )
+from mission_planner.geodesy import offset_latlon
 from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, Mission, MissionItem
 
-EARTH_RADIUS_M = 6371008.8
 CIRCLE_VERTICES = 72
 
 COMMAND_NAMES = {16: "WAYPOINT", 17: "LOITER_UNLIM", 18: "LOITER_TURNS", 19: "LOITER_TIME",
@@ -64,9 +64,8 @@ def track(mission: Mission, fmt: str) -> list[tuple[int, MissionItem, float]]:
 def circle_lonlat(lat: float, lon: float, radius_m: float, n: int = CIRCLE_VERTICES) -> list[list[float]]:
     """A closed counter-clockwise ring [[lon, lat], …] of radius_m around (lat, lon)."""
     t = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    dlat = np.degrees(radius_m * np.sin(t) / EARTH_RADIUS_M)
-    dlon = np.degrees(radius_m * np.cos(t) / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
-    ring = [[float(lon + a), float(lat + b)] for a, b in zip(dlon, dlat, strict=True)]
+    lats, lons = offset_latlon(lat, lon, radius_m * np.cos(t), radius_m * np.sin(t))
+    ring = [[float(a), float(b)] for a, b in zip(lons, lats, strict=True)]
     ring[-1] = ring[0]
     return ring
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 from mission_planner.errors import MissionFileError
@@ -44,7 +43,6 @@ QGC_DEFAULT_HOVER_SPEED_MS = 5.0
 ALT_MODE_MIXED = 0
 ALT_MODE_RELATIVE = 1
 ALT_MODE_ABSOLUTE = 2
-ALT_MODE_CALC_ABOVE_TERRAIN = 3
 ALT_MODE_TERRAIN_FRAME = 4
 ALT_MODE_OF_FRAME = {
     FRAME_GLOBAL: ALT_MODE_ABSOLUTE, FRAME_GLOBAL_INT: ALT_MODE_ABSOLUTE,
@@ -522,9 +520,3 @@ def parse_plan(text: str, path: str = "<plan>") -> Mission:
                    cruise_speed_ms=speeds["cruiseSpeed"], hover_speed_ms=speeds["hoverSpeed"],
                    fence=fence, rally=rally, passthrough=passthrough)
 
-
-def read_plan(path: str | Path) -> Mission:
-    """Read a QGroundControl .plan file."""
-    from mission_planner.export.atomic import read_text
-
-    return parse_plan(read_text(path), str(path))

@@ -9,7 +9,6 @@ fence/rally files) have no home row.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from mission_planner.errors import MissionFileError
 from mission_planner.export.qgc_plan import describe_passthrough, is_item_passthrough
@@ -133,9 +132,3 @@ def parse_waypoints(text: str, path: str = "<waypoints>") -> Mission:
     return Mission(items=[item for _, _, item in rows], home=home,
                    firmware="ardupilot" if home is not None else None)
 
-
-def read_waypoints(path: str | Path) -> Mission:
-    """Read a QGC WPL 110 (.waypoints/.txt) file."""
-    from mission_planner.export.atomic import read_text
-
-    return parse_waypoints(read_text(path), str(path))

@@ -4,6 +4,6 @@
 """
 
 from mission_planner.logs.readers import FlightLog, LogError, read_log
-from mission_planner.logs.validate import DEFAULT_THRESHOLDS, validate
+from mission_planner.logs.validation import DEFAULT_THRESHOLDS, validate
 
 __all__ = ["DEFAULT_THRESHOLDS", "FlightLog", "LogError", "read_log", "validate"]

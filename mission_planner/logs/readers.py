@@ -26,7 +26,6 @@ from mission_planner.errors import MissionPlannerError
 # MAV_TYPE values that are multicopters / helicopters (not fixed-wing capable).
 MULTICOPTER_TYPES = {2: "quadrotor", 3: "coaxial", 4: "helicopter", 13: "hexarotor", 14: "octorotor",
                      15: "tricopter"}
-VTOL_TYPES = frozenset({19, 20, 21, 22, 23, 24, 25})
 ARDUPLANE_AUTO = 10
 PX4_NAV_AUTO_MISSION = 3
 PX4_ARMING_ARMED = 2
@@ -256,8 +255,11 @@ _MISSION_RE = re.compile(r"^Mission: (\d+) ")
 
 
 def _read_bin(path: Path) -> FlightLog:
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import DFReader
+    import importlib
+
+    from mission_planner.mavlink import mav2  # noqa: F401  (before DFReader imports mavutil itself)
+
+    DFReader = importlib.import_module("pymavlink.DFReader")
 
     try:
         reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
@@ -361,8 +363,7 @@ TLOG_MAX_BAD = 20  # corrupt frames a tlog may hold (a lossy radio link) before 
 
 
 def _read_tlog(path: Path) -> FlightLog:
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
+    from mission_planner.mavlink.mav2 import mavutil
 
     try:
         conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega", robust_parsing=True)

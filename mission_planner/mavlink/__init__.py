@@ -1,17 +1,12 @@
 """Upload, download, verify and clear missions over MAVLink (pymavlink; MAVSDK as a second path).
 
-MAVLink 2 is required (ArduPilot answers mission types 1/2 and signing only over MAVLink 2), so the
-environment switch is set here, before anything imports pymavlink's mavutil.
+MAVLink 2 throughout: pymavlink comes from `mav2`, which sets the switch before mavutil loads.
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"
-
-from mission_planner.mavlink.connection import ConnectionSpec, load_signing_key, parse_url  # noqa: E402
-from mission_planner.mavlink.transfer import (  # noqa: E402
+from mission_planner.mavlink.connection import ConnectionSpec, load_signing_key, parse_url
+from mission_planner.mavlink.transfer import (
     DownloadResult,
     TransferCancelled,
     UploadResult,
@@ -19,7 +14,7 @@ from mission_planner.mavlink.transfer import (  # noqa: E402
     download,
     upload,
 )
-from mission_planner.mavlink.wire import ardupilot_checksum, compare_items  # noqa: E402
+from mission_planner.mavlink.wire import ardupilot_checksum, compare_items
 
 __all__ = [
     "ConnectionSpec", "DownloadResult", "TransferCancelled", "UploadResult", "ardupilot_checksum", "clear",

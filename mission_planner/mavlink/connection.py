@@ -3,23 +3,15 @@
 from __future__ import annotations
 
 import math
-import os
 import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ["MAVLINK20"] = "1"
+from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.mavlink.mav2 import MAV, mavutil
 
-from pymavlink import mavutil  # noqa: E402
-
-from mission_planner.errors import MavlinkError, MissionPlannerError  # noqa: E402
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported elsewhere before MAVLINK20
-    mavutil.set_dialect(mavutil.current_dialect or "ardupilotmega")
-
-MAV = mavutil.mavlink
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, what QGC and MAVProxy use
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")

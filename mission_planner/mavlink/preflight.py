@@ -21,9 +21,8 @@ import math
 import time
 from dataclasses import dataclass
 
-from pymavlink import mavutil
-
 from mission_planner.errors import MavlinkError
+from mission_planner.mavlink.mav2 import mavutil
 from mission_planner.mission import FRAME_FROM_INT, FRAME_GLOBAL_TERRAIN_ALT, Mission
 
 MAV = mavutil.mavlink

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
+
+from mission_planner.cost import PE
 
 
 @dataclass
@@ -32,15 +34,7 @@ class OptimizerResult:
     params: dict[str, Any] = field(default_factory=dict)
 
 
-class Optimizer(Protocol):
-    name: str
-    defaults: dict[str, Any]
-
-    def run(self, problem, rng: np.random.Generator, iterations: int, particles: int,
-            **params: Any) -> OptimizerResult: ...
-
-
-INFEASIBLE_RANK = 3.5  # Pe: an infeasible route ranks as if it carried one more penalty
+INFEASIBLE_RANK = PE  # an infeasible route ranks as if it carried one more penalty
 
 
 def rank(costs, feasible):

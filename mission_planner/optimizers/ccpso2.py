@@ -25,7 +25,7 @@ Choices where the publication or the paper leaves it open:
 - Per swarm both b(j, x_i) and b(j, y_i) are evaluated (the context has changed since y_i was last
   scored): 2·m·K evaluations per iteration; the initial swarm costs m.
 - Positions are clamped to the flight space after the move (the publication leaves bounds open).
-- The swarm size is the caller's `particles`; the paper ran m = 200 (`paper_particles`).
+- The swarm size is the caller's `particles`; the paper ran m = 200.
 """
 
 from __future__ import annotations
@@ -49,7 +49,6 @@ class CCPSO2:
     """Cooperative coevolution PSO with random grouping and Cauchy/Gaussian sampling (Li & Yao 2012)."""
 
     name = "ccpso2"
-    paper_particles = 200
     defaults: dict[str, Any] = {"p": 0.5, "group_sizes": [2, 5, 10, 20, 50, 100]}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

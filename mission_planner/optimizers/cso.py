@@ -14,7 +14,7 @@ Choices where the publication leaves it open:
 - R1, R2, R3 are drawn per loser and per coordinate; a tie goes to the first particle of the pair.
 - With an odd m the particle left unpaired passes unchanged.
 - No velocity clamp (the publication has none); positions are clamped to the flight space.
-- The swarm size is the caller's `particles`; the paper ran m = 200 (`paper_particles`).
+- The swarm size is the caller's `particles`; the paper ran m = 200.
 - Budget: m evaluations for the initial swarm, then m // 2 (the losers) per iteration.
 """
 
@@ -32,7 +32,6 @@ class CSO:
     """Competitive swarm optimizer: pairwise competitions, losers learn from winners (Cheng & Jin 2015)."""
 
     name = "cso"
-    paper_particles = 200
     defaults: dict[str, Any] = {"phi": 0.15}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

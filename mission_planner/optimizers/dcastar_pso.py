@@ -84,7 +84,7 @@ class DCAStarPSO:
         v = np.zeros_like(x)
         pbest = x.copy()
         mt = mt_x = problem.metrics(pbest)
-        f_pbest, feas = _totals(problem, mt)
+        f_pbest, feas = problem.evaluate_from(mt)
         tr.evaluations += m_swarm
         tr.offer(pbest, f_pbest, feas)
         f_dc_prev = np.inf
@@ -99,7 +99,7 @@ class DCAStarPSO:
                 v = np.clip(v, -vmax, vmax)
                 x = problem.clip(x + v)
                 mt_x = problem.metrics(x)
-                f_x, feas_x = _totals(problem, mt_x)
+                f_x, feas_x = problem.evaluate_from(mt_x)
                 tr.evaluations += m_swarm
                 if use_dc:
                     slices = group_slices(nw, g)
@@ -118,7 +118,7 @@ class DCAStarPSO:
                         mt = ctx.merged(pbest, mask, mt, mt_x, figs, slices)
                     else:
                         mt = ctx.measure(pbest, mask, mt, mt_x)
-                    f_pbest, feas = _totals(problem, mt)
+                    f_pbest, feas = problem.evaluate_from(mt)
                     if p["pbest_to_gbest"]:
                         tr.offer(pbest, f_pbest, feas)
                 else:
@@ -143,7 +143,7 @@ class DCAStarPSO:
                         mt_rep = problem.metrics(repaired)
                         parts.append((repaired, mt_rep))
                         tr.evaluations += len(repaired)
-                        tr.offer(repaired, *_totals(problem, mt_rep))  # whole, too: a profile fix spans groups
+                        tr.offer(repaired, *problem.evaluate_from(mt_rep))  # whole, too: a profile fix spans groups
                         if fresh is not None:
                             fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
                     pool = np.concatenate([r for r, _ in parts])
@@ -338,13 +338,6 @@ def _fields(mt: SegmentMetrics) -> list[np.ndarray]:
 def _where_rows(rows: np.ndarray, a: SegmentMetrics, b: SegmentMetrics) -> SegmentMetrics:
     """Per route: a's metrics where `rows`, else b's."""
     return SegmentMetrics(*(np.where(rows[:, None], x, y) for x, y in zip(_fields(a), _fields(b), strict=True)))
-
-
-def _totals(problem, mt) -> tuple[np.ndarray, np.ndarray]:
-    t = problem.terms_from(mt)
-    total = t["length"] + t["altitude"] + t["threat"] + t["collision"] + t["turn"] + t["slope"]
-    feasible = (t["collision"] == 0) & (t["turn"] == 0) & (t["slope"] == 0) & (t["threat"] == 0)
-    return total, feasible
 
 
 def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:

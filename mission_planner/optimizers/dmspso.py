@@ -17,7 +17,7 @@ Choices where the publication leaves it open:
 - The global phase covers the last ⌈global_frac·T⌉ iterations (global_frac = 0.1; 0 disables it).
 - Velocity clamp ±vmax_frac·range with vmax_frac = 0.2 (the publication's Vmax = 20 % of the range);
   positions are clamped to the flight space.
-- The swarm size is the caller's `particles`; the paper ran m = 60 (`paper_particles`).
+- The swarm size is the caller's `particles`; the paper ran m = 60.
 - Budget: m evaluations for the initial swarm, then m per iteration.
 """
 
@@ -51,7 +51,6 @@ class DMSPSO:
     """Dynamic multi-swarm PSO: randomly regrouped sub-swarms of 3 (Liang & Suganthan 2005)."""
 
     name = "dmspso"
-    paper_particles = 60
     defaults: dict[str, Any] = {"w": 0.729, "c1": 1.49445, "c2": 1.49445, "subswarm": 3, "regroup": 5,
                                 "global_frac": 0.1, "vmax_frac": 0.2}
 

@@ -13,7 +13,7 @@ probability P_L^i = (1 − (i − 1)/m)^(α·log⌈n/M⌉), where i = 1 is the w
 
 Choices where the publication leaves it open:
 - Initial positions: `problem.initial_swarm(m)` (the paper's (36)–(37)); Δx starts at zero.
-- The swarm size is the caller's `particles` (the paper's Table 4 fixes m = 100, `paper_particles`,
+- The swarm size is the caller's `particles` (the paper's Table 4 fixes m = 100,
   instead of the publication's m = M + ⌊n/10⌋); M stays 100 in ε and P_L.
 - For n ≤ M, log⌈n/M⌉ = 0 and every particle (but the best) learns every iteration, as in the formula.
 - Demonstrators are drawn uniformly among the strictly better-ranked particles, independently per
@@ -39,7 +39,6 @@ class SLPSO:
     """Social learning PSO: the worse learn from the better and from the mean (Cheng & Jin 2015)."""
 
     name = "slpso"
-    paper_particles = 100
     defaults: dict[str, Any] = {"alpha": 0.5, "beta": 0.01, "m_base": 100}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

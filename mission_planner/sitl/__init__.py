@@ -20,7 +20,7 @@ __all__ = ["Home", "ParamSet", "SitlError", "SitlProcess", "TerrainServer", "der
 
 
 def fly(*args, **kwargs):
-    """`mission_planner.sitl.fly.fly` (imported on first use: it loads pymavlink)."""
-    from mission_planner.sitl.fly import fly as _fly
+    """`mission_planner.sitl.sortie.fly` (imported on first use: it loads pymavlink)."""
+    from mission_planner.sitl.sortie import fly as _fly
 
     return _fly(*args, **kwargs)

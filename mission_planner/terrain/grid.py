@@ -133,10 +133,6 @@ class Terrain:
         X, Y = np.meshgrid(gx, gy)
         return gx, gy, self.elevation(X, Y, strict=False)
 
-    def elevation_range(self) -> tuple[float, float]:
-        """(min, max) of the valid posts, m AMSL."""
-        return float(np.nanmin(self._z)), float(np.nanmax(self._z))
-
     # --- internals --------------------------------------------------------------------------------
     def _native_index(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ny_map, nx_map = self._map_shape

@@ -29,10 +29,10 @@ import numpy as np
 
 from mission_planner.errors import MissionPlannerError
 from mission_planner.flight import leading_run_below
+from mission_planner.geodesy import EARTH_RADIUS_M
 from mission_planner.logs.readers import MULTICOPTER_TYPES, FlightLog, LogError
 from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, Mission, positions_amsl
 
-EARTH_R = 6371008.8
 DEFAULT_THRESHOLDS = {
     "max_cross_track_m": 150.0,  # per leg, outside the terminal phases
     "min_clearance_m": None,  # None: the scenario vehicle's min_clearance_m
@@ -48,8 +48,8 @@ MIN_INFER_RADIUS_M = 50.0
 def _xy(lat, lon, lat0, lon0):
     lat = np.asarray(lat, float)
     lon = np.asarray(lon, float)
-    x = np.radians(lon - lon0) * EARTH_R * math.cos(math.radians(lat0))
-    y = np.radians(lat - lat0) * EARTH_R
+    x = np.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    y = np.radians(lat - lat0) * EARTH_RADIUS_M
     return x, y
 
 

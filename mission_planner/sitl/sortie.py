@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import struct
 import sys
@@ -34,12 +33,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-os.environ["MAVLINK20"] = "1"  # before pymavlink's mavutil is first imported
-
-from pymavlink import mavutil  # noqa: E402
-
 import mission_planner.mavlink as mp_mavlink  # noqa: E402
 from mission_planner.errors import MavlinkError, MissionPlannerError  # noqa: E402
+from mission_planner.mavlink.mav2 import mavutil
 from mission_planner.mission import (  # noqa: E402
     DO_LAND_START,  # noqa: E402
     FRAME_GLOBAL_TERRAIN_ALT,
