@@ -36,6 +36,7 @@ import numpy as np
 
 from mission_planner.errors import MissionFileError
 from mission_planner.flight import MIN_TURN_DEG
+from mission_planner.geometry import sphere_interval
 from mission_planner.mission import (
     FRAME_FROM_INT,
     FRAME_GLOBAL,
@@ -447,19 +448,14 @@ def _latlon_text(where: tuple[float, float]) -> str:
 
 
 def _sphere_interval(a: np.ndarray, b: np.ndarray, centre: np.ndarray, r: float) -> tuple[float, float]:
-    """The parameter interval [t1, t2] ⊂ [0, 1] of segment a→b inside a sphere (t2 ≤ t1: outside)."""
-    dvec = b - a
-    qa = float(dvec @ dvec)
+    """The parameter interval [t1, t2] ⊂ [0, 1] of segment a→b inside a sphere (t2 ≤ t1: outside):
+    the cost's own `geometry.sphere_interval`."""
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    qa = float(d @ d)
     if qa <= 0:
         return 0.0, 0.0
-    f = a - centre
-    qb = 2.0 * float(f @ dvec)
-    qc = float(f @ f) - r * r
-    disc = qb * qb - 4 * qa * qc
-    if disc <= 0:
-        return 0.0, 0.0
-    sq = math.sqrt(disc)
-    return max((-qb - sq) / (2 * qa), 0.0), min((-qb + sq) / (2 * qa), 1.0)
+    return sphere_interval(float(a[0]), float(a[1]), float(a[2]), float(d[0]), float(d[1]), float(d[2]), qa,
+                           float(centre[0]), float(centre[1]), float(centre[2]), float(r))
 
 
 # --------------------------------------------------------------------------------------------------

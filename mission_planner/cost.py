@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from mission_planner.airspace import ZoneArrays, swarm_penetration
+from mission_planner.geometry import sphere_interval
 from mission_planner.terrain.grid import ground_at, locate
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
@@ -311,16 +312,8 @@ def segment_inside(ax, ay, az, bx, by, bz, threats):  # pragma: no cover - compi
         return 0.0
     seg = math.sqrt(qa)
     for k in range(threats.shape[0]):
-        cx, cy, cz, r = threats[k, 0], threats[k, 1], threats[k, 2], threats[k, 3]
-        fx, fy, fz = ax - cx, ay - cy, az - cz
-        qb = 2.0 * (fx * dx + fy * dy + fz * dz)
-        qc = fx * fx + fy * fy + fz * fz - r * r
-        disc = qb * qb - 4.0 * qa * qc
-        if disc <= 0.0:
-            continue
-        sq = math.sqrt(disc)
-        t1 = max((-qb - sq) / (2.0 * qa), 0.0)
-        t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+        t1, t2 = sphere_interval(ax, ay, az, dx, dy, dz, qa, threats[k, 0], threats[k, 1], threats[k, 2],
+                                 threats[k, 3])
         if t2 > t1:
             total += (t2 - t1) * seg
     return total
@@ -374,15 +367,7 @@ def threat_grid(threats: np.ndarray, max_cells: int = 65536) -> tuple:
 @njit(cache=True, nogil=True, inline="always")
 def _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r):  # pragma: no cover - compiled
     """Length of the segment a + t·d, t ∈ [0, 1] (|d|² = qa, |d| = seg) inside one sphere."""
-    fx, fy, fz = ax - cx, ay - cy, az - cz
-    qb = 2.0 * (fx * dx + fy * dy + fz * dz)
-    qc = fx * fx + fy * fy + fz * fz - r * r
-    disc = qb * qb - 4.0 * qa * qc
-    if disc <= 0.0:
-        return 0.0
-    sq = math.sqrt(disc)
-    t1 = max((-qb - sq) / (2.0 * qa), 0.0)
-    t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+    t1, t2 = sphere_interval(ax, ay, az, dx, dy, dz, qa, cx, cy, cz, r)
     return (t2 - t1) * seg if t2 > t1 else 0.0
 
 
