@@ -457,12 +457,6 @@ def _resolve(data: dict, path: Path) -> Scenario:
     planner_t = _check_table(path, "planner", data.get("planner", {}), SCHEMA["planner"])
     mission_t = _check_table(path, "mission", data.get("mission", {}), SCHEMA["mission"])
 
-    from mission_planner.optimizers import REGISTRY
-
-    algo = planner_t.get("algorithm", "dcastar-pso")
-    if algo not in REGISTRY:
-        raise _fail(path, "planner", "algorithm", algo, f"unknown algorithm; choose one of "
-                    f"{', '.join(REGISTRY)}{_suggest(algo, REGISTRY)}")
     if mission_t.get("firmware") == "px4" and mission_t.get("altitude_frame") == "terrain":
         raise _fail(path, "mission", "altitude_frame", "terrain", "PX4 accepts no terrain frame; use amsl "
                     "or relative")
@@ -559,7 +553,6 @@ def _resolve(data: dict, path: Path) -> Scenario:
     vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
     params = planner_t.pop("params", None) or {}
     planner = PlannerSettings(**planner_t, params=dict(params))
-    _check_algorithm_params(path, planner)
     via = [n for n in points if n.startswith("goals #")]
     if "landing" in mission_t:
         mission_t["landing"] = _landing(path, mission_t, frame, terrain, inside_xy)
@@ -690,27 +683,6 @@ def _set_datum(path, dem, terrain_t: dict) -> None:
             convert(dem, target)
         except MissionPlannerError as exc:
             raise _fail(path, "terrain", "vertical_datum", target, str(exc)) from None
-
-
-def _check_algorithm_params(path, planner: PlannerSettings) -> None:
-    from mission_planner.optimizers import REGISTRY
-
-    defaults = REGISTRY[planner.algorithm].defaults
-    for key, value in planner.params.items():
-        if key not in defaults:
-            raise ScenarioError(f"{path}: [planner.params] unknown parameter {key!r} for {planner.algorithm}"
-                                f"{_suggest(key, defaults)}; allowed: {', '.join(defaults) or 'none'}")
-        want = type(defaults[key])
-        if want is bool:
-            if not isinstance(value, bool):
-                raise _fail(path, "planner.params", key, value, "must be true or false")
-        elif want in (int, float):
-            if isinstance(value, bool) or not isinstance(value, NUM) or not math.isfinite(value):
-                raise _fail(path, "planner.params", key, value, "must be a finite number")
-        elif isinstance(defaults[key], (list, tuple)):
-            if not isinstance(value, list) or not all(isinstance(v, NUM) and not isinstance(v, bool)
-                                                      for v in value):
-                raise _fail(path, "planner.params", key, value, "must be a list of numbers")
 
 
 def _ground_range(terrain, space_xy) -> tuple[float, float]:

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from mission_planner.cost import Problem
-from mission_planner.optimizers import REGISTRY, run_optimizer
+from mission_planner.optimizers import REGISTRY, ParameterError, resolve, run_optimizer
 from mission_planner.optimizers.ccpso2 import usable_group_sizes
 from mission_planner.optimizers.de import distinct_indices
 from mission_planner.optimizers.dmspso import subswarm_bests
+from mission_planner.optimizers.params import RANGES
 from mission_planner.scenario import scenario_from_dict
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml"
@@ -128,11 +129,48 @@ def test_evaluation_budget(runs, name):
 def test_defaults_and_unknown_parameter(problem, name):
     opt = REGISTRY[name]
     assert opt.defaults and all(isinstance(k, str) for k in opt.defaults)
-    with pytest.raises(ValueError, match="nonsense"):
+    with pytest.raises(ParameterError, match="nonsense"):
         run_optimizer(name, problem, 0, 2, 12, nonsense=1.0)
     assert (opt.run.__doc__ or "") and (type(opt).__doc__ or "")
     module_doc = __import__(type(opt).__module__, fromlist=["_"]).__doc__
     assert "SPEC.md §7" in module_doc and "per iteration" in module_doc  # cites the paper, states the budget
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_every_default_is_declared_and_inside_its_range(name):
+    for key, value in REGISTRY[name].defaults.items():
+        if isinstance(value, bool):  # a switch: its kind is its declaration
+            continue
+        assert key in RANGES, f"{name}: {key} has no declared range"
+        lo, hi = RANGES[key]
+        values = value if isinstance(value, list) else [value]
+        assert all(lo <= float(v) <= hi for v in values), (name, key, value)
+    assert resolve(name, {})[1] == REGISTRY[name].defaults
+
+
+@pytest.mark.parametrize("name, params, needle", [
+    ("pso", {"w": -0.1}, "w = -0.1: must be a finite number [0, 2]"),
+    ("pso", {"c1": float("nan")}, "c1 = nan"),
+    ("pso", {"vmax_frac": True}, "vmax_frac = True"),
+    ("dcastar-pso", {"dc": 1}, "dc = 1: must be true or false"),
+    ("dcastar-pso", {"groups_min": 2.5}, "groups_min = 2.5: must be a whole number ≥ 1"),
+    ("dcastar-pso", {"groups_min": 0}, "groups_min = 0"),
+    ("ccpso2", {"group_sizes": [2, 0]}, "group_sizes = [2, 0]: must be a list of whole numbers ≥ 1"),
+    ("ccpso2", {"group_sizes": []}, "group_sizes = []"),
+    ("dmspso", {"global_frac": 1.5}, "global_frac = 1.5"),
+    ("dcastar-pso", {"threat_wieght": 5}, "did you mean 'threat_weight'"),
+    ("dcastar", {}, "unknown algorithm 'dcastar'; choose one of dcastar-pso"),
+])
+def test_resolve_refuses_parameters_outside_their_declaration(name, params, needle):
+    with pytest.raises(ParameterError) as info:
+        resolve(name, params, where="scen.toml: [planner.params]")
+    assert str(info.value).startswith("scen.toml: [planner.params] ") and needle in str(info.value), str(info.value)
+    assert info.value.exit_code == 2
+
+
+def test_resolve_converts_whole_numbers():
+    _, p = resolve("dcastar-pso", {"groups_min": 2.0, "w": 1})
+    assert p["groups_min"] == 2 and isinstance(p["groups_min"], int) and p["w"] == 1.0 and isinstance(p["w"], float)
 
 
 def test_papers_parameters_are_the_defaults():

@@ -160,3 +160,19 @@ def test_route_under_the_ground_is_never_written(tmp_path):
                              "astar=false", "--allow-infeasible", "--no-repair")
     assert res.exit_code == 1 and not out.exists()
     assert "no mission can be built" in res.output
+
+
+@pytest.mark.parametrize("planner, needle", [
+    ('algorithm = "dcastar"', "[planner] algorithm: unknown algorithm 'dcastar'"),
+    ("params = { w = 7.5 }", "[planner.params] w = 7.5: must be a finite number [0, 2]"),
+    ("params = { astar = 1 }", "[planner.params] astar = 1: must be true or false"),
+])
+def test_plan_refuses_the_scenarios_own_algorithm_settings_naming_file_and_key(tmp_path, planner, needle):
+    """The scenario holds the planner's settings as data; `plan` checks them through optimizers.resolve."""
+    scen = tmp_path / "typo.toml"
+    text = JACKSBORO.read_text().replace('algorithm = "dcastar-pso"\n', "")
+    scen.write_text(text.replace("[planner]\n", f"[planner]\n{planner}\n"))
+    out = tmp_path / "route.plan"
+    res = CliRunner().invoke(main, ["plan", str(scen), "-o", str(out)])
+    assert res.exit_code == 2 and f"error: {scen}: {needle}" in res.output, res.output
+    assert not out.exists()

@@ -74,7 +74,6 @@ def test_valid_scenario(hill_dem, box) -> None:
     ("vehicle", "airspeed_ms", math.nan, ["[vehicle] airspeed_ms", "nan", "finite"]),
     ("vehicle", "min_clearance_m", math.inf, ["[vehicle] min_clearance_m", "inf", "finite"]),
     ("vehicle", "max_turn_deg", True, ["[vehicle] max_turn_deg", "True", "number"]),
-    ("planner", "algorithm", "dcastar", ["[planner] algorithm", "'dcastar'", "did you mean"]),
     ("mission", "firmware", "px5", ["[mission] firmware", "'px5'", "ardupilot, px4"]),
     ("start", "lat", 91.0, ["[start] lat", "91", "out of range"]),
 ])

@@ -96,20 +96,24 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     infeasible route exits 1 with the violations listed (written only with --allow-infeasible).
     """
     from mission_planner.export import format_for, write_mission
-    from mission_planner.optimizers import REGISTRY
+    from mission_planner.optimizers import REGISTRY, resolve
     from mission_planner.planning import plan_route
-    from mission_planner.scenario import _check_algorithm_params, load_scenario
+    from mission_planner.scenario import load_scenario
 
     fmt = format_for(output)
     scenario = load_scenario(scenario_path)
     if algorithm is not None and algorithm not in REGISTRY:
         raise click.BadParameter(f"{algorithm!r}: choose one of {', '.join(REGISTRY)}", param_hint="--algorithm")
     extra = _parse_params(params)
-    base_params = scenario.planner.params if algorithm in (None, scenario.planner.algorithm) else {}
+    base_params = {}
+    if algorithm in (None, scenario.planner.algorithm):  # the scenario's own algorithm and parameters, checked
+        resolve(scenario.planner.algorithm, scenario.planner.params, where=f"{scenario_path}: [planner.params]",
+                where_name=f"{scenario_path}: [planner] algorithm:")
+        base_params = scenario.planner.params
     scenario = scenario.with_planner(algorithm=algorithm, seed=seed, waypoints=waypoints, particles=particles,
                                      iterations=iterations, divisions=divisions,
                                      params={**base_params, **extra})
-    _check_algorithm_params("--param", scenario.planner)
+    resolve(scenario.planner.algorithm, scenario.planner.params, where="--param:")
     if no_fly:
         scenario = add_zone_files(scenario, no_fly)
     if (fence or fence_from_threats) and fmt != "plan":

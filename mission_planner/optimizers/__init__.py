@@ -12,6 +12,7 @@ from mission_planner.optimizers.cso import CSO
 from mission_planner.optimizers.dcastar_pso import DCAStarPSO
 from mission_planner.optimizers.de import DE
 from mission_planner.optimizers.dmspso import DMSPSO
+from mission_planner.optimizers.params import ParameterError, check_params
 from mission_planner.optimizers.pso import PSO
 from mission_planner.optimizers.psopc import PSOPC
 from mission_planner.optimizers.qpso import QPSO
@@ -95,16 +96,32 @@ def check_run(problem, particles: int) -> None:
             "use fewer particles or waypoints")
 
 
+def resolve(name: str, params: dict | None = None, where: str = "", where_name: str | None = None):
+    """(optimizer, parameters): `name` looked up in REGISTRY and `params` checked against its declared
+    parameters and ranges (`params.RANGES`) over its defaults. ParameterError (exit 2) otherwise,
+    beginning with `where_name` (an unknown name; default `where`) or `where` (a parameter)."""
+    if name not in REGISTRY:
+        from mission_planner.optimizers.params import _suggest
+
+        where_name = where if where_name is None else where_name
+        lead = f"{where_name} " if where_name else ""
+        raise ParameterError(f"{lead}unknown algorithm {name!r}; choose one of {', '.join(REGISTRY)}"
+                             f"{_suggest(name, REGISTRY)}", "algorithm", name)
+    opt = REGISTRY[name]
+    return opt, check_params(name, opt.defaults, dict(params or {}), where)
+
+
 def run_optimizer(name: str, problem, seed: int, iterations: int, particles: int, callback=None,
                   **params) -> OptimizerResult:
     """Run `name` on `problem` with a fresh `numpy.random.Generator(PCG64(seed))`, after `check_run`."""
     import numpy as np
 
-    opt = REGISTRY[name]
+    opt, params = resolve(name, params)
     check_run(problem, particles)
     rng = np.random.default_rng(seed)
     return opt.run(problem, rng, iterations=iterations, particles=particles, seed=seed, callback=callback,
                    **params)
 
 
-__all__ = ["REGISTRY", "OptimizerResult", "Tracker", "check_run", "memory_estimate", "run_optimizer"]
+__all__ = ["REGISTRY", "OptimizerResult", "ParameterError", "Tracker", "check_run", "memory_estimate", "resolve",
+           "run_optimizer"]

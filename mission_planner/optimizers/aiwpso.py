@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
-from mission_planner.optimizers.pso import merge_params, move, start_swarm
+from mission_planner.optimizers.params import check_params
+from mission_planner.optimizers.pso import move, start_swarm
 
 
 class AIWPSO:
@@ -38,7 +39,7 @@ class AIWPSO:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         span = (problem.upper - problem.lower).reshape(-1)
         tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         w = p["w_max"]

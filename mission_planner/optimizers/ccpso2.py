@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import merge_params
+from mission_planner.optimizers.params import check_params
 
 
 def usable_group_sizes(sizes, n_waypoints: int) -> list[int]:
@@ -54,7 +54,7 @@ class CCPSO2:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         tr = Tracker(problem, self.name, seed, p)
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape

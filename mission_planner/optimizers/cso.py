@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import merge_params
+from mission_planner.optimizers.params import check_params
 
 
 class CSO:
@@ -37,7 +37,7 @@ class CSO:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"cso: needs at least 2 particles (got {particles})")
         tr = Tracker(problem, self.name, seed, p)

@@ -54,6 +54,7 @@ from mission_planner.cost import (
     segment_under,
 )
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
+from mission_planner.optimizers.params import check_params
 
 
 class DCAStarPSO:
@@ -65,10 +66,7 @@ class DCAStarPSO:
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params) -> OptimizerResult:
-        unknown = set(params) - set(self.defaults)
-        if unknown:
-            raise ValueError(f"dcastar-pso: unknown parameter(s) {', '.join(sorted(unknown))}")
-        p = {**self.defaults, **params}
+        p = check_params(self.name, self.defaults, params)
         nw = problem.n_waypoints
         gmax = int(p["groups_max"]) or nw
         gmin = max(1, min(int(p["groups_min"]), gmax))

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import merge_params
+from mission_planner.optimizers.params import check_params
 
 
 def distinct_indices(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
@@ -44,7 +44,7 @@ class DE:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` generations of a population of `particles`; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         if particles < 4:
             raise ValueError(f"de: needs at least 4 particles (got {particles})")
         tr = Tracker(problem, self.name, seed, p)

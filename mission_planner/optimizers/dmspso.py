@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
-from mission_planner.optimizers.pso import close_iteration, merge_params, move, start_swarm
+from mission_planner.optimizers.params import check_params
+from mission_planner.optimizers.pso import close_iteration, move, start_swarm
 
 
 def subswarm_bests(perm: np.ndarray, f_pbest: np.ndarray, size: int) -> np.ndarray:
@@ -57,7 +58,7 @@ class DMSPSO:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         size = max(1, int(p["subswarm"]))
         period = max(1, int(p["regroup"]))
         global_from = iterations - math.ceil(max(0.0, p["global_frac"]) * iterations) + 1

@@ -26,14 +26,7 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-
-
-def merge_params(name: str, defaults: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
-    """The defaults overridden by `params`; an unknown parameter name is a ValueError naming it."""
-    unknown = sorted(set(params) - set(defaults))
-    if unknown:
-        raise ValueError(f"{name}: unknown parameter(s) {', '.join(unknown)}; allowed: {', '.join(defaults)}")
-    return {**defaults, **params}
+from mission_planner.optimizers.params import check_params
 
 
 def velocity_limit(problem, vmax_frac: float) -> np.ndarray | None:
@@ -93,7 +86,7 @@ class PSO:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
         for it in range(1, iterations + 1):
             r1 = rng.random(x.shape)

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
-from mission_planner.optimizers.pso import close_iteration, merge_params, move, start_swarm
+from mission_planner.optimizers.params import check_params
+from mission_planner.optimizers.pso import close_iteration, move, start_swarm
 
 
 class PSOPC:
@@ -39,7 +40,7 @@ class PSOPC:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"psopc: needs at least 2 particles (got {particles})")
         tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
-from mission_planner.optimizers.pso import merge_params, update_pbest
+from mission_planner.optimizers.params import check_params
+from mission_planner.optimizers.pso import update_pbest
 
 
 class QPSO:
@@ -37,7 +38,7 @@ class QPSO:
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
-        p = merge_params(self.name, self.defaults, params)
+        p = check_params(self.name, self.defaults, params)
         tr = Tracker(problem, self.name, seed, p)
         x = problem.initial_swarm(particles, rng)
         f_x, _ = tr.evaluate(x)
