@@ -51,6 +51,27 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
             max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / scenario.terrain.resolution_m))))
 
 
+def build_problem(scenario, paper_collision: bool = False, n_waypoints: int | None = None,
+                  divisions: int | None = None):
+    """The `cost.Problem` the optimiser solves for `scenario`: `plan` and the benchmark both build it here.
+
+    By default it is the mission's problem (`collision_settings`: the ground plus the clearance margin,
+    dividing points at DEM resolution). With `paper_collision` it is the paper's (SPEC §3: Nd dividing
+    points against the ground itself), which the benchmark reproduces the paper's tables on.
+    `n_waypoints` / `divisions` override the scenario's [planner] Nw / Nd."""
+    import dataclasses
+
+    from mission_planner.cost import Problem
+
+    pl = scenario.planner
+    if n_waypoints is not None or divisions is not None:
+        pl = dataclasses.replace(pl, waypoints=int(n_waypoints or pl.waypoints),
+                                 divisions=int(divisions or pl.divisions))
+        scenario = dataclasses.replace(scenario, planner=pl)
+    clearance, nd = collision_settings(scenario, paper_collision)
+    return Problem(scenario, divisions=nd, clearance_m=clearance)
+
+
 def drop_close_waypoints(points, min_distance_m: float, protected=()):
     """The route without interior waypoints closer than `min_distance_m` (horizontally) to the last one
     kept: (points, how many were dropped, the new indices of `protected`). S, T and the `protected`
@@ -204,7 +225,6 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
     one."""
     import dataclasses
 
-    from mission_planner.cost import Problem
     from mission_planner.optimizers import run_optimizer
     from mission_planner.optimizers.base import OptimizerResult
 
@@ -220,10 +240,10 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
         leg = scenario if len(stops) == 2 else dataclasses.replace(
             scenario, start=np.asarray(stops[k], float), goal=np.asarray(stops[k + 1], float), via=np.zeros((0, 3)),
             planner=dataclasses.replace(pl, seed=pl.seed + k))
-        c, d = collision_settings(leg, paper_collision)
+        problem = build_problem(leg, paper_collision)
+        c, d = problem.clearance_m, problem.divisions
         clearance = c if clearance is None else min(clearance, c)
         divisions_used = d if divisions_used is None else max(divisions_used, d)
-        problem = Problem(leg, divisions=d, clearance_m=c)
         r = run_optimizer(pl.algorithm, problem, seed=leg.planner.seed, iterations=pl.iterations,
                           particles=pl.particles, callback=callback if k == 0 else None, **pl.params)
         pts = problem.full(r.route[None])[0]

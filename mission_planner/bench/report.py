@@ -24,6 +24,7 @@ import numpy as np
 from mission_planner.bench.suite import (
     DCASTAR,
     EXAMPLES_DIR,
+    PROBLEM_STATEMENT,
     RESULTS_CSV,
     RUNS_JSONL,
     SWEEP_JSON,
@@ -263,7 +264,7 @@ def tables_markdown(rows: Sequence[dict[str, Any]], title: str = "Benchmark tabl
     lines = [f"# {title}", "",
              "F: final gbest cost; Std: sample standard deviation (ddof = 1); Gc: first iteration whose gbest "
              "was feasible (0 = initial swarm), min and mean over the runs that found one (— when none did); "
-             "FR: feasible runs / runs.", ""]
+             "FR: feasible runs / runs.", "", PROBLEM_STATEMENT, ""]
     for suite in sorted({s.suite for s in summaries}):
         for table in sorted({s.table for s in summaries if s.suite == suite}):
             sel = [s for s in summaries if s.suite == suite and s.table == table]

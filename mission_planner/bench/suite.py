@@ -33,6 +33,10 @@ RESULTS_CSV = "results.csv"
 RUNS_JSONL = "runs.jsonl"
 SWEEP_JSON = "sweep.json"
 SUITES = ("paper", "quick")
+PROBLEM_STATEMENT = ("Problem solved: the paper's (SPEC.md §2–4), built by `planning.build_problem(paper_collision="
+                     "True)`: the collision term tests Nd dividing points per segment against the ground itself. "
+                     "`plan` solves the mission's problem instead (the ground plus 1.25 × min_clearance_m at DEM "
+                     "resolution) and proves the route as flown; these tables compare optimisers, not missions.")
 # Table 3 and Table 5 algorithms in the paper's row order (SPEC.md §7).
 TABLE3_ALGORITHMS = ("de", "dcastar-pso", "pso", "qpso", "aiwpso", "psopc")
 # Table 5 names Nd = 5 for DCA*PSO; every algorithm gets the same problem (Nd = 5) so that F compares.
@@ -148,12 +152,14 @@ def _scenario(examples_dir: str, case: str):
 def _problem(examples_dir: str, case: str, nw: int, nd: int):
     key = (examples_dir, case, nw, nd)
     if key not in _PROBLEMS:
-        from mission_planner.cost import Problem
+        from mission_planner.planning import build_problem
 
         if len(_PROBLEMS) > 32:
             _PROBLEMS.clear()
-        # The paper's collision surface is the ground itself (clearance_m = 0).
-        _PROBLEMS[key] = Problem(_scenario(examples_dir, case), n_waypoints=nw, divisions=nd, clearance_m=0.0)
+        # The paper's problem (PROBLEM_STATEMENT), from the pipeline `plan` uses: the collision surface
+        # is the ground itself, Nd dividing points per segment.
+        _PROBLEMS[key] = build_problem(_scenario(examples_dir, case), paper_collision=True, n_waypoints=nw,
+                                       divisions=nd)
     return _PROBLEMS[key]
 
 
