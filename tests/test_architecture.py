@@ -1,0 +1,80 @@
+"""The architecture contract (docs/design.md), enforced: the layers of pyproject.toml's
+[tool.importlinter] (import-linter, PyPI), no import cycle between any two modules, and no package
+attribute that shadows one of its own submodules (`mission_planner.sitl.fly` was once a function until
+`mission_planner/sitl/fly.py` was imported, then the module)."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _need(module: str) -> None:
+    if not os.environ.get("CI"):  # under CI a missing test extra is a failure, not a skip
+        pytest.importorskip(module, reason=f"{module} is not installed (pip install -e '.[test]')")
+
+
+def test_layers_hold() -> None:
+    _need("importlinter")
+    r = subprocess.run([sys.executable, "-c", "from importlinter.cli import lint_imports_command; "
+                        "lint_imports_command()"], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0 and "1 kept, 0 broken" in r.stdout, r.stdout + r.stderr
+
+
+def test_no_import_cycle_between_modules() -> None:
+    _need("grimp")
+    import grimp
+
+    graph = grimp.build_graph("mission_planner")
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.find_modules_directly_imported_by(v):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for module in sorted(graph.modules):
+        if module not in index:
+            visit(module)
+    assert cycles == []
+
+
+def test_no_package_attribute_shadows_a_submodule() -> None:
+    import mission_planner
+
+    clashes = []
+    for info in pkgutil.walk_packages(mission_planner.__path__, "mission_planner."):
+        if not info.ispkg:
+            continue
+        package = importlib.import_module(info.name)
+        for sub in pkgutil.iter_modules(package.__path__):
+            attr = getattr(package, sub.name, None)
+            if attr is not None and attr is not sys.modules.get(f"{info.name}.{sub.name}"):
+                clashes.append(f"{info.name}.{sub.name} is a {type(attr).__name__}, not the submodule")
+    assert clashes == []
