@@ -299,10 +299,10 @@ def materialise(argv: list[str], files: dict[str, bytes], tmp: Path) -> list[str
 
 
 def problems(code: int | None, stdout: str, stderr: str) -> list[str]:
-    """What is wrong with one run's outcome: an exit status other than 0, 1, 2 (or 130 for a Ctrl-C), a
+    """What is wrong with one run's outcome: an exit status other than 0, 1, 2, 3 (or 130 for a Ctrl-C), a
     traceback, more than one `error:` line, or an exit 2 whose stderr does not end in one."""
     out = []
-    if code not in (0, 1, 2):
+    if code not in (0, 1, 2, 3):
         out.append(f"exit status {code}")
     if "Traceback (most recent call last)" in stdout + stderr:
         out.append("traceback")

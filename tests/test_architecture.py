@@ -78,3 +78,24 @@ def test_no_package_attribute_shadows_a_submodule() -> None:
             if attr is not None and attr is not sys.modules.get(f"{info.name}.{sub.name}"):
                 clashes.append(f"{info.name}.{sub.name} is a {type(attr).__name__}, not the submodule")
     assert clashes == []
+
+
+def test_every_public_exception_lives_in_errors_with_a_status_and_a_reason() -> None:
+    import inspect
+
+    import mission_planner
+    from mission_planner import errors
+
+    elsewhere = []
+    for info in pkgutil.walk_packages(mission_planner.__path__, "mission_planner."):
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if inspect.isclass(obj) and issubclass(obj, BaseException) and obj.__module__ == info.name \
+                    and not name.startswith("_") and info.name != "mission_planner.errors":
+                elsewhere.append(f"{info.name}.{name}")
+    assert elsewhere == []
+    classes = [c for c in vars(errors).values() if inspect.isclass(c) and issubclass(c, errors.MissionPlannerError)]
+    assert len(classes) >= 10
+    for cls in classes:
+        assert cls.exit_code in errors.EXIT_STATUSES and cls.reason and cls.__doc__, cls
+    assert {c.exit_code for c in classes} == {1, 2, 3, 130}

@@ -159,7 +159,7 @@ def test_heartbeat_wait_is_bounded_by_timeout(tmp_path) -> None:
     res = CliRunner().invoke(main, ["download", "--connect", url, "-o", str(tmp_path / "out.plan"),
                                     "--heartbeat-timeout", "60", "--timeout", "1"])
     assert time.monotonic() - start < 15
-    assert res.exit_code == 1, res.output
+    assert res.exit_code == 3, res.output
     _one_error_line(res, "no autopilot HEARTBEAT within 1 s")
     assert not (tmp_path / "out.plan").exists()
 
@@ -184,10 +184,10 @@ def test_signing_key_file_of_64_hex_characters_is_read_as_32_bytes(tmp_path) -> 
     raw = tmp_path / "key.bin"
     raw.write_bytes(bytes(range(100, 132)))
     assert load_signing_key(str(raw)) == bytes(range(100, 132))
-    # and the CLI takes it: the link opens signed and times out waiting (nobody there), exit 1
+    # and the CLI takes it: the link opens signed and times out waiting (nobody there), exit 3
     res = CliRunner().invoke(main, ["clear", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--signing-key",
                                     str(path), "--heartbeat-timeout", "0.3"])
-    assert res.exit_code == 1, res.output
+    assert res.exit_code == 3, res.output
     _one_error_line(res, "is the signing key right?")
 
 

@@ -71,19 +71,19 @@ def test_missing_plan_exits_2(tmp_path):
     assert result.exit_code == 2 and "no such mission file" in result.output
 
 
-def test_cut_link_exits_1_saying_how_far(vehicle, plan):
+def test_cut_link_exits_3_saying_how_far(vehicle, plan):
     path, mission = plan
     with FaultyRelay(vehicle.port, Faults(cut_after=30)) as relay:
         result = CliRunner().invoke(main, ["upload", str(path), "--connect", relay.url, "--timeout", "6"])
-    assert result.exit_code == 1, result.output
+    assert result.exit_code == 3, result.output  # a link failure, not a refusal (1) nor bad input (2)
     assert "error: " in result.output and f"of {len(mission.items)} items" in result.output
     sent = int(result.output.split("sent ")[1].split(" of")[0])
     assert 0 < sent < len(mission.items)
 
 
-def test_no_heartbeat_exits_1_naming_url():
+def test_no_heartbeat_exits_3_naming_url():
     from mavlink_relay import free_udp_port
 
     url = f"udpout:127.0.0.1:{free_udp_port()}"
     result = CliRunner().invoke(main, ["clear", "--connect", url, "--heartbeat-timeout", "0.5"])
-    assert result.exit_code == 1 and url in result.output and "HEARTBEAT" in result.output
+    assert result.exit_code == 3 and url in result.output and "HEARTBEAT" in result.output

@@ -16,7 +16,7 @@ import time
 import pytest
 from mavlink_relay import Faults, FaultyRelay, MavsdkVehicle
 
-from mission_planner.errors import MavlinkError
+from mission_planner.errors import LinkError, MavlinkError, VehicleRefused
 from mission_planner.mavlink import TransferCancelled, clear, download, upload
 from mission_planner.mavlink.wire import encode_item
 from mission_planner.mission import Mission, MissionItem
@@ -89,7 +89,7 @@ def test_no_heartbeat_names_the_url():
     url = f"udpout:127.0.0.1:{free_udp_port()}"
     with pytest.raises(MavlinkError, match=f"{url}: no autopilot HEARTBEAT within 1 s") as info:
         upload(Mission(items=waypoints(2)), url, heartbeat_timeout_s=1.0)
-    assert info.value.exit_code == 1
+    assert info.value.exit_code == 3 and isinstance(info.value, LinkError)
 
 
 def test_target_system_choice(vehicle):
@@ -159,7 +159,7 @@ def test_cut_link_fails_and_says_how_far(lossy_vehicle):
     message = str(info.value)
     sent = int(message.split("sent ")[1].split(" of 100")[0])
     assert 0 < sent < 100, message
-    assert info.value.exit_code == 1 and relay.counters.cut > 0
+    assert info.value.exit_code == 3 and isinstance(info.value, LinkError) and relay.counters.cut > 0
 
 
 def test_tampered_item_is_never_reported_as_success(lossy_vehicle):
@@ -178,9 +178,10 @@ def test_tampered_item_is_never_reported_as_success(lossy_vehicle):
         return bytes(msg.pack(mav))
 
     with FaultyRelay(lossy_vehicle.port, Faults(tamper=tamper)) as relay:
-        with pytest.raises(MavlinkError, match="verify failed.*item 7: z is 157.0, sent 107.0"):
+        with pytest.raises(VehicleRefused, match="verify failed.*item 7: z is 157.0, sent 107.0") as info:
             upload(Mission(items=waypoints(10)), relay.url)
     assert relay.counters.forwarded > 10
+    assert (info.value.exit_code, info.value.reason) == (1, "verify_mismatch")
 
 
 def test_ctrl_c_cancels_with_mission_ack(lossy_vehicle):

@@ -15,7 +15,7 @@ import sys
 import click
 
 from mission_planner import __version__
-from mission_planner.errors import MissionPlannerError
+from mission_planner.errors import EXIT_INTERRUPTED, EXIT_STATUSES, MissionPlannerError
 
 # Modules that contribute commands, in the order of the data flow.
 COMMAND_MODULES = ["dem", "plan", "check", "export", "mavlink", "fly", "validate", "bench"]
@@ -95,7 +95,7 @@ class _Group(click.Group):
             _output_failure(exc)
         except KeyboardInterrupt:  # Ctrl-C while the command line is read (click would say "Aborted!", exit 1)
             click.echo("interrupted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -109,10 +109,13 @@ class _Group(click.Group):
             _output_failure(exc)
         except KeyboardInterrupt:
             click.echo("interrupted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
 
 
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+EXIT_STATUS_HELP = "\b\nExit status:\n" + "\n".join(f"  {code:>3}  {text}" for code, text in EXIT_STATUSES.items())
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
 @click.version_option(__version__, prog_name="mission-planner")
 @click.option("--offline", is_flag=True, help="Never download DEM tiles: a scenario with dem = "
               "\"copernicus:auto\" uses the tile cache and names the tiles missing from it "

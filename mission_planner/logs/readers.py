@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mission_planner.errors import MissionPlannerError
+from mission_planner.errors import LogError, MissionPlannerError
 
 # MAV_TYPE values that are multicopters / helicopters (not fixed-wing capable).
 MULTICOPTER_TYPES = {2: "quadrotor", 3: "coaxial", 4: "helicopter", 13: "hexarotor", 14: "octorotor",
@@ -30,10 +30,6 @@ ARDUPLANE_AUTO = 10
 PX4_NAV_AUTO_MISSION = 3
 PX4_ARMING_ARMED = 2
 PX4_MAIN_AUTO, PX4_SUB_MISSION = 4, 4
-
-
-class LogError(MissionPlannerError):
-    """A flight log that cannot be read or holds no usable flight (exit status 2)."""
 
 
 @dataclass

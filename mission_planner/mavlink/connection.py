@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.errors import LinkError, MissionPlannerError
 from mission_planner.mavlink.mav2 import MAV, mavutil
 
 GCS_SYSTEM_ID = 255
@@ -168,7 +168,7 @@ class Link:
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
             except (OSError, ConnectionError) as exc:
-                raise MavlinkError(f"{self.spec.url}: link failed: {exc}") from exc
+                raise LinkError(f"{self.spec.url}: link failed: {exc}") from exc
             if msg is None:
                 continue
             if msg.get_type() == "BAD_DATA":
@@ -207,7 +207,7 @@ def open_link(url: str, baud: int | None = None, target_system: int | None = Non
     except (OSError, ConnectionError) as exc:
         if spec.scheme == "serial":
             raise MissionPlannerError(f"--connect {url!r}: cannot open serial device: {exc}") from exc
-        raise MavlinkError(f"{url}: cannot open link: {exc}") from exc
+        raise LinkError(f"{url}: cannot open link: {exc}") from exc
     except ValueError as exc:  # pymavlink's own refusal of a device string
         raise MissionPlannerError(f"--connect {url!r}: {exc}") from None
     if signing_key is not None:
@@ -222,7 +222,7 @@ def open_link(url: str, baud: int | None = None, target_system: int | None = Non
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
         except (OSError, ConnectionError) as exc:
             conn.close()
-            raise MavlinkError(f"{url}: link failed while waiting for HEARTBEAT: {exc}") from exc
+            raise LinkError(f"{url}: link failed while waiting for HEARTBEAT: {exc}") from exc
         if msg is None or not _is_autopilot_heartbeat(msg):
             continue
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
@@ -237,7 +237,7 @@ def open_link(url: str, baud: int | None = None, target_system: int | None = Non
     conn.close()
     if seen and target_system is not None:
         others = ", ".join(f"{s}/{c}" for s, c in sorted(seen))
-        raise MavlinkError(f"{url}: no HEARTBEAT from system {target_system} within {heartbeat_timeout_s:g} s "
+        raise LinkError(f"{url}: no HEARTBEAT from system {target_system} within {heartbeat_timeout_s:g} s "
                            f"(autopilots seen: {others}); check --target-system")
     hint = " (is the signing key right?)" if signing_key is not None else ""
-    raise MavlinkError(f"{url}: no autopilot HEARTBEAT within {heartbeat_timeout_s:g} s{hint}")
+    raise LinkError(f"{url}: no autopilot HEARTBEAT within {heartbeat_timeout_s:g} s{hint}")

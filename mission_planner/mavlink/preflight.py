@@ -21,17 +21,13 @@ import math
 import time
 from dataclasses import dataclass
 
-from mission_planner.errors import MavlinkError
+from mission_planner.errors import PreflightRefused
 from mission_planner.mavlink.mav2 import mavutil
 from mission_planner.mission import FRAME_FROM_INT, FRAME_GLOBAL_TERRAIN_ALT, Mission
 
 MAV = mavutil.mavlink
 HOME_POSITION_ID = 242
 DEFAULT_HOME_TOLERANCE_M = 10.0  # a quarter of the default 40 m min_clearance_m
-
-
-class PreflightRefused(MavlinkError):
-    """The vehicle's state does not match what the mission was proven for (exit 1)."""
 
 
 @dataclass

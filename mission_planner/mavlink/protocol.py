@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from mission_planner.errors import MavlinkError
+from mission_planner.errors import LinkError, MavlinkError, TransferCancelled, VehicleRefused
 from mission_planner.mavlink.connection import MAV, Link
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
@@ -25,12 +25,6 @@ from mission_planner.mavlink.wire import (
 ACCEPTED = 0
 INVALID_SEQUENCE = 13
 OPERATION_CANCELLED = 15
-
-
-class TransferCancelled(MavlinkError):
-    """The user interrupted a transfer (Ctrl-C); the vehicle was told with MISSION_ACK CANCELLED."""
-
-    exit_code = 130
 
 
 @dataclass
@@ -129,7 +123,7 @@ class MissionClient:
             try:
                 while True:
                     if time.monotonic() >= deadline:
-                        raise MavlinkError(
+                        raise LinkError(
                             f"{what} upload timed out after {timeout_s:g} s: sent {max(best, len(sent))} of {n} "
                             f"items{last_reason}")
                     msg = self._next(deadline, self.item_timeout_s)
@@ -172,8 +166,8 @@ class MissionClient:
                     if code == OPERATION_CANCELLED:
                         last_reason = f" (vehicle cancelled: {result_name(code)})"
                         break  # the vehicle timed out on us; start again
-                    raise MavlinkError(f"{what} upload refused by the vehicle: {result_name(code)} "
-                                       f"after sending {len(sent)} of {n} items")
+                    raise VehicleRefused(f"{what} upload refused by the vehicle: {result_name(code)} "
+                                         f"after sending {len(sent)} of {n} items", reason=result_name(code).lower())
             except KeyboardInterrupt:
                 self._send_ack(OPERATION_CANCELLED, mission_type)
                 raise TransferCancelled(f"{what} upload cancelled (Ctrl-C) after sending {len(sent)} of {n} "
@@ -192,6 +186,8 @@ class MissionClient:
             return False
         try:
             back, _ = self.download(mission_type, min(left, 30.0))
+        except TransferCancelled:
+            raise
         except MavlinkError:
             return False
         return not compare_items(items, back, ardupilot=self.link.is_ardupilot, mission_type=mission_type,
@@ -225,7 +221,7 @@ class MissionClient:
             if count is not None:
                 known = (count, plan_id)
             if time.monotonic() >= deadline:
-                raise MavlinkError(f"{what} download timed out after {timeout_s:g} s: received {len(received)} of "
+                raise LinkError(f"{what} download timed out after {timeout_s:g} s: received {len(received)} of "
                                    f"{count if count is not None else '?'} items")
 
     def _download_once(self, mission_type: int, deadline: float, received: dict[int, WireItem],
@@ -277,8 +273,8 @@ class MissionClient:
                         continue
                 if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
                     # (those two can be late answers to an earlier upload's duplicates: ignored)
-                    raise MavlinkError(f"{what} download refused by the vehicle: {result_name(msg.type)} "
-                                       f"after {len(received)} of {count if count is not None else '?'} items")
+                    raise VehicleRefused(f"{what} download refused by the vehicle: {result_name(msg.type)} "
+                                         f"after {len(received)} of {count if count is not None else '?'} items")
             if time.monotonic() - last_activity >= self.item_timeout_s:
                 misses += 1
                 if resumed and misses >= 2:
@@ -310,10 +306,11 @@ class MissionClient:
                     continue
                 if msg.type == ACCEPTED:
                     return
-                raise MavlinkError(f"{what} clear refused by the vehicle: {result_name(msg.type)}")
+                raise VehicleRefused(f"{what} clear refused by the vehicle: {result_name(msg.type)}",
+                                     reason=result_name(msg.type).lower())
             if time.monotonic() >= deadline:
                 break
-        raise MavlinkError(f"{what} clear: no MISSION_ACK from the vehicle")
+        raise LinkError(f"{what} clear: no MISSION_ACK from the vehicle")
 
 
 def mav_result_name(code: int) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 import time
 
-from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.errors import MavlinkError, MissionPlannerError, TransferCancelled, VehicleRefused
 from mission_planner.mavlink.connection import Link, bounded_waits, load_signing_key, open_link
 from mission_planner.mavlink.preflight import (
     DEFAULT_HOME_TOLERANCE_M,
@@ -15,7 +15,7 @@ from mission_planner.mavlink.preflight import (
     set_rtl_altitude,
     terrain_items,
 )
-from mission_planner.mavlink.protocol import MissionClient, Notices, TransferCancelled
+from mission_planner.mavlink.protocol import MissionClient, Notices
 from mission_planner.mavlink.results import DownloadResult, UploadResult, mission_from_download, wire_items
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
@@ -165,24 +165,24 @@ def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout
                                      px4=link.is_px4)
             if problems:
                 shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
-                raise MavlinkError(f"{what} verify failed: the vehicle ACKed all {len(sent[mtype])} items but holds "
-                                   f"a different {what}: {shown}")
+                raise VehicleRefused(f"{what} verify failed: the vehicle ACKed all {len(sent[mtype])} items but "
+                                     f"holds a different {what}: {shown}", reason="verify_mismatch")
             ack_id = ack_ids[mtype]
             if ack_id and count_id and ack_id != count_id:
-                raise MavlinkError(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} differs from "
-                                   f"the downloaded plan's 0x{count_id:08x}")
+                raise VehicleRefused(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} differs from "
+                                     f"the downloaded plan's 0x{count_id:08x}", reason="verify_mismatch")
             if ack_id and link.is_ardupilot:
                 expected = ardupilot_checksum(back, mtype)
                 if expected != ack_id:
-                    raise MavlinkError(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} is not the "
-                                       f"checksum 0x{expected:08x} of the items downloaded")
+                    raise VehicleRefused(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} is not the "
+                                         f"checksum 0x{expected:08x} of the items downloaded", reason="verify_mismatch")
     # A vehicle may accept the transfer and refuse the plan a moment later (PX4 navigator, ArduPilot).
     while time.monotonic() < (first_ack or 0) + refusal_wait_s:
         client._next(time.monotonic() + 0.1, 0.1)
     refused = refusals(notices, since=start)
     if refused:
-        raise MavlinkError("the vehicle acknowledged the upload (MAV_MISSION_ACCEPTED) but refused the plan: "
-                           + "; ".join(refused))
+        raise VehicleRefused("the vehicle acknowledged the upload (MAV_MISSION_ACCEPTED) but refused the plan: "
+                             + "; ".join(refused), reason="plan_refused")
     notes.extend(_other_notes(notices, start))
     counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}
     return UploadResult(link.spec.url, link.firmware_name, (link.target_system, link.target_component), counts,
@@ -218,7 +218,7 @@ def download(url: str, *, baud: int | None = None, target_system: int | None = N
             except TransferCancelled:
                 raise
             except MavlinkError as exc:
-                if mtype == MISSION_TYPE_MISSION or "refused" not in str(exc):
+                if mtype == MISSION_TYPE_MISSION or not isinstance(exc, VehicleRefused):
                     raise
                 lists[mtype] = []  # the vehicle has no fence/rally support
         mission = mission_from_download(lists, link.is_ardupilot, link.firmware_name)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from mission_planner.errors import MavlinkError, MissionPlannerError
+from mission_planner.errors import LinkError, MissionPlannerError, TransferCancelled, VehicleRefused
 from mission_planner.mavlink.connection import parse_url
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
@@ -24,7 +24,7 @@ def _open(url: str, baud: int | None, target_system: int | None, heartbeat_timeo
     result = sdk.add_any_connection(spec.mavsdk_url)
     if int(result) != 0:
         sdk.destroy()
-        raise MavlinkError(f"{url}: MAVSDK cannot open {spec.mavsdk_url}: {result.name}")
+        raise LinkError(f"{url}: MAVSDK cannot open {spec.mavsdk_url}: {result.name}")
     deadline = time.monotonic() + heartbeat_timeout_s
     system = None
     while time.monotonic() < deadline and system is None:
@@ -37,9 +37,19 @@ def _open(url: str, baud: int | None, target_system: int | None, heartbeat_timeo
     if system is None:
         sdk.destroy()
         which = f"system {target_system}" if target_system is not None else "an autopilot"
-        raise MavlinkError(f"{url}: MAVSDK saw no HEARTBEAT from {which} within {heartbeat_timeout_s:g} s")
+        raise LinkError(f"{url}: MAVSDK saw no HEARTBEAT from {which} within {heartbeat_timeout_s:g} s")
     firmware = {Autopilot.ARDUPILOT: "ardupilot", Autopilot.PX4: "px4"}.get(system.autopilot_type(), "generic")
     return spec, sdk, system, firmware
+
+
+# MAVSDK MissionRaw results that mean the link or the vehicle failed to answer, not that it said no
+# (`mavsdk.plugins.mission_raw.MissionRawResult`, MAVSDK's MissionRaw::Result).
+_LINK_RESULTS = {"TIMEOUT", "NO_SYSTEM", "BUSY", "TRANSFER_CANCELLED", "UNKNOWN", "PROTOCOL_ERROR"}
+
+
+def _mavsdk_failure(result_name: str):
+    """The error class for a failed MAVSDK transfer: LinkError (exit 3) or VehicleRefused (exit 1)."""
+    return LinkError if result_name in _LINK_RESULTS else VehicleRefused
 
 
 def _to_mavsdk(items: list[WireItem], mission_type: int) -> list[Any]:
@@ -82,26 +92,29 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
             try:
                 getattr(raw, _UPLOAD[mtype])(_to_mavsdk(sent[mtype], mtype))
             except MissionRawError as exc:
-                raise MavlinkError(f"{MISSION_TYPE_NAMES[mtype]} upload via MAVSDK failed: {exc.result.name} "
-                                   f"({len(sent[mtype])} items; MAVSDK does not report how far it got)") from None
+                name = exc.result.name
+                raise _mavsdk_failure(name)(
+                    f"{MISSION_TYPE_NAMES[mtype]} upload via MAVSDK failed: {name} ({len(sent[mtype])} "
+                    "items; MAVSDK does not report how far it got)", reason=f"mavsdk_{name.lower()}") from None
             if time.monotonic() - start > timeout_s:
-                raise MavlinkError(f"upload via MAVSDK took longer than {timeout_s:g} s")
+                raise LinkError(f"upload via MAVSDK took longer than {timeout_s:g} s")
         if verify:
             for mtype in types:
                 try:
                     back = _from_mavsdk(getattr(raw, _DOWNLOAD[mtype])())
                 except MissionRawError as exc:
-                    raise MavlinkError(f"{MISSION_TYPE_NAMES[mtype]} verify download via MAVSDK failed: "
+                    raise LinkError(f"{MISSION_TYPE_NAMES[mtype]} verify download via MAVSDK failed: "
                                        f"{exc.result.name}") from None
                 problems = compare_items(sent[mtype], back, ardupilot=ardupilot, mission_type=mtype,
                                          px4=firmware == "px4")
                 if problems:
-                    raise MavlinkError(f"{MISSION_TYPE_NAMES[mtype]} verify failed: " + "; ".join(problems[:5]))
+                    raise VehicleRefused(f"{MISSION_TYPE_NAMES[mtype]} verify failed: " + "; ".join(problems[:5]),
+                                         reason="verify_mismatch")
         counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}
         return UploadResult(spec.url, firmware, (system.get_system_id(), 1), counts, verify, "mavsdk",
                             time.monotonic() - start)
     except KeyboardInterrupt:
-        raise MavlinkError("upload via MAVSDK interrupted (Ctrl-C); MAVSDK cancels its transfer") from None
+        raise TransferCancelled("upload via MAVSDK interrupted (Ctrl-C); MAVSDK cancels its transfer") from None
     finally:
         sdk.destroy()
 
@@ -122,7 +135,8 @@ def download_mavsdk(url: str, *, baud: int | None = None, target_system: int | N
                 lists[mtype] = _from_mavsdk(getattr(raw, method)())
             except MissionRawError as exc:
                 if mtype == MISSION_TYPE_MISSION:
-                    raise MavlinkError(f"mission download via MAVSDK failed: {exc.result.name}") from None
+                    raise _mavsdk_failure(exc.result.name)(f"mission download via MAVSDK failed: {exc.result.name}",
+                                                           reason=f"mavsdk_{exc.result.name.lower()}") from None
                 lists[mtype] = []
         mission = mission_from_download(lists, firmware == "ardupilot", firmware)
         counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in lists}

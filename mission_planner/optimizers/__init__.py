@@ -5,6 +5,7 @@ Adding an algorithm is one module and one line here.
 
 from __future__ import annotations
 
+from mission_planner.errors import ParameterError
 from mission_planner.optimizers.aiwpso import AIWPSO
 from mission_planner.optimizers.base import OptimizerResult, Tracker
 from mission_planner.optimizers.ccpso2 import CCPSO2
@@ -12,7 +13,7 @@ from mission_planner.optimizers.cso import CSO
 from mission_planner.optimizers.dcastar_pso import DCAStarPSO
 from mission_planner.optimizers.de import DE
 from mission_planner.optimizers.dmspso import DMSPSO
-from mission_planner.optimizers.params import ParameterError, check_params
+from mission_planner.optimizers.params import check_params
 from mission_planner.optimizers.pso import PSO
 from mission_planner.optimizers.psopc import PSOPC
 from mission_planner.optimizers.qpso import QPSO

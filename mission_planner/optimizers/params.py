@@ -13,7 +13,7 @@ import difflib
 import math
 from typing import Any
 
-from mission_planner.errors import MissionPlannerError
+from mission_planner.errors import ParameterError
 
 INF = math.inf
 RANGES: dict[str, tuple[float, float]] = {
@@ -35,14 +35,6 @@ RANGES: dict[str, tuple[float, float]] = {
     "sigma": (0.0, 100.0), "groups_min": (1, INF), "groups_max": (0, INF), "g0": (0, INF),
     "init_spread": (0.0, 1.0), "threat_weight": (0.0, 1e6),
 }
-
-
-class ParameterError(MissionPlannerError):
-    """An algorithm parameter that is unknown, of the wrong kind or outside its range (exit 2)."""
-
-    def __init__(self, message: str, key: str | None = None, value: Any = None):
-        super().__init__(message)
-        self.key, self.value = key, value
 
 
 def _suggest(word: str, choices) -> str:

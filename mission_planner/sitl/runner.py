@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mission_planner.errors import MissionPlannerError
+from mission_planner.errors import LinkError, SitlError
 
 NETNS_ENV = "MISSION_PLANNER_NETNS"
 ENV_BINARY = {"arduplane": "ARDUPILOT_SITL", "px4": "PX4_SITL"}
@@ -43,10 +43,6 @@ ARDUPLANE_MAIN_URL = "tcp:127.0.0.1:5760"  # SERIAL0; the SITL waits for this co
 ARDUPLANE_SECOND_URL = "tcp:127.0.0.1:5762"  # SERIAL1, MAVLink 2
 PX4_MAIN_URL = "udpin:127.0.0.1:14550"  # the GCS link: PX4 sends from 18570 to 14550
 PX4_SECOND_URL = "udpin:127.0.0.1:14540"  # the onboard/API link: PX4 sends from 14580 to 14540
-
-
-class SitlError(MissionPlannerError):
-    """A SITL that cannot be found or started, or a run outside a private network namespace."""
 
 
 def find_binary(firmware: str) -> Path | None:
@@ -268,7 +264,7 @@ class SitlProcess:
             log.close()
         time.sleep(0.5)
         if self.proc.poll() is not None:
-            raise SitlError(f"{self.firmware} SITL exited at once (status {self.proc.returncode}): "
+            raise LinkError(f"{self.firmware} SITL exited at once (status {self.proc.returncode}): "
                             f"{self.console_tail()}")
         return self
 

@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import mission_planner.mavlink as mp_mavlink  # noqa: E402
-from mission_planner.errors import MavlinkError, MissionPlannerError  # noqa: E402
+from mission_planner.errors import LinkError, MavlinkError, MissionPlannerError, VehicleRefused
 from mission_planner.mavlink.mav2 import mavutil
 from mission_planner.mission import (  # noqa: E402
     DO_LAND_START,  # noqa: E402
@@ -142,7 +142,7 @@ class VehicleLink:
             except (OSError, ConnectionError) as exc:
                 last = str(exc)
                 if time.monotonic() > deadline:
-                    raise MavlinkError(f"{self.url}: cannot open link: {last}") from None
+                    raise LinkError(f"{self.url}: cannot open link: {last}") from None
                 time.sleep(0.5)
         self._logfile = open(self.tlog_path, "wb")
         self.conn.logfile = self._logfile  # pymavlink logs every message received, with its timestamp
@@ -155,7 +155,7 @@ class VehicleLink:
             try:
                 msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             except (OSError, ConnectionError) as exc:
-                raise MavlinkError(f"{self.url}: link failed while waiting for HEARTBEAT: {exc}") from None
+                raise LinkError(f"{self.url}: link failed while waiting for HEARTBEAT: {exc}") from None
             if msg is None or msg.type == MAV.MAV_TYPE_GCS or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
                 continue
             self.target = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -164,7 +164,7 @@ class VehicleLink:
             self._thread.start()
             return self
         self.close()
-        raise MavlinkError(f"{self.url}: no autopilot HEARTBEAT within {timeout_s:g} s")
+        raise LinkError(f"{self.url}: no autopilot HEARTBEAT within {timeout_s:g} s")
 
     @property
     def is_ardupilot(self) -> bool:
@@ -273,7 +273,7 @@ class VehicleLink:
 
     def check(self) -> None:
         if self.error:
-            raise MavlinkError(f"{self.url}: {self.error}")
+            raise LinkError(f"{self.url}: {self.error}")
 
     def close(self) -> None:
         self._stop.set()
@@ -457,11 +457,11 @@ def _upload_retrying(mission: Mission, url: str, echo, tries: int = 4):
         try:
             return mp_mavlink.upload(mission, url, timeout_s=60.0, heartbeat_timeout_s=30.0)
         except MavlinkError as exc:
-            if attempt == tries - 1 or "NO_SPACE" not in str(exc):
+            if attempt == tries - 1 or exc.reason != "mav_mission_no_space":
                 raise
             echo(f"  upload refused ({exc}); retrying in 3 s")
             time.sleep(3.0)
-    raise MavlinkError(f"{url}: upload failed")
+    raise LinkError(f"{url}: upload failed")
 
 
 def _request_streams(link: VehicleLink) -> None:
@@ -509,7 +509,7 @@ def _wait_terrain(link: VehicleLink, mission: Mission, report: FlightReport, tim
             return
         time.sleep(0.1)
     report.terrain = link.terrain.describe()
-    raise MavlinkError(f"the vehicle has not loaded the terrain for the terrain-frame waypoints within {timeout_s:g} s "
+    raise LinkError(f"the vehicle has not loaded the terrain for the terrain-frame waypoints within {timeout_s:g} s "
                        f"({report.terrain}); not switching to AUTO")
 
 
@@ -520,7 +520,7 @@ def _arm(link: VehicleLink, report: FlightReport, timeout_s: float, echo, sitl: 
     attempts = 0
     while time.monotonic() < deadline:
         if sitl is not None and not sitl.alive():
-            raise MavlinkError(f"the SITL exited while arming: {sitl.console_tail()}")
+            raise LinkError(f"the SITL exited while arming: {sitl.console_tail()}")
         attempts += 1
         result = link.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=2.0, tries=1)
         t = time.monotonic()
@@ -539,10 +539,11 @@ def _arm(link: VehicleLink, report: FlightReport, timeout_s: float, echo, sitl: 
             return
         if result not in (None, MAV.MAV_RESULT_ACCEPTED, MAV.MAV_RESULT_TEMPORARILY_REJECTED, MAV.MAV_RESULT_FAILED,
                           MAV.MAV_RESULT_DENIED):
-            raise MavlinkError(f"the vehicle refused to arm (MAV_RESULT {result})")
+            raise VehicleRefused(f"the vehicle refused to arm (MAV_RESULT {result})", reason="arm_refused")
         time.sleep(1.0)
     last = "; ".join(report.prearm[-5:]) or "no pre-arm message"
-    raise MavlinkError(f"not armed within {timeout_s:g} s ({attempts} attempts); pre-arm: {last}")
+    raise VehicleRefused(f"not armed within {timeout_s:g} s ({attempts} attempts); pre-arm: {last}",
+                         reason="arm_refused")
 
 
 def _set_auto(link: VehicleLink) -> None:
@@ -558,8 +559,8 @@ def _set_auto(link: VehicleLink) -> None:
                 return
             time.sleep(0.05)
         if result not in (None, MAV.MAV_RESULT_ACCEPTED, MAV.MAV_RESULT_TEMPORARILY_REJECTED):
-            raise MavlinkError(f"the vehicle refused AUTO (DO_SET_MODE MAV_RESULT {result})")
-    raise MavlinkError("the vehicle did not switch to AUTO")
+            raise VehicleRefused(f"the vehicle refused AUTO (DO_SET_MODE MAV_RESULT {result})", reason="mode_refused")
+    raise LinkError("the vehicle did not switch to AUTO")
 
 
 def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: SitlProcess | None, speedup: float,
