@@ -24,6 +24,7 @@ flat at home, the DEM is not).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -87,9 +88,30 @@ def _firmware(mission: Mission, log: FlightLog) -> str:
     return log.autopilot or mission.firmware or "ardupilot"
 
 
+@dataclass
+class _Flown:
+    """The samples flown while armed in the mission mode, in the validation's local plane."""
+
+    windows: list[tuple[float, float]]
+    sel: np.ndarray  # mask over the log's samples
+    t: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    alt: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    lat0: float
+    lon0: float
+
+    def xy(self, lat, lon):
+        return _xy(lat, lon, self.lat0, self.lon0)
+
+
 def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m: float = 300.0,
              thresholds: dict | None = None) -> dict:
-    """The report (a JSON-ready dict) of `log` flown against `mission` (see the module docstring)."""
+    """The report (a JSON-ready dict) of `log` flown against `mission` (see the module docstring): the
+    flown window, the waypoints reached, the legs, the terminal samples, then clearance and threats
+    and attitude and rates, each judged against the thresholds; verdict "fail" with its reasons, or "pass"."""
     th = dict(DEFAULT_THRESHOLDS)
     th.update({k: v for k, v in (thresholds or {}).items() if v is not None})
     reasons: list[str] = []
@@ -101,6 +123,54 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
                        f"not a fixed-wing aircraft; this validator checks fixed-wing flights")
     firmware = _firmware(mission, log)
     offset = 0 if firmware == "px4" else 1
+    positions = _mission_positions(mission, scenario)
+    home = mission.home
+    lat0, lon0 = (home[0], home[1]) if home is not None else (positions[0][1], positions[0][2])
+    flown = _flown_window(log, lat0, lon0, missing, notes)
+    pos_seq = [(i + offset, la, lo, al) for i, la, lo, al in positions]
+    seq_item = {i + offset: mission.items[i] for i in range(len(mission.items))}
+    events, inferred, not_reached = _reached(log, scenario, firmware, flown, pos_seq, seq_item, reasons, notes)
+    reach_time = {s: tt for s, tt, _ in events}
+    ground = None
+    if scenario is not None:
+        ground = np.asarray(scenario.terrain.elevation_latlon(flown.lat, flown.lon, strict=False), float)
+    land_seqs = [s for s, *_ in pos_seq if seq_item[s].command == NAV_LAND]
+    legs, terminal = _legs(flown, pos_seq, seq_item, reach_time, land_seqs, ground, th, reasons, missing)
+    terminal = _terminal(flown, terminal, home is not None, pos_seq, land_seqs, terminal_radius_m)
+    terminal_clearance = terminal if ground is None else _near_ground(flown, terminal, ground, scenario, land_seqs)
+
+    report: dict = {
+        "log": log.path, "log_format": log.format, "autopilot": log.autopilot, "vehicle_type": log.vehicle_type,
+        "vehicle": log.vehicle_name, "seq_convention": ("PX4: mission item k = seq k" if offset == 0 else
+                                                        "ArduPilot: seq 0 = home, mission item k = seq k+1"),
+        "flown_window_s": [[_r(a, 2), _r(b, 2)] for a, b in flown.windows],
+        "samples": int(len(flown.t)),
+        "waypoints_expected": [s for s, *_ in pos_seq],
+        "waypoints_reached": [s for s, _, _ in events],
+        "reached": [{"seq": s, "t_s": _r(tt, 2), "how": how} for s, tt, how in events],
+        "inferred": inferred,
+        "not_reached": not_reached,
+        "legs": legs,
+        "terminal_radius_m": terminal_radius_m,
+    }
+    if ground is not None:
+        _judge_clearance(report, flown, ground, terminal_clearance, scenario, th, reasons, missing)
+        _judge_threats(report, flown, scenario, th, reasons)
+    else:
+        report["min_clearance_m"] = None
+        report["threat_penetration_m"] = None
+        missing.append("terrain clearance and threats (no scenario given)")
+    _judge_attitude_and_rates(report, log, flown, terminal, scenario, th, reasons, missing)
+    report["thresholds"] = th
+    report["missing"] = missing
+    report["notes"] = notes
+    report["verdict"] = "fail" if reasons else "pass"
+    report["reasons"] = reasons
+    return report
+
+
+def _mission_positions(mission: Mission, scenario) -> list:
+    """(item index, lat, lon, alt AMSL) of every position item, terrain-frame ones over the DEM."""
     ground_at = None
     if scenario is not None:
         def ground_at(la, lo):
@@ -111,11 +181,11 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         raise MissionPlannerError(f"mission: {exc}") from None
     if len(positions) < 1:
         raise MissionPlannerError("mission: no position items to validate against")
-    items = mission.items
-    home = mission.home
-    lat0, lon0 = (home[0], home[1]) if home is not None else (positions[0][1], positions[0][2])
+    return positions
 
-    # --- the flown window: armed ∩ mission mode
+
+def _flown_window(log: FlightLog, lat0: float, lon0: float, missing: list, notes: list) -> _Flown:
+    """The flown window: armed ∩ mission mode; a log that cannot say either is refused."""
     t = log.t_s
     windows = [(float(t[0]), float(t[-1]))]
     if log.has_arming:
@@ -136,15 +206,18 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
     sel = _in_windows(t, windows)
     if sel.sum() < 2:
         raise LogError(f"{log.path}: fewer than 2 position samples flown in AUTO while armed")
-    ft, flat, flon, falt = t[sel], log.lat[sel], log.lon[sel], log.alt_amsl_m[sel]
+    flat, flon = log.lat[sel], log.lon[sel]
     fx, fy = _xy(flat, flon, lat0, lon0)
-    t0, t1 = float(ft[0]), float(ft[-1])
     if log.duration_s > 0 and t[-1] <= windows[-1][1] and log.has_arming and log.armed[-1][1] >= t[-1]:
         notes.append("log ends while still armed (truncated?)")
+    return _Flown(windows, sel, t[sel], flat, flon, log.alt_amsl_m[sel], fx, fy, lat0, lon0)
 
-    # --- waypoints reached
-    pos_seq = [(i + offset, la, lo, al) for i, la, lo, al in positions]
-    seq_item = {i + offset: items[i] for i in range(len(items))}
+
+def _reached(log: FlightLog, scenario, firmware: str, flown: _Flown, pos_seq, seq_item, reasons, notes):
+    """The waypoints reached, in time order: (seq, t, "reported" | "inferred") events, the inferred
+    ones in detail, and the seqs never reached (each a reason)."""
+    ft, fx, fy = flown.t, flown.x, flown.y
+    t0, t1 = float(ft[0]), float(ft[-1])
     reported = [(s, tt) for s, tt in log.reached if t0 - 1.0 <= tt <= t1 + 1.0]
     reported_seqs = {s for s, _ in reported}
     rname, rdefault = DEFAULT_WP_RADIUS.get(firmware, ("WP_RADIUS", 90.0))
@@ -155,7 +228,7 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
     events = [(s, tt, "reported") for s, tt in reported]
     closest = {}
     for seq, la, lo, _al in pos_seq:
-        x, y = _xy(la, lo, lat0, lon0)
+        x, y = flown.xy(la, lo)
         d = np.hypot(fx - x, fy - y)
         k = int(np.argmin(d))
         closest[seq] = (float(d[k]), float(ft[k]))
@@ -176,7 +249,7 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         lo_t, hi_t = (max(before) if before else t0), (min(after) if after else t1)
         w = (ft >= lo_t) & (ft <= hi_t)
         if w.any():  # closest approach between the neighbouring reports keeps the order
-            x, y = _xy(la, lo, lat0, lon0)
+            x, y = flown.xy(la, lo)
             dw = np.hypot(fx[w] - x, fy[w] - y)
             k = int(np.argmin(dw))
             d, tt = float(dw[k]), float(ft[w][k])
@@ -186,21 +259,21 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
     # In time order; an item inferred at the moment its successor was reported (PX4 completes a waypoint
     # and the DO_LAND_START after it in one navigator cycle) goes before it.
     events.sort(key=lambda e: (e[1], e[0]))
-    reached_seq = [s for s, _, _ in events]
-    reach_time = {s: tt for s, tt, _ in events}
+    reach_time = {s for s, _, _ in events}
     not_reached = [s for s, _, _, _ in pos_seq if s not in reach_time]
     for s in not_reached:
-        d, _ = closest[s]
-        reasons.append(f"waypoint seq {s} not reached (closest approach {d:.0f} m)")
+        reasons.append(f"waypoint seq {s} not reached (closest approach {closest[s][0]:.0f} m)")
     if inferred:
         notes.append("seq " + ", ".join(str(e["seq"]) for e in inferred) + " not reported by the autopilot: "
                      "inferred from the track passing the waypoint")
+    return events, inferred, not_reached
 
-    # --- legs
-    ground = None
-    if scenario is not None:
-        ground = np.asarray(scenario.terrain.elevation_latlon(flat, flon, strict=False), float)
-    land_seqs = [s for s, *_ in pos_seq if seq_item[s].command == NAV_LAND]
+
+def _legs(flown: _Flown, pos_seq, seq_item, reach_time, land_seqs, ground, th, reasons, missing):
+    """Each leg between consecutive position items, as flown between the times its ends were reached:
+    cross-track and altitude error against the straight leg, its lowest clearance; and the samples of
+    the takeoff and of the legs into a landing (terminal)."""
+    ft, fx, fy, falt = flown.t, flown.x, flown.y, flown.alt
     takeoff_seqs = [s for s, *_ in pos_seq if seq_item[s].command == NAV_TAKEOFF]
     terminal = np.zeros(len(ft), bool)
     if takeoff_seqs and takeoff_seqs[0] in reach_time:
@@ -209,8 +282,8 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
     for (sa, la_a, lo_a, al_a), (sb, la_b, lo_b, al_b) in zip(pos_seq, pos_seq[1:], strict=False):
         leg = {"from_seq": sa, "to_seq": sb, "cross_track_max_m": None, "cross_track_rms_m": None,
                "alt_error_max_m": None, "alt_error_rms_m": None}
-        ax, ay = _xy(la_a, lo_a, lat0, lon0)
-        bx, by = _xy(la_b, lo_b, lat0, lon0)
+        ax, ay = flown.xy(la_a, lo_a)
+        bx, by = flown.xy(la_b, lo_b)
         leg["length_m"] = _r(math.hypot(float(bx - ax), float(by - ay)))
         legs.append(leg)
         if sa not in reach_time or sb not in reach_time:
@@ -241,100 +314,95 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
                 k = int(np.nanargmin(c))
                 idx = np.flatnonzero(m)[k]
                 leg["min_clearance_m"] = _r(c[k])
-                leg["min_clearance_at"] = _where(flat[idx], flon[idx], ft[idx], falt[idx], ground[idx])
+                leg["min_clearance_at"] = _where(flown.lat[idx], flown.lon[idx], ft[idx], falt[idx], ground[idx])
         if not leg.get("terminal") and leg["cross_track_max_m"] > th["max_cross_track_m"]:
             reasons.append(f"leg seq {sa}→{sb}: cross-track error {leg['cross_track_max_m']:.0f} m > "
                            f"{th['max_cross_track_m']:.0f} m")
     if land_seqs and land_seqs[-1] in reach_time:
         terminal |= ft >= reach_time[land_seqs[-1]]
-    # near home / first and last positions / land items
-    centres = [(lat0, lon0)] if home is not None else []
-    centres += [(flat[0], flon[0]), (flat[-1], flon[-1])]
+    return legs, terminal
+
+
+def _terminal(flown: _Flown, terminal, has_home: bool, pos_seq, land_seqs, radius_m: float) -> np.ndarray:
+    """`terminal` and every sample near home, the first and last flown positions and the land items."""
+    centres = [(flown.lat0, flown.lon0)] if has_home else []
+    centres += [(flown.lat[0], flown.lon[0]), (flown.lat[-1], flown.lon[-1])]
     centres += [(la, lo) for s, la, lo, _ in pos_seq if s in land_seqs]
     for la, lo in centres:
-        cx, cy = _xy(la, lo, lat0, lon0)
-        terminal |= np.hypot(fx - cx, fy - cy) <= terminal_radius_m
-    if ground is not None and scenario is not None:
-        # Over a DEM only the flight genuinely near the ground is terminal for the clearance, as in
-        # the proof (`flight`): the climb-out until it first is min_clearance_m above the DEM, the
-        # landing after it last was. The rest of the takeoff and landing legs, and any pass near home,
-        # is judged for clearance (their bank and climb rates stay the takeoff's and landing's own).
-        d_safe = float(scenario.vehicle.min_clearance_m)
-        near = np.zeros(len(ft), bool)
-        clear_all = falt - ground
-        near[: leading_run_below(clear_all, d_safe)] = True
-        if land_seqs:
-            tail = leading_run_below(clear_all[::-1], d_safe)
-            if tail:
-                near[len(ft) - tail:] = True
-        terminal_clearance = terminal & near
-    else:
-        terminal_clearance = terminal
+        cx, cy = flown.xy(la, lo)
+        terminal = terminal | (np.hypot(flown.x - cx, flown.y - cy) <= radius_m)
+    return terminal
 
-    report: dict = {
-        "log": log.path, "log_format": log.format, "autopilot": log.autopilot, "vehicle_type": log.vehicle_type,
-        "vehicle": log.vehicle_name, "seq_convention": ("PX4: mission item k = seq k" if offset == 0 else
-                                                        "ArduPilot: seq 0 = home, mission item k = seq k+1"),
-        "flown_window_s": [[_r(a, 2), _r(b, 2)] for a, b in windows],
-        "samples": int(len(ft)),
-        "waypoints_expected": [s for s, *_ in pos_seq],
-        "waypoints_reached": reached_seq,
-        "reached": [{"seq": s, "t_s": _r(tt, 2), "how": how} for s, tt, how in events],
-        "inferred": inferred,
-        "not_reached": not_reached,
-        "legs": legs,
-        "terminal_radius_m": terminal_radius_m,
-    }
 
-    # --- clearance and threats
-    vehicle = scenario.vehicle if scenario is not None else None
-    if ground is not None:
-        clear = falt - ground
-        ok = np.isfinite(clear)
-        if not ok.all():
-            missing.append(f"DEM under {int((~ok).sum())} flown samples (outside the DEM)")
-        judged = ok & ~terminal_clearance
-        if judged.any():
-            k = int(np.flatnonzero(judged)[np.argmin(clear[judged])])
-            report["min_clearance_m"] = _r(clear[k])
-            report["min_clearance_at"] = _where(flat[k], flon[k], ft[k], falt[k], ground[k])
-        else:
-            report["min_clearance_m"] = None
-        term = ok & terminal_clearance
-        if term.any():
-            k = int(np.flatnonzero(term)[np.argmin(clear[term])])
-            report["terminal"] = {"samples": int(term.sum()), "min_clearance_m": _r(clear[k]),
-                                  "min_clearance_at": _where(flat[k], flon[k], ft[k], falt[k], ground[k])}
-        limit = th["min_clearance_m"] if th["min_clearance_m"] is not None else vehicle.min_clearance_m
-        report["min_clearance_limit_m"] = limit
-        if report["min_clearance_m"] is not None and report["min_clearance_m"] < limit:
-            reasons.append(f"terrain clearance {report['min_clearance_m']:.1f} m < {limit:.1f} m at "
-                           f"{report['min_clearance_at']['lat']}, {report['min_clearance_at']['lon']}")
-        thr = scenario.threats_lla
-        pen_max, pen_where = 0.0, None
-        for k_t, (tla, tlo, tal, tr) in enumerate(thr):
-            tx, ty = _xy(tla, tlo, lat0, lon0)
-            d = np.sqrt((fx - tx) ** 2 + (fy - ty) ** 2 + (falt - tal) ** 2)
-            pen = tr - d
-            j = int(np.argmax(pen))
-            if pen[j] > pen_max:
-                name = scenario.threat_names[k_t] if k_t < len(scenario.threat_names) else str(k_t)
-                pen_max, pen_where = float(pen[j]), {**_where(flat[j], flon[j], ft[j], falt[j]), "threat": name}
-        report["threat_penetration_m"] = _r(pen_max)
-        report["threat_penetration_at"] = pen_where
-        if pen_max > th["max_threat_penetration_m"]:
-            reasons.append(f"threat '{pen_where['threat']}' penetrated by {pen_max:.0f} m")
+def _near_ground(flown: _Flown, terminal, ground, scenario, land_seqs) -> np.ndarray:
+    """Over a DEM only the flight genuinely near the ground is terminal for the clearance, as in the
+    proof (`flight`): the climb-out until it first is min_clearance_m above the DEM, the landing after it
+    last was. The rest of the takeoff and landing legs, and any pass near home, is judged for clearance
+    (their bank and climb rates stay the takeoff's and landing's own)."""
+    d_safe = float(scenario.vehicle.min_clearance_m)
+    near = np.zeros(len(flown.t), bool)
+    clear_all = flown.alt - ground
+    near[: leading_run_below(clear_all, d_safe)] = True
+    if land_seqs:
+        tail = leading_run_below(clear_all[::-1], d_safe)
+        if tail:
+            near[len(flown.t) - tail:] = True
+    return terminal & near
+
+
+def _judge_clearance(report, flown: _Flown, ground, terminal_clearance, scenario, th, reasons, missing) -> None:
+    """The lowest clearance over the DEM outside the terminal samples, against the limit; the terminal
+    samples' own lowest reported apart."""
+    ft, flat, flon, falt = flown.t, flown.lat, flown.lon, flown.alt
+    clear = falt - ground
+    ok = np.isfinite(clear)
+    if not ok.all():
+        missing.append(f"DEM under {int((~ok).sum())} flown samples (outside the DEM)")
+    judged = ok & ~terminal_clearance
+    if judged.any():
+        k = int(np.flatnonzero(judged)[np.argmin(clear[judged])])
+        report["min_clearance_m"] = _r(clear[k])
+        report["min_clearance_at"] = _where(flat[k], flon[k], ft[k], falt[k], ground[k])
     else:
         report["min_clearance_m"] = None
-        report["threat_penetration_m"] = None
-        missing.append("terrain clearance and threats (no scenario given)")
+    term = ok & terminal_clearance
+    if term.any():
+        k = int(np.flatnonzero(term)[np.argmin(clear[term])])
+        report["terminal"] = {"samples": int(term.sum()), "min_clearance_m": _r(clear[k]),
+                              "min_clearance_at": _where(flat[k], flon[k], ft[k], falt[k], ground[k])}
+    limit = th["min_clearance_m"] if th["min_clearance_m"] is not None else scenario.vehicle.min_clearance_m
+    report["min_clearance_limit_m"] = limit
+    if report["min_clearance_m"] is not None and report["min_clearance_m"] < limit:
+        reasons.append(f"terrain clearance {report['min_clearance_m']:.1f} m < {limit:.1f} m at "
+                       f"{report['min_clearance_at']['lat']}, {report['min_clearance_at']['lon']}")
 
-    # --- attitude and vertical rates (judged outside the terminal phases)
+
+def _judge_threats(report, flown: _Flown, scenario, th, reasons) -> None:
+    """The deepest penetration of any threat sphere by the flown track."""
+    pen_max, pen_where = 0.0, None
+    for k_t, (tla, tlo, tal, tr) in enumerate(scenario.threats_lla):
+        tx, ty = flown.xy(tla, tlo)
+        d = np.sqrt((flown.x - tx) ** 2 + (flown.y - ty) ** 2 + (flown.alt - tal) ** 2)
+        pen = tr - d
+        j = int(np.argmax(pen))
+        if pen[j] > pen_max:
+            name = scenario.threat_names[k_t] if k_t < len(scenario.threat_names) else str(k_t)
+            pen_max = float(pen[j])
+            pen_where = {**_where(flown.lat[j], flown.lon[j], flown.t[j], flown.alt[j]), "threat": name}
+    report["threat_penetration_m"] = _r(pen_max)
+    report["threat_penetration_at"] = pen_where
+    if pen_max > th["max_threat_penetration_m"]:
+        reasons.append(f"threat '{pen_where['threat']}' penetrated by {pen_max:.0f} m")
+
+
+def _judge_attitude_and_rates(report, log: FlightLog, flown: _Flown, terminal, scenario, th, reasons,
+                              missing) -> None:
+    """Peak bank and vertical rates, judged outside the terminal phases against the vehicle's limits."""
     if log.roll_deg is not None:
         rt, rr = log.roll_deg
-        rm = _in_windows(rt, windows)
+        rm = _in_windows(rt, flown.windows)
         if rm.any():
-            tm = np.interp(rt[rm], ft, terminal.astype(float)) < 0.5
+            tm = np.interp(rt[rm], flown.t, terminal.astype(float)) < 0.5
             rsel = np.abs(rr[rm])
             report["peak_bank_deg"] = _r(rsel.max())
             report["peak_bank_cruise_deg"] = _r(rsel[tm].max()) if tm.any() else None
@@ -344,30 +412,26 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         report["peak_bank_deg"] = None
         missing.append("attitude (roll)")
     if log.climb_ms is not None:
-        cr = log.climb_ms[sel]
+        cr = log.climb_ms[flown.sel]
         report["max_climb_ms"] = _r(cr.max(), 2)
         report["max_sink_ms"] = _r(-cr.min(), 2)
         cruise = cr[~terminal]
         report["max_climb_cruise_ms"] = _r(cruise.max(), 2) if len(cruise) else None
         report["max_sink_cruise_ms"] = _r(-cruise.min(), 2) if len(cruise) else None
-    if vehicle is not None:
-        report["limits"] = {"max_bank_deg": vehicle.max_bank_deg, "climb_rate_ms": _r(vehicle.climb_rate_ms, 2),
-                            "sink_rate_ms": _r(vehicle.sink_rate_ms, 2)}
-        pb = report.get("peak_bank_cruise_deg")
-        if pb is not None and pb > vehicle.max_bank_deg + th["bank_margin_deg"]:
-            reasons.append(f"bank {pb:.0f}° > limit {vehicle.max_bank_deg:.0f}°")
-        mc = report.get("max_climb_cruise_ms")
-        if mc is not None and mc > vehicle.climb_rate_ms + th["rate_margin_ms"]:
-            reasons.append(f"climb rate {mc:.1f} m/s > limit {vehicle.climb_rate_ms:.1f} m/s")
-        ms = report.get("max_sink_cruise_ms")
-        if ms is not None and ms > vehicle.sink_rate_ms + th["rate_margin_ms"]:
-            reasons.append(f"sink rate {ms:.1f} m/s > limit {vehicle.sink_rate_ms:.1f} m/s")
-    report["thresholds"] = th
-    report["missing"] = missing
-    report["notes"] = notes
-    report["verdict"] = "fail" if reasons else "pass"
-    report["reasons"] = reasons
-    return report
+    if scenario is None:
+        return
+    vehicle = scenario.vehicle
+    report["limits"] = {"max_bank_deg": vehicle.max_bank_deg, "climb_rate_ms": _r(vehicle.climb_rate_ms, 2),
+                        "sink_rate_ms": _r(vehicle.sink_rate_ms, 2)}
+    pb = report.get("peak_bank_cruise_deg")
+    if pb is not None and pb > vehicle.max_bank_deg + th["bank_margin_deg"]:
+        reasons.append(f"bank {pb:.0f}° > limit {vehicle.max_bank_deg:.0f}°")
+    mc = report.get("max_climb_cruise_ms")
+    if mc is not None and mc > vehicle.climb_rate_ms + th["rate_margin_ms"]:
+        reasons.append(f"climb rate {mc:.1f} m/s > limit {vehicle.climb_rate_ms:.1f} m/s")
+    ms = report.get("max_sink_cruise_ms")
+    if ms is not None and ms > vehicle.sink_rate_ms + th["rate_margin_ms"]:
+        reasons.append(f"sink rate {ms:.1f} m/s > limit {vehicle.sink_rate_ms:.1f} m/s")
 
 
 def report_figure(mission: Mission, log: FlightLog, report: dict, scenario, output):
