@@ -403,8 +403,56 @@ def _check_table(path, table: str, values: Any, schema: dict[str, Key], label: s
 
 
 def _resolve(data: dict, path: Path) -> Scenario:
-    from mission_planner.terrain import LocalFrame, Terrain, open_dem
+    """The scenario's tables checked and resolved into the planning frame, step by step: the tables
+    and their keys, the DEM and its frame, the flight space, the points, the threats, the zones and
+    rally points, the settings."""
+    top = _check_tables(data, path)
+    terrain_t, sources, auto = _terrain_sources(data, path)
+    points = _point_tables(data, path)
+    threats = [t for _, t in _array_of_tables(path, data, "threats", ("lat", "lon", "alt_amsl_m", "radius_m"))]
+    vehicle_t = _check_table(path, "vehicle", data.get("vehicle", {}), SCHEMA["vehicle"])
+    space_t = _check_table(path, "space", data.get("space", {}), SCHEMA["space"])
+    planner_t = _check_table(path, "planner", data.get("planner", {}), SCHEMA["planner"])
+    mission_t = _check_table(path, "mission", data.get("mission", {}), SCHEMA["mission"])
+    if mission_t.get("firmware") == "px4" and mission_t.get("altitude_frame") == "terrain":
+        raise _fail(path, "mission", "altitude_frame", "terrain", "PX4 accepts no terrain frame; use amsl "
+                    "or relative")
 
+    dem, frame, terrain, space_xy, margin = _terrain_and_frame(path, terrain_t, sources, auto, points, threats,
+                                                               space_t)
+
+    def inside_xy(x, y):
+        return space_xy[0] <= x <= space_xy[1] and space_xy[2] <= y <= space_xy[3]
+
+    resolved = _resolve_points(path, points, frame, terrain, dem, inside_xy, margin)
+    space = _space(path, space_t, terrain, space_xy, points, resolved)
+    tarr = _resolve_threats(path, threats, points, resolved, frame, terrain, dem)
+    zones = _zones(path, data, frame, terrain, resolved, space)
+    rally = []
+    for label, t in _array_of_tables(path, data, "rally", ("lat", "lon", "alt_rel_m")):
+        x, y = frame.to_local(t["lat"], t["lon"])
+        if not bool(terrain.contains(float(x), float(y))[0]):
+            raise _fail(path, label, "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
+        rally.append((float(t["lat"]), float(t["lon"]), float(t["alt_rel_m"])))
+
+    vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
+    params = planner_t.pop("params", None) or {}
+    planner = PlannerSettings(**planner_t, params=dict(params))
+    via = [n for n in points if n.startswith("goals #")]
+    if "landing" in mission_t:
+        mission_t["landing"] = _landing(path, mission_t, frame, terrain, inside_xy)
+    mission = MissionSettings(**{k: (float(v) if k in ("takeoff_heading_deg", "rtl_altitude_m") else v)
+                                 for k, v in mission_t.items()})
+    return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
+                    tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
+                    float(terrain_t.get("vertical_error_m", 10.0)), zones, rally,
+                    np.array([resolved[n] for n in via]).reshape(-1, 3),
+                    [points[n].get("name", "") for n in [*via, "goal"]],
+                    [int(points[n].get("loiter_turns", 0)) for n in [*via, "goal"]])
+
+
+def _check_tables(data: dict, path: Path) -> dict:
+    """Only known tables, the required ones present, [goal] or [[goals]]; the checked top-level keys."""
     for key in data:
         if key not in SCHEMA and key not in TOP_LEVEL:
             raise ScenarioError(f"{path}: unknown table {key!r}{_suggest(key, [*SCHEMA, *TOP_LEVEL])}; "
@@ -416,6 +464,13 @@ def _resolve(data: dict, path: Path) -> Scenario:
         if table not in data and not (table == "goal" and "goals" in data):
             raise ScenarioError(f"{path}: missing table [{table}] (required: "
                                 f"{', '.join('[' + t + ']' for t in REQUIRED_TABLES)}; or [[goals]])")
+    return top
+
+
+def _terrain_sources(data: dict, path: Path) -> tuple[dict, list[str], list[str]]:
+    """[terrain] checked: (the table, the DEM sources relative to the scenario, the "source:auto" one)."""
+    from mission_planner.terrain.fetch import AUTO_RE
+
     terrain_t = _check_table(path, "terrain", data["terrain"], SCHEMA["terrain"])
     if "dem" not in terrain_t:
         raise ScenarioError(f"{path}: [terrain] missing key 'dem' (a DEM path or \"builtin:jacksboro\")")
@@ -423,13 +478,16 @@ def _resolve(data: dict, path: Path) -> Scenario:
     dem_list = dem_value if isinstance(dem_value, list) else [dem_value]
     if not dem_list or not all(isinstance(d, str) and d for d in dem_list):
         raise _fail(path, "terrain", "dem", dem_value, "must be a non-empty string or list of strings")
-    from mission_planner.terrain.fetch import AUTO_RE
-
     auto = [d for d in dem_list if AUTO_RE.match(d)]
     if auto and len(dem_list) > 1:
         raise _fail(path, "terrain", "dem", dem_value, f"{auto[0]!r} stands alone: it already covers the scenario")
     sources = [d if d.startswith("builtin:") or auto else str(path.parent / d) for d in dem_list]
-    points = {}
+    return terrain_t, sources, auto
+
+
+def _point_tables(data: dict, path: Path) -> dict[str, dict]:
+    """[start], [goal] or [[goals]] checked: {"start", "goals #k"..., "goal": table}, each with lat, lon
+    and exactly one of alt_agl_m / alt_amsl_m."""
     tables = [("start", data["start"], SCHEMA["start"])]
     if "goals" in data:
         goals = data["goals"]
@@ -440,6 +498,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
         tables.append(("goal", goals[-1], SCHEMA["goals"]))
     else:
         tables.append(("goal", data["goal"], SCHEMA["goal"]))
+    points = {}
     for name, raw_t, schema in tables:
         label = f"goals #{len(data['goals'])}" if name == "goal" and "goals" in data else name
         t = _check_table(path, label, raw_t, schema)
@@ -451,17 +510,14 @@ def _resolve(data: dict, path: Path) -> Scenario:
             raise ScenarioError(f"{path}: [{label}] needs exactly one of alt_agl_m / alt_amsl_m"
                                 + (f" (got both: {t['alt_agl_m']}, {t['alt_amsl_m']})" if len(alts) == 2 else ""))
         points[name] = t
-    threats = [t for _, t in _array_of_tables(path, data, "threats", ("lat", "lon", "alt_amsl_m", "radius_m"))]
-    vehicle_t = _check_table(path, "vehicle", data.get("vehicle", {}), SCHEMA["vehicle"])
-    space_t = _check_table(path, "space", data.get("space", {}), SCHEMA["space"])
-    planner_t = _check_table(path, "planner", data.get("planner", {}), SCHEMA["planner"])
-    mission_t = _check_table(path, "mission", data.get("mission", {}), SCHEMA["mission"])
+    return points
 
-    if mission_t.get("firmware") == "px4" and mission_t.get("altitude_frame") == "terrain":
-        raise _fail(path, "mission", "altitude_frame", "terrain", "PX4 accepts no terrain frame; use amsl "
-                    "or relative")
 
-    # Terrain, cropped to [space] west/east/south/north when given.
+def _terrain_and_frame(path: Path, terrain_t: dict, sources, auto, points, threats, space_t):
+    """The DEM (fetched for "source:auto"), cropped to [space] west/east/south/north when given, the
+    local frame at its centre, the Terrain, and the horizontal flight space inside the margin."""
+    from mission_planner.terrain import LocalFrame, Terrain, open_dem
+
     fill = terrain_t.get("fill", "none")
     crop = {k: space_t[k] for k in ("west", "east", "south", "north") if k in space_t}
     if auto:
@@ -494,10 +550,11 @@ def _resolve(data: dict, path: Path) -> Scenario:
     space_xy = (bx0 + margin, bx1 - margin, by0 + margin, by1 - margin)
     if space_xy[0] >= space_xy[1] or space_xy[2] >= space_xy[3]:
         raise _fail(path, "space", "margin_m", margin, "leaves no flight space inside the DEM")
+    return dem, frame, terrain, space_xy, margin
 
-    def inside_xy(x, y):
-        return space_xy[0] <= x <= space_xy[1] and space_xy[2] <= y <= space_xy[3]
 
+def _resolve_points(path: Path, points, frame, terrain, dem, inside_xy, margin) -> dict[str, np.ndarray]:
+    """Each point in the frame (x, y, z AMSL): inside the flight space, over valid ground, above it."""
     resolved = {}
     for name, t in points.items():
         x, y = (float(v) for v in frame.to_local(t["lat"], t["lon"]))
@@ -516,20 +573,28 @@ def _resolve(data: dict, path: Path) -> Scenario:
                 raise _fail(path, name, "alt_amsl_m", t["alt_amsl_m"], f"inside the terrain (ground is "
                             f"{ground:.1f} m AMSL there)")
         resolved[name] = np.array([x, y, z])
+    return resolved
 
+
+def _space(path: Path, space_t: dict, terrain, space_xy, points, resolved) -> Space:
+    """The flight space: the horizontal box and [z_min_m, z_max_m] (default: the ground's range inside
+    the box, up to 500 m above its highest point), every point inside it."""
     zmin_ground, zmax_ground = _ground_range(terrain, space_xy)
     z_min = float(space_t.get("z_min_m", zmin_ground))
     z_max = float(space_t.get("z_max_m", zmax_ground + 500.0))
     if z_min >= z_max:
         raise _fail(path, "space", "z_max_m", z_max, f"must be above z_min_m ({z_min:g})")
-    space = Space(*space_xy, z_min, z_max)
     for name in points:
         z = resolved[name][2]
         if not (z_min <= z <= z_max):
             key = "alt_agl_m" if "alt_agl_m" in points[name] else "alt_amsl_m"
             raise _fail(path, name, key, points[name][key], f"puts the point at {z:.1f} m AMSL, outside the "
                         f"flight space [{z_min:.1f}, {z_max:.1f}] m ([space] z_min_m / z_max_m)")
+    return Space(*space_xy, z_min, z_max)
 
+
+def _resolve_threats(path: Path, threats, points, resolved, frame, terrain, dem) -> np.ndarray:
+    """The threat spheres (x, y, z AMSL, r) in the frame: over the DEM, none holding a point."""
     tarr = np.zeros((len(threats), 4))
     for i, t in enumerate(threats):
         x, y = (float(v) for v in frame.to_local(t["lat"], t["lon"]))
@@ -541,29 +606,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
             if np.linalg.norm(resolved[name] - tarr[i, :3]) <= tarr[i, 3]:
                 raise ScenarioError(f"{path}: [{name}] lies inside threat #{i + 1} "
                                     f"{t.get('name') or ''}(radius {t['radius_m']:g} m)".replace("  ", " "))
-
-    zones = _zones(path, data, frame, terrain, resolved, space)
-    rally = []
-    for label, t in _array_of_tables(path, data, "rally", ("lat", "lon", "alt_rel_m")):
-        x, y = frame.to_local(t["lat"], t["lon"])
-        if not bool(terrain.contains(float(x), float(y))[0]):
-            raise _fail(path, label, "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
-        rally.append((float(t["lat"]), float(t["lon"]), float(t["alt_rel_m"])))
-
-    vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
-    params = planner_t.pop("params", None) or {}
-    planner = PlannerSettings(**planner_t, params=dict(params))
-    via = [n for n in points if n.startswith("goals #")]
-    if "landing" in mission_t:
-        mission_t["landing"] = _landing(path, mission_t, frame, terrain, inside_xy)
-    mission = MissionSettings(**{k: (float(v) if k in ("takeoff_heading_deg", "rtl_altitude_m") else v)
-                                 for k, v in mission_t.items()})
-    return Scenario(str(path), top.get("name") or path.stem, terrain, resolved["start"], resolved["goal"],
-                    tarr, [t.get("name", "") for t in threats], vehicle, space, planner, mission,
-                    float(terrain_t.get("vertical_error_m", 10.0)), zones, rally,
-                    np.array([resolved[n] for n in via]).reshape(-1, 3),
-                    [points[n].get("name", "") for n in [*via, "goal"]],
-                    [int(points[n].get("loiter_turns", 0)) for n in [*via, "goal"]])
+    return tarr
 
 
 def _landing(path, mission_t: dict, frame, terrain, inside_xy) -> dict:
