@@ -208,7 +208,7 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
     optional final "rtl") say what each point is — home, takeoff, waypoint, loiter, land; without them
     every point is a waypoint and the route starts in the air. Turn, climb and threat limits are judged
     on the polyline; clearance on the flown path (`flight.flown_path`) with `model` (`FlightModel`)."""
-    from mission_planner.flight import TURN, FlightModel, Stop, flown_path, turn_angles_deg, turn_room_m
+    from mission_planner.flight import TURN, FlightModel, Stop, flown_path, turn_angles_deg
 
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
@@ -258,59 +258,13 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
     corner = np.array([k == "waypoint" for k in kinds])
     corner[0] = corner[-1] = False
     theta_deg = np.where(corner, turn_angles_deg(pts), 0.0)
-    for i in range(1, n - 1):
-        if not corner[i]:
-            continue
-        if theta_deg[i] > v.max_turn_deg:
-            add("turn", i, theta_deg[i], v.max_turn_deg, f"heading change {theta_deg[i]:.1f} deg at waypoint "
-                f"{i}{_label(labels, i)} exceeds max_turn_deg {v.max_turn_deg:g}", lla(*pts[i, :2]))
-        if theta_deg[i] >= MIN_TURN_DEG:
-            need = radius * math.tan(math.radians(min(theta_deg[i], 179.9)) / 2)
-            room = turn_room_m(pts, corner, theta_deg, i)
-            if need > room + 1e-6:
-                add("turn_leg", i, need, room, f"the {theta_deg[i]:.1f} deg turn at waypoint {i}"
-                    f"{_label(labels, i)} needs {need:.1f} m of straight leg on each side (R = {radius:.1f} m); "
-                    f"only {room:.1f} m available", lla(*pts[i, :2]))
-
-    judged_legs = np.ones(nlegs, bool)
-    for leg in range(1, nlegs + 1):
-        if route_stops[leg].kind == "loiter" and horiz[leg - 1] <= max(route_stops[leg].radius_m, radius) + 1.0:
-            judged_legs[leg - 1] = False
-            continue  # the altitude change is flown on the loiter circle, climbing or sinking as it can
-        phi = phi_deg[leg - 1]
-        limit = max(v.max_climb_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.max_climb_deg
-        mid = lla(*(0.5 * (pts[leg - 1, :2] + pts[leg, :2])))
-        if phi > limit:
-            add("climb", leg, phi, limit, f"leg {leg}{_leg_label(labels, leg)} climbs at "
-                f"{phi:.1f} deg, steeper than {limit:g} deg", mid)
-        elif -phi > v.max_dive_deg:
-            add("dive", leg, -phi, v.max_dive_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
-                f"steeper than max_dive_deg {v.max_dive_deg:g}", mid)
-
+    _judge_turns(pts, corner, theta_deg, v, labels, add, lla)
+    judged_legs = _judge_climb(pts, route_stops, horiz, phi_deg, v, labels, add, lla)
     # Terrain along the flown path: every sample against its floor.
     path = flown_path(scenario, [dataclasses.replace(s, xyz=p) for s, p in zip(route_stops, pts, strict=True)]
                       + [s for s in stops if s.kind == "rtl"], model)
     best = _judge_clearance(scenario, path, inside, labels, nlegs, add, lla)
-
-    # Threat penetration per leg.
-    for leg in range(1, nlegs + 1):
-        total, worst, mid = 0.0, None, None
-        names = []
-        for t, (cx, cy, cz, r) in enumerate(scenario.threats):
-            t1, t2 = _sphere_interval(pts[leg - 1], pts[leg], np.array([cx, cy, cz]), r)
-            if t2 > t1:
-                seg = (t2 - t1) * length3[leg - 1]
-                total += seg
-                name = scenario.threat_names[t] if t < len(scenario.threat_names) else ""
-                names.append(f"#{t + 1}" + (f" {name}" if name else "") + f" ({seg:.0f} m)")
-                if worst is None or seg > worst:
-                    worst = seg
-                    mid = pts[leg - 1] + 0.5 * (t1 + t2) * d[leg - 1]
-        if total > 0:
-            where = lla(*mid[:2])
-            add("threat", leg, total, 0.0, f"leg {leg}{_leg_label(labels, leg)} flies {total:.0f} m inside "
-                f"threat {', '.join(names)}", where)
-
+    _judge_threats(scenario, pts, d, length3, labels, add, lla)
     _judge_zones(scenario, path, nlegs, labels, add, lla)
 
     order = {k: j for j, k in enumerate(KINDS)}
@@ -334,6 +288,70 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
                 "rtl_altitude_m": model.rtl_m},
         labels=labels, terminal=path.terminal_segments(lla), notes=list(path.notes), profile=profile,
         flown=path)
+
+
+def _judge_turns(pts, corner, theta_deg, v, labels, add, lla) -> None:
+    """At every corner: the heading change against max_turn_deg, and the straight leg the turn's
+    tangent points need on each side (R·tan(θ/2)) against what the neighbouring turns leave."""
+    from mission_planner.flight import turn_room_m
+
+    radius = v.turn_radius_m
+    for i in range(1, len(pts) - 1):
+        if not corner[i]:
+            continue
+        if theta_deg[i] > v.max_turn_deg:
+            add("turn", i, theta_deg[i], v.max_turn_deg, f"heading change {theta_deg[i]:.1f} deg at waypoint "
+                f"{i}{_label(labels, i)} exceeds max_turn_deg {v.max_turn_deg:g}", lla(*pts[i, :2]))
+        if theta_deg[i] >= MIN_TURN_DEG:
+            need = radius * math.tan(math.radians(min(theta_deg[i], 179.9)) / 2)
+            room = turn_room_m(pts, corner, theta_deg, i)
+            if need > room + 1e-6:
+                add("turn_leg", i, need, room, f"the {theta_deg[i]:.1f} deg turn at waypoint {i}"
+                    f"{_label(labels, i)} needs {need:.1f} m of straight leg on each side (R = {radius:.1f} m); "
+                    f"only {room:.1f} m available", lla(*pts[i, :2]))
+
+
+def _judge_climb(pts, route_stops, horiz, phi_deg, v, labels, add, lla) -> np.ndarray:
+    """Each leg's flight-path angle against max_climb_deg (the takeoff's pitch on a takeoff leg) and
+    max_dive_deg; a leg into a loiter that changes altitude on the circle is not judged. Returns the
+    mask of the legs judged."""
+    kinds = [s.kind for s in route_stops]
+    nlegs = len(pts) - 1
+    judged_legs = np.ones(nlegs, bool)
+    for leg in range(1, nlegs + 1):
+        if kinds[leg] == "loiter" and horiz[leg - 1] <= max(route_stops[leg].radius_m, v.turn_radius_m) + 1.0:
+            judged_legs[leg - 1] = False
+            continue  # the altitude change is flown on the loiter circle, climbing or sinking as it can
+        phi = phi_deg[leg - 1]
+        limit = max(v.max_climb_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.max_climb_deg
+        mid = lla(*(0.5 * (pts[leg - 1, :2] + pts[leg, :2])))
+        if phi > limit:
+            add("climb", leg, phi, limit, f"leg {leg}{_leg_label(labels, leg)} climbs at "
+                f"{phi:.1f} deg, steeper than {limit:g} deg", mid)
+        elif -phi > v.max_dive_deg:
+            add("dive", leg, -phi, v.max_dive_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
+                f"steeper than max_dive_deg {v.max_dive_deg:g}", mid)
+    return judged_legs
+
+
+def _judge_threats(scenario, pts, d, length3, labels, add, lla) -> None:
+    """Metres of each leg inside each threat sphere (`geometry.sphere_interval`, as the cost measures)."""
+    for leg in range(1, len(pts)):
+        total, worst, mid = 0.0, None, None
+        names = []
+        for t, (cx, cy, cz, r) in enumerate(scenario.threats):
+            t1, t2 = _sphere_interval(pts[leg - 1], pts[leg], np.array([cx, cy, cz]), r)
+            if t2 > t1:
+                seg = (t2 - t1) * length3[leg - 1]
+                total += seg
+                name = scenario.threat_names[t] if t < len(scenario.threat_names) else ""
+                names.append(f"#{t + 1}" + (f" {name}" if name else "") + f" ({seg:.0f} m)")
+                if worst is None or seg > worst:
+                    worst = seg
+                    mid = pts[leg - 1] + 0.5 * (t1 + t2) * d[leg - 1]
+        if total > 0:
+            add("threat", leg, total, 0.0, f"leg {leg}{_leg_label(labels, leg)} flies {total:.0f} m inside "
+                f"threat {', '.join(names)}", lla(*mid[:2]))
 
 
 CLEARANCE_TOLERANCE_M = 1e-3  # a millimetre: float noise at the launch point is not a violation
