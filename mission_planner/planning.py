@@ -299,18 +299,14 @@ def goal_stops(scenario, points: np.ndarray, goal_idx: list[int]) -> dict[int, t
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
                paper_collision: bool = False, callback=None, repair: bool = True, fence: bool = False,
                fence_threats: bool = False) -> PlanResult:
-    """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module).
-    `fence` writes the scenario's no-fly zones as the mission's geofence (and `fence_threats` the
-    threats as circles); see `fence_scenario`."""
-    from mission_planner.airspace import fence_items
-    from mission_planner.checks import check_mission, check_route
-    from mission_planner.export import build_mission
-    from mission_planner.flight import FlightModel, choose_takeoff
+    """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module):
+    optimise each leg, thin the route, choose the takeoff, build the mission and prove it as flown
+    (repairing low legs), make the failsafe return safe, report. `fence` writes the scenario's no-fly
+    zones as the mission's geofence (and `fence_threats` the threats as circles); see `fence_scenario`."""
+    from mission_planner.export.builder import DEFAULT_ENDING
+    from mission_planner.flight import FlightModel
 
     scenario, fence_zones = fence_scenario(scenario, fence, fence_threats)
-    pl = scenario.planner
-    from mission_planner.export.builder import DEFAULT_ENDING
-
     landing = landing_for(scenario, ending)
     if landing is not None:
         ending = "land"
@@ -320,9 +316,34 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         scenario, paper_collision, callback, home_leg, None if landing is None else landing.centre)
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
-    points, dropped, goal_idx = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m, goal_idx)
-    model = FlightModel.of(scenario, firmware=firmware)
     notes: list[str] = [f"terrain: {n}" for n in scenario.terrain.dem.notes]
+    points, goal_idx, home, dropped = _thin_route(scenario, points, goal_idx, notes)
+    model = FlightModel.of(scenario, firmware=firmware)
+    heading, takeoff_alt = _takeoff(scenario, home, points, model, notes)
+
+    def build(pts):
+        return _build_and_prove(scenario, pts, model, firmware=firmware, ending=ending,
+                                altitude_frame=altitude_frame, heading=heading, takeoff_alt=takeoff_alt,
+                                goal_idx=goal_idx, home_leg=home_leg, landing=landing, fence_zones=fence_zones)
+
+    points, route_lla, mission, check, notes = _built(scenario, points, build, repair, notes)
+    if dropped:
+        notes.append(f"{dropped} waypoint(s) within the acceptance radius ({scenario.vehicle.acceptance_radius_m:g} m)"
+                     " of the previous one were dropped: an autopilot counts both as reached at once")
+    rtl_m = model.rtl_m
+    if mission is not None and check.failsafe is not None and check.failsafe.share_safe < 1.0:
+        rtl_m, fs_notes = make_failsafe_safe(scenario, mission, check, model)
+        notes.extend(fs_notes)
+    report = _plan_report(scenario, result, check, mission, route_lla, notes, firmware=firmware, ending=ending,
+                          altitude_frame=altitude_frame, divisions_used=divisions_used, clearance=clearance,
+                          heading=heading, takeoff_alt=takeoff_alt, rtl_m=rtl_m)
+    return PlanResult(result, points, route_lla, mission, check, notes, report)
+
+
+def _thin_route(scenario, points, goal_idx, notes):
+    """The route without waypoints an autopilot would count as reached with the one before, nor those
+    inside the takeoff climb-out; (points, goal indices, home over the DEM, how many were dropped close)."""
+    points, dropped, goal_idx = drop_close_waypoints(points, scenario.vehicle.acceptance_radius_m, goal_idx)
     home = np.array([points[0, 0], points[0, 1],
                      float(scenario.terrain.elevation(points[:1, 0], points[:1, 1], strict=False)[0])])
     points, climbing = drop_climb_out_waypoints(points, home, scenario.vehicle,
@@ -331,7 +352,13 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     if climbing:
         notes.append(f"{climbing} waypoint(s) within the takeoff climb-out of home (the climb to the start's "
                      "altitude and a turn) were dropped: the aircraft is still climbing there")
-    route_lla = scenario.to_geodetic(points)
+    return points, goal_idx, home, dropped
+
+
+def _takeoff(scenario, home, points, model, notes) -> tuple[float | None, float]:
+    """(launch heading, takeoff altitude AMSL): the scenario's heading if given, else one whose climb-out
+    clears the terrain and meets the first leg within the climb/dive limits (`flight.choose_takeoff`)."""
+    from mission_planner.flight import choose_takeoff
 
     heading = scenario.mission.takeoff_heading_deg
     takeoff_alt = float(points[0, 2])
@@ -342,17 +369,34 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
                          "and a first leg within the climb/dive limits (see the violations)")
         else:
             heading, takeoff_alt = chosen
-    try:
-        def build(pts):
-            lla = scenario.to_geodetic(pts)
-            m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
-                                 launch_heading_deg=heading, takeoff_alt_m=takeoff_alt,
-                                 goals=goal_stops(scenario, pts, goal_idx), planned_return=home_leg,
-                                 landing=landing)
-            m.fence = fence_items(fence_zones)
-            m.rally = user_rally_items(scenario)
-            return lla, m, n, check_mission(scenario, m, model)
+    return heading, takeoff_alt
 
+
+def _build_and_prove(scenario, pts, model, *, firmware, ending, altitude_frame, heading, takeoff_alt, goal_idx,
+                     home_leg, landing, fence_zones):
+    """(route lat/lon/alt, mission, builder notes, proof): the mission of route `pts` with its takeoff,
+    goals, ending, fence and rally points, checked as flown."""
+    from mission_planner.airspace import fence_items
+    from mission_planner.checks import check_mission
+    from mission_planner.export import build_mission
+
+    lla = scenario.to_geodetic(pts)
+    m, n = build_mission(scenario, lla, firmware=firmware, ending=ending, altitude_frame=altitude_frame,
+                         launch_heading_deg=heading, takeoff_alt_m=takeoff_alt,
+                         goals=goal_stops(scenario, pts, goal_idx), planned_return=home_leg, landing=landing)
+    m.fence = fence_items(fence_zones)
+    m.rally = user_rally_items(scenario)
+    return lla, m, n, check_mission(scenario, m, model)
+
+
+def _built(scenario, points, build, repair: bool, notes):
+    """The route built and proven, with up to REPAIR_ROUNDS clearance repairs while they help; a route
+    the builder cannot turn into a mission (a waypoint under the ground) yields mission None and the
+    polyline check. (points, route lla, mission, check, notes)."""
+    from mission_planner.checks import check_route
+
+    route_lla = scenario.to_geodetic(points)
+    try:
         route_lla, mission, build_notes, check = build(points)
         if repair:
             for _ in range(REPAIR_ROUNDS):
@@ -369,23 +413,22 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
                              "deficit (plan --no-repair switches this off)")
         notes = build_notes + notes
     except MissionFileError as exc:
-        # An infeasible route the builder cannot turn into a mission (a waypoint under the ground).
         check = check_route(scenario, points)
         if check.feasible:
             raise
         mission = None
         notes.append(f"no mission can be built from this route: {exc}")
-    if dropped:
-        notes.append(f"{dropped} waypoint(s) within the acceptance radius ({scenario.vehicle.acceptance_radius_m:g} m)"
-                     " of the previous one were dropped: an autopilot counts both as reached at once")
-    rtl_m = model.rtl_m
-    if mission is not None and check.failsafe is not None and check.failsafe.share_safe < 1.0:
-        rtl_m, fs_notes = make_failsafe_safe(scenario, mission, check, model)
-        notes.extend(fs_notes)
+    return points, route_lla, mission, check, notes
+
+
+def _plan_report(scenario, result, check, mission, route_lla, notes, *, firmware, ending, altitude_frame,
+                 divisions_used, clearance, heading, takeoff_alt, rtl_m) -> dict:
+    """The JSON report of a plan (`plan --report`)."""
     from mission_planner.terrain.datum import altitudes_note
 
+    pl = scenario.planner
     dem = scenario.terrain.dem
-    report = {
+    return {
         "scenario": str(scenario.path), "algorithm": result.algorithm, "seed": pl.seed,
         "terrain": {"dem": dem.source, "altitude_datum": dem.vertical_datum or "unknown",
                     "altitude_datum_note": altitudes_note(dem.vertical_datum), "notes": list(dem.notes)},
@@ -405,4 +448,3 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
         "mission": {"firmware": firmware, "ending": ending or "default", "altitude_frame": altitude_frame,
                     "items": len(mission.items) if mission else 0, "notes": notes},
     }
-    return PlanResult(result, points, route_lla, mission, check, notes, report)
