@@ -100,22 +100,8 @@ class DCAStarPSO:
                 f_x, feas_x = problem.evaluate_from(mt_x)
                 tr.evaluations += m_swarm
                 if use_dc:
-                    slices = group_slices(nw, g)
-                    gp = ctx.costs(pbest, g, mt)
-                    figs = None
-                    if p["pbest_context"]:
-                        gx, figs = ctx.set_into(x, mt_x, pbest, mt, slices, g)
-                    else:
-                        gx = ctx.costs(x, g, mt_x)
-                    better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
-                    mask = np.zeros(x.shape[:2], dtype=bool)
-                    for j, sl in enumerate(slices):
-                        mask[:, sl] = better[:, j:j + 1]
-                    pbest = np.where(mask[..., None], x, pbest)
-                    if figs is not None:
-                        mt = ctx.merged(pbest, mask, mt, mt_x, figs, slices)
-                    else:
-                        mt = ctx.measure(pbest, mask, mt, mt_x)
+                    pbest, mt, mask = _pbest_by_groups(ctx, x, mt_x, pbest, mt, group_slices(nw, g), g,
+                                                       bool(p["pbest_context"]))
                     f_pbest, feas = problem.evaluate_from(mt)
                     if p["pbest_to_gbest"]:
                         tr.offer(pbest, f_pbest, feas)
@@ -129,31 +115,8 @@ class DCAStarPSO:
                 if use_astar:
                     self._astar_step(problem, x, tr, ff)
             if use_dc:
-                slices = group_slices(nw, g)
-                if p["gbest_context"]:
-                    parts, fresh = [(pbest, mt)], None
-                    if p["dc_swarm"] and it > 0:
-                        # A particle's current group that just became its pbest's is the same candidate twice.
-                        parts.append((x, mt_x))
-                        fresh = np.concatenate([np.ones_like(mask), ~mask]) if use_dc else None
-                    if p["dc_repair"]:
-                        repaired = _repairs(problem, tr.best_route)
-                        mt_rep = problem.metrics(repaired)
-                        parts.append((repaired, mt_rep))
-                        tr.evaluations += len(repaired)
-                        tr.offer(repaired, *problem.evaluate_from(mt_rep))  # whole, too: a profile fix spans groups
-                        if fresh is not None:
-                            fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
-                    pool = np.concatenate([r for r, _ in parts])
-                    # Threat and terrain figures of the pool, with a spare first row for the route itself.
-                    inside = np.concatenate([parts[0][1].inside[:1], *(m_.inside for _, m_ in parts)])
-                    under = np.concatenate([parts[0][1].under[:1], *(m_.under for _, m_ in parts)])
-                    dc_route = ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
-                else:  # (19)–(20) as written: the lowest-F_g group of any pbest, concatenated
-                    best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
-                    dc_route = np.empty((nw, 3))
-                    for j, sl in enumerate(slices):
-                        dc_route[sl] = pbest[best_rows[j], sl]
+                dc_route = _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask if it > 0 else None,
+                                     group_slices(nw, g), g)
                 f_dc, feas_dc = problem.evaluate(dc_route[None])
                 tr.evaluations += 1
                 tr.offer(dc_route[None], f_dc, feas_dc)
@@ -336,6 +299,55 @@ def _fields(mt: SegmentMetrics) -> list[np.ndarray]:
 def _where_rows(rows: np.ndarray, a: SegmentMetrics, b: SegmentMetrics) -> SegmentMetrics:
     """Per route: a's metrics where `rows`, else b's."""
     return SegmentMetrics(*(np.where(rows[:, None], x, y) for x, y in zip(_fields(a), _fields(b), strict=True)))
+
+
+def _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g: int, in_context: bool):
+    """(19): each group of each particle's new position replaces its pbest's group where its F_g is lower
+    (scored, with `in_context`, set into the pbest it would join). (pbest, its metrics, the mask of the
+    waypoints replaced)."""
+    gp = ctx.costs(pbest, g, mt)
+    figs = None
+    if in_context:
+        gx, figs = ctx.set_into(x, mt_x, pbest, mt, slices, g)
+    else:
+        gx = ctx.costs(x, g, mt_x)
+    better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
+    mask = np.zeros(x.shape[:2], dtype=bool)
+    for j, sl in enumerate(slices):
+        mask[:, sl] = better[:, j:j + 1]
+    pbest = np.where(mask[..., None], x, pbest)
+    mt = ctx.merged(pbest, mask, mt, mt_x, figs, slices) if figs is not None else ctx.measure(pbest, mask, mt, mt_x)
+    return pbest, mt, mask
+
+
+def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int) -> np.ndarray:
+    """(20): gbest_DC, group by group the best candidate. With `gbest_context` the candidates are the
+    pbests' groups, the current positions' (`dc_swarm`; `mask` marks those that just became pbest, the
+    same candidate twice) and repaired copies of gbest (`dc_repair`), each scored in gbest's context;
+    otherwise the lowest-F_g group of any pbest, concatenated, as written."""
+    if not p["gbest_context"]:
+        best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
+        dc_route = np.empty((problem.n_waypoints, 3))
+        for j, sl in enumerate(slices):
+            dc_route[sl] = pbest[best_rows[j], sl]
+        return dc_route
+    parts, fresh = [(pbest, mt)], None
+    if p["dc_swarm"] and mask is not None:
+        parts.append((x, mt_x))
+        fresh = np.concatenate([np.ones_like(mask), ~mask])
+    if p["dc_repair"]:
+        repaired = _repairs(problem, tr.best_route)
+        mt_rep = problem.metrics(repaired)
+        parts.append((repaired, mt_rep))
+        tr.evaluations += len(repaired)
+        tr.offer(repaired, *problem.evaluate_from(mt_rep))  # whole, too: a profile fix spans groups
+        if fresh is not None:
+            fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
+    pool = np.concatenate([r for r, _ in parts])
+    # Threat and terrain figures of the pool, with a spare first row for the route itself.
+    inside = np.concatenate([parts[0][1].inside[:1], *(m_.inside for _, m_ in parts)])
+    under = np.concatenate([parts[0][1].under[:1], *(m_.under for _, m_ in parts)])
+    return ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
 
 
 def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
