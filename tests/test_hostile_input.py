@@ -338,7 +338,8 @@ def test_profile_figure_goes_through_the_atomic_writer(tmp_path) -> None:
 # Streams that grow while they are recorded (appended logs, the SITL console and logs collected after a
 # flight), not outputs replaced whole; and the files
 # of the DEM code, which another change owns.
-_STREAMS = {"mission_planner/bench/suite.py": 2, "mission_planner/sitl/sortie.py": 3,  # the tlog; SITL logs copied
+_STREAMS = {"mission_planner/bench/suite.py": 2, "mission_planner/sitl/sortie.py": 2,  # SITL logs copied
+            "mission_planner/mavlink/vehicle.py": 1,  # the tlog, written as the link runs
             "mission_planner/sitl/runner.py": 1}
 
 

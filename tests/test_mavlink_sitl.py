@@ -61,7 +61,7 @@ def _run_in_netns(start_sitl: str, client: str, tmp_path: Path, timeout_s: float
 
 ARDUPILOT_CLIENT = """
     from mission_planner.mavlink import download, upload
-    from mission_planner.mavlink.connection import open_link
+    from mission_planner.mavlink.vehicle import open_vehicle
     from mission_planner.mavlink.wire import encode_item
     from mission_planner.mission import Mission, MissionItem
 
@@ -75,7 +75,7 @@ ARDUPILOT_CLIENT = """
     url = "tcp:127.0.0.1:5760"
     # ArduPilot answers NO_SPACE until it has booted: wait for a 3-D GPS fix first.
     import time
-    link = open_link(url, heartbeat_timeout_s=90)
+    link = open_vehicle(url, heartbeat_timeout_s=90)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         gps = link.conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=1)
@@ -91,7 +91,7 @@ ARDUPILOT_CLIENT = """
         assert a.command == b.command and encode_item(a).z == encode_item(b).z
     # signing: give the vehicle a key on the unsigned first port, then upload signed on 5762
     key = bytes(range(1, 33))
-    link = open_link(url, heartbeat_timeout_s=30)
+    link = open_vehicle(url, heartbeat_timeout_s=30)
     link.conn.mav.setup_signing_send(link.target_system, link.target_component, list(key), 0)
     time.sleep(1.0)  # let it arrive before the TCP link closes
     link.close()
@@ -189,12 +189,12 @@ def test_px4_sitl_upload_verify_download(tmp_path):
 ARDUPILOT_PREFLIGHT_CLIENT = """
     import time
     from mission_planner.mavlink import upload
-    from mission_planner.mavlink.connection import open_link
+    from mission_planner.mavlink.vehicle import open_vehicle
     from mission_planner.mavlink.preflight import PreflightRefused, vehicle_home
     from mission_planner.mission import Mission, MissionItem
 
     url = "tcp:127.0.0.1:5760"
-    link = open_link(url, heartbeat_timeout_s=90)
+    link = open_vehicle(url, heartbeat_timeout_s=90)
     deadline = time.monotonic() + 120
     home_alt = None
     while time.monotonic() < deadline and home_alt is None:

@@ -1,16 +1,14 @@
-"""MAVLink links: connection strings, the autopilot's HEARTBEAT, target ids and message signing."""
+"""MAVLink connection strings (`parse_url`), time bounds and signing keys; the link itself is
+`vehicle.Vehicle`."""
 
 from __future__ import annotations
 
 import math
 import re
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from mission_planner.errors import LinkError, MissionPlannerError
-from mission_planner.mavlink.mav2 import MAV, mavutil
+from mission_planner.errors import MissionPlannerError
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, what QGC and MAVProxy use
@@ -120,124 +118,3 @@ def load_signing_key(value: str) -> bytes:
         return data
     raise MissionPlannerError(
         f"--signing-key file {str(path)!r}: expected 64 hex characters or 32 raw bytes, got {len(data)} bytes")
-
-
-@dataclass
-class Link:
-    """An open MAVLink link to one autopilot: the pymavlink connection and the chosen target ids."""
-
-    spec: ConnectionSpec
-    conn: Any
-    target_system: int
-    target_component: int
-    autopilot: int  # MAV_AUTOPILOT from the target's HEARTBEAT
-    vehicle_type: int
-    signing: bool = False
-    last_heartbeat_sent: float = field(default=0.0)
-
-    @property
-    def is_ardupilot(self) -> bool:
-        """True when the target's HEARTBEAT says ArduPilot."""
-        return self.autopilot == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
-
-    @property
-    def is_px4(self) -> bool:
-        """True when the target's HEARTBEAT says PX4."""
-        return self.autopilot == MAV.MAV_AUTOPILOT_PX4
-
-    @property
-    def firmware_name(self) -> str:
-        """"ardupilot", "px4" or "generic"."""
-        return "ardupilot" if self.is_ardupilot else "px4" if self.is_px4 else "generic"
-
-    def send_heartbeat(self, force: bool = False) -> None:
-        """Our GCS heartbeat, at most once a second (a udpin peer learns our address from it)."""
-        now = time.monotonic()
-        if force or now - self.last_heartbeat_sent >= 1.0:
-            self.last_heartbeat_sent = now
-            self.conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-
-    def recv(self, timeout_s: float) -> Any | None:
-        """The next message from the target within `timeout_s` (others and bad frames are skipped)."""
-        deadline = time.monotonic() + max(0.0, timeout_s)
-        while True:
-            self.send_heartbeat()
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            try:
-                msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
-            except (OSError, ConnectionError) as exc:
-                raise LinkError(f"{self.spec.url}: link failed: {exc}") from exc
-            if msg is None:
-                continue
-            if msg.get_type() == "BAD_DATA":
-                continue
-            if msg.get_srcSystem() != self.target_system:
-                continue
-            return msg
-
-    def close(self) -> None:
-        """Close the underlying connection."""
-        try:
-            self.conn.close()
-        except OSError:
-            pass
-
-
-def _is_autopilot_heartbeat(msg: Any) -> bool:
-    return (msg.get_type() == "HEARTBEAT" and msg.type != MAV.MAV_TYPE_GCS
-            and msg.autopilot != MAV.MAV_AUTOPILOT_INVALID)
-
-
-def open_link(url: str, baud: int | None = None, target_system: int | None = None,
-              target_component: int | None = None, heartbeat_timeout_s: float = 10.0,
-              signing_key: bytes | None = None, allow_unsigned: bool = False,
-              source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> Link:
-    """Open `url`, wait for an autopilot HEARTBEAT and pick its system/component (MavlinkError if none)."""
-    spec = parse_url(url, baud)
-    if not (math.isfinite(heartbeat_timeout_s) and heartbeat_timeout_s > 0):
-        raise MissionPlannerError(f"--heartbeat-timeout {heartbeat_timeout_s!r}: must be a finite number of seconds "
-                                  "above 0")
-    try:
-        conn = mavutil.mavlink_connection(spec.pymavlink_device, baud=spec.baud, source_system=source_system,
-                                          source_component=source_component, autoreconnect=False)
-    except FileNotFoundError as exc:
-        raise MissionPlannerError(f"--connect {url!r}: no such device") from exc
-    except (OSError, ConnectionError) as exc:
-        if spec.scheme == "serial":
-            raise MissionPlannerError(f"--connect {url!r}: cannot open serial device: {exc}") from exc
-        raise LinkError(f"{url}: cannot open link: {exc}") from exc
-    except ValueError as exc:  # pymavlink's own refusal of a device string
-        raise MissionPlannerError(f"--connect {url!r}: {exc}") from None
-    if signing_key is not None:
-        allow = (lambda _mav, _msgid: True) if allow_unsigned else None
-        conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=allow)
-    link = Link(spec, conn, 0, 0, 0, 0, signing=signing_key is not None)
-    deadline = time.monotonic() + heartbeat_timeout_s
-    seen: set[tuple[int, int]] = set()
-    while time.monotonic() < deadline:
-        link.send_heartbeat()
-        try:
-            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-        except (OSError, ConnectionError) as exc:
-            conn.close()
-            raise LinkError(f"{url}: link failed while waiting for HEARTBEAT: {exc}") from exc
-        if msg is None or not _is_autopilot_heartbeat(msg):
-            continue
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        seen.add((sysid, compid))
-        if target_system is not None and sysid != target_system:
-            continue
-        if target_component is not None and compid != target_component:
-            continue
-        link.target_system, link.target_component = sysid, compid
-        link.autopilot, link.vehicle_type = msg.autopilot, msg.type
-        return link
-    conn.close()
-    if seen and target_system is not None:
-        others = ", ".join(f"{s}/{c}" for s, c in sorted(seen))
-        raise LinkError(f"{url}: no HEARTBEAT from system {target_system} within {heartbeat_timeout_s:g} s "
-                           f"(autopilots seen: {others}); check --target-system")
-    hint = " (is the signing key right?)" if signing_key is not None else ""
-    raise LinkError(f"{url}: no autopilot HEARTBEAT within {heartbeat_timeout_s:g} s{hint}")

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mission_planner.errors import LinkError, MavlinkError, TransferCancelled, VehicleRefused
-from mission_planner.mavlink.connection import MAV, Link
+from mission_planner.mavlink.mav2 import MAV
+from mission_planner.mavlink.vehicle import Vehicle
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
     WireItem,
@@ -60,9 +61,9 @@ class UploadOutcome:
 
 
 class MissionClient:
-    """Runs the mission protocol over a Link with bounded per-message and total time."""
+    """Runs the mission protocol over a Vehicle's link with bounded per-message and total time."""
 
-    def __init__(self, link: Link, item_timeout_s: float = 0.5, retries: int = 5,
+    def __init__(self, link: Vehicle, item_timeout_s: float = 0.5, retries: int = 5,
                  notices: Notices | None = None, item_resend_s: float = 1.0) -> None:
         self.link = link
         self.item_timeout_s = item_timeout_s

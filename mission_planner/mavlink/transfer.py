@@ -6,7 +6,7 @@ import re
 import time
 
 from mission_planner.errors import MavlinkError, MissionPlannerError, TransferCancelled, VehicleRefused
-from mission_planner.mavlink.connection import Link, bounded_waits, load_signing_key, open_link
+from mission_planner.mavlink.connection import bounded_waits, load_signing_key
 from mission_planner.mavlink.preflight import (
     DEFAULT_HOME_TOLERANCE_M,
     PreflightRefused,
@@ -17,6 +17,7 @@ from mission_planner.mavlink.preflight import (
 )
 from mission_planner.mavlink.protocol import MissionClient, Notices
 from mission_planner.mavlink.results import DownloadResult, UploadResult, mission_from_download, wire_items
+from mission_planner.mavlink.vehicle import Vehicle, open_vehicle
 from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
     PX4_REFUSAL_BY_ID,
@@ -103,7 +104,7 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
         raise MissionPlannerError(f"--via {via!r}: expected pymavlink or mavsdk")
     key = _key(signing_key)
     start = time.monotonic()
-    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
+    link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
     try:
         notes = preflight(link, mission, home_tolerance_m, allow_missing_terrain, rtl_altitude_m)
         result = _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
@@ -113,7 +114,7 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
         link.close()
 
 
-def preflight(link: Link, mission: Mission, home_tolerance_m: float | None, allow_missing_terrain: bool,
+def preflight(link: Vehicle, mission: Mission, home_tolerance_m: float | None, allow_missing_terrain: bool,
               rtl_altitude_m: float | None) -> list[str]:
     """The checks of `mavlink.preflight` before anything is sent; their notes."""
     notes = []
@@ -135,7 +136,7 @@ def preflight(link: Link, mission: Mission, home_tolerance_m: float | None, allo
     return notes
 
 
-def _upload_on(link: Link, mission: Mission, verify: bool, start: float, timeout_s: float,
+def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, timeout_s: float,
                item_timeout_s: float, retries: int, refusal_wait_s: float) -> UploadResult:
     notices = Notices()
     client = MissionClient(link, item_timeout_s, retries, notices=notices)
@@ -206,7 +207,7 @@ def download(url: str, *, baud: int | None = None, target_system: int | None = N
         return download_mavsdk(url, baud=baud, target_system=target_system, timeout_s=timeout_s,
                                heartbeat_timeout_s=heartbeat_timeout_s)
     start = time.monotonic()
-    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
+    link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
                      allow_unsigned)
     try:
         client = MissionClient(link, item_timeout_s, retries)
@@ -237,7 +238,7 @@ def clear(url: str, *, baud: int | None = None, target_system: int | None = None
     """MISSION_CLEAR_ALL for each of `mission_types`; returns the names cleared."""
     timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     start = time.monotonic()
-    link = open_link(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
+    link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
                      allow_unsigned)
     try:
         client = MissionClient(link, item_timeout_s, retries)

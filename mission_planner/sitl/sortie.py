@@ -24,20 +24,19 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import struct
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import mission_planner.mavlink as mp_mavlink  # noqa: E402
+import mission_planner.mavlink as mp_mavlink
 from mission_planner.errors import LinkError, MavlinkError, MissionPlannerError, VehicleRefused
 from mission_planner.mavlink.mav2 import mavutil
-from mission_planner.mission import (  # noqa: E402
-    DO_LAND_START,  # noqa: E402
+from mission_planner.mavlink.vehicle import Vehicle, open_vehicle
+from mission_planner.mission import (
+    DO_LAND_START,
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_GLOBAL_TERRAIN_ALT_INT,
     NAV_LAND,
@@ -46,9 +45,9 @@ from mission_planner.mission import (  # noqa: E402
     NAV_TAKEOFF,
     Mission,
 )
-from mission_planner.sitl.params import derive_params  # noqa: E402
-from mission_planner.sitl.runner import SitlProcess, home_for, require_binary  # noqa: E402
-from mission_planner.sitl.terrain_server import TerrainServer  # noqa: E402
+from mission_planner.sitl.params import derive_params
+from mission_planner.sitl.runner import SitlProcess, home_for, require_binary
+from mission_planner.sitl.terrain_server import TerrainServer
 
 MAV = mavutil.mavlink
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
@@ -86,207 +85,6 @@ class FlightReport:
         from mission_planner.export.atomic import atomic_write_text
 
         return atomic_write_text(path, json.dumps(asdict(self), indent=2, default=str) + "\n")
-
-
-# --- the link -------------------------------------------------------------------------------------
-@dataclass
-class VehicleState:
-    """What the vehicle last said, kept by the link's reader thread."""
-
-    base_mode: int = 0
-    custom_mode: int = -1
-    system_status: int = 0
-    boot_s: float = 0.0
-    acks: dict[int, tuple[float, int]] = field(default_factory=dict)
-    params: dict[str, tuple[float, float]] = field(default_factory=dict)
-    reached: dict[int, tuple[float, float]] = field(default_factory=dict)  # seq → (wall, boot s), first report
-    current: int = -1
-    statustext: list[tuple[float, int, str]] = field(default_factory=list)
-    position: tuple[float, float, float, float] | None = None  # lat, lon, alt AMSL, alt relative
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
-
-
-class VehicleLink:
-    """A pymavlink link to one autopilot, read by a thread that keeps `state`, logs a tlog of both
-    directions, sends the GCS heartbeat and serves terrain."""
-
-    def __init__(self, url: str, tlog: Path, terrain: TerrainServer | None = None):
-        self.url = url
-        self.tlog_path = tlog
-        self.terrain = terrain
-        self.state = VehicleState()
-        self.lock = threading.Lock()
-        self.conn = None
-        self.target = (0, 0)
-        self.autopilot = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._logfile = None
-        self.error: str | None = None
-
-    # opening ---------------------------------------------------------------------------------------
-    def open(self, timeout_s: float = 30.0) -> VehicleLink:
-        deadline = time.monotonic() + timeout_s
-        spec = mp_mavlink.parse_url(self.url)
-        last = ""
-        while True:
-            try:
-                self.conn = mavutil.mavlink_connection(spec.pymavlink_device, baud=spec.baud,
-                                                       source_system=GCS_SYSTEM_ID,
-                                                       source_component=GCS_COMPONENT_ID, autoreconnect=False,
-                                                       retries=0)
-                break
-            except (OSError, ConnectionError) as exc:
-                last = str(exc)
-                if time.monotonic() > deadline:
-                    raise LinkError(f"{self.url}: cannot open link: {last}") from None
-                time.sleep(0.5)
-        self._logfile = open(self.tlog_path, "wb")
-        self.conn.logfile = self._logfile  # pymavlink logs every message received, with its timestamp
-        self.conn.mav.set_send_callback(self._log_sent)
-        last_hb = 0.0
-        while time.monotonic() < deadline:
-            if time.monotonic() - last_hb > 1.0:
-                last_hb = time.monotonic()
-                self._heartbeat()
-            try:
-                msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            except (OSError, ConnectionError) as exc:
-                raise LinkError(f"{self.url}: link failed while waiting for HEARTBEAT: {exc}") from None
-            if msg is None or msg.type == MAV.MAV_TYPE_GCS or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
-                continue
-            self.target = (msg.get_srcSystem(), msg.get_srcComponent())
-            self.autopilot = msg.autopilot
-            self._thread = threading.Thread(target=self._run, name="mavlink-reader", daemon=True)
-            self._thread.start()
-            return self
-        self.close()
-        raise LinkError(f"{self.url}: no autopilot HEARTBEAT within {timeout_s:g} s")
-
-    @property
-    def is_ardupilot(self) -> bool:
-        return self.autopilot == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
-
-    @property
-    def name(self) -> str:
-        return "ardupilot" if self.is_ardupilot else "px4" if self.autopilot == MAV.MAV_AUTOPILOT_PX4 else "generic"
-
-    def _log_sent(self, msg, *_args, **_kw) -> None:
-        f = self._logfile
-        if f is not None and not f.closed:
-            f.write(struct.pack(">Q", int(time.time() * 1.0e6)) + msg.get_msgbuf())
-
-    def _heartbeat(self) -> None:
-        self.send("heartbeat_send", MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-
-    # the reader ------------------------------------------------------------------------------------
-    def _run(self) -> None:
-        last_hb = 0.0
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now - last_hb >= 1.0:
-                last_hb = now
-                try:
-                    self._heartbeat()
-                except (OSError, ConnectionError) as exc:
-                    self.error = f"link failed: {exc}"
-                    return
-            try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.1)
-            except (OSError, ConnectionError) as exc:
-                self.error = f"link failed: {exc}"
-                return
-            except Exception:  # noqa: BLE001  a frame pymavlink cannot parse must not end the flight
-                continue
-            if msg is None or msg.get_type() == "BAD_DATA" or msg.get_srcSystem() != self.target[0]:
-                continue
-            self._observe(msg)
-
-    def _observe(self, msg) -> None:
-        kind = msg.get_type()
-        s = self.state
-        now = time.monotonic()
-        boot = getattr(msg, "time_boot_ms", None)
-        if boot is not None:
-            s.boot_s = boot / 1000.0
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == self.target[1]:
-            s.base_mode, s.custom_mode, s.system_status = msg.base_mode, msg.custom_mode, msg.system_status
-        elif kind == "COMMAND_ACK":
-            s.acks[msg.command] = (now, msg.result)
-        elif kind == "PARAM_VALUE":
-            name = msg.param_id.decode() if isinstance(msg.param_id, bytes) else msg.param_id
-            s.params[name.rstrip("\x00")] = (float(msg.param_value), now)
-        elif kind == "MISSION_ITEM_REACHED":
-            s.reached.setdefault(int(msg.seq), (now, s.boot_s))
-        elif kind == "MISSION_CURRENT":
-            s.current = int(msg.seq)
-        elif kind == "STATUSTEXT":
-            s.statustext.append((now, int(msg.severity), str(msg.text)))
-        elif kind == "GLOBAL_POSITION_INT":
-            s.position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3)
-        elif kind in ("TERRAIN_REQUEST", "TERRAIN_REPORT") and self.terrain is not None:
-            with self.lock:
-                self.terrain.handle(msg, self.conn.mav)
-
-    # sending ---------------------------------------------------------------------------------------
-    def send(self, method: str, *args) -> None:
-        with self.lock:
-            getattr(self.conn.mav, method)(*args)
-
-    def command(self, cmd: int, *params: float, timeout_s: float = 3.0, tries: int = 3) -> int | None:
-        """COMMAND_LONG, resent up to `tries` times; the MAV_RESULT of its COMMAND_ACK, or None."""
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        for attempt in range(tries):
-            sent = time.monotonic()
-            self.send("command_long_send", self.target[0], self.target[1], cmd, attempt, *p)
-            while time.monotonic() - sent < timeout_s:
-                ack = self.state.acks.get(cmd)
-                if ack and ack[0] >= sent:
-                    return ack[1]
-                self.check()
-                time.sleep(0.05)
-        return None
-
-    def get_param(self, name: str, timeout_s: float = 3.0) -> float | None:
-        """PARAM_REQUEST_READ and the value the vehicle reports (None if it does not)."""
-        return self._param_exchange(name, timeout_s, "param_request_read_send", name.encode(), -1)
-
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
-        """PARAM_SET and the value the vehicle echoes (None if it does not)."""
-        return self._param_exchange(name, timeout_s, "param_set_send", name.encode(), float(value),
-                                    MAV.MAV_PARAM_TYPE_REAL32)
-
-    def _param_exchange(self, name: str, timeout_s: float, message: str, *args) -> float | None:
-        """Send `message` up to three times until a PARAM_VALUE for `name` newer than the request arrives."""
-        for _ in range(3):
-            sent = time.monotonic()
-            self.send(message, self.target[0], self.target[1], *args)
-            while time.monotonic() - sent < timeout_s / 3:
-                got = self.state.params.get(name)
-                if got and got[1] >= sent:
-                    return got[0]
-                time.sleep(0.05)
-        return None
-
-    def check(self) -> None:
-        if self.error:
-            raise LinkError(f"{self.url}: {self.error}")
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        if self.conn is not None:
-            try:
-                self.conn.close()
-            except OSError:
-                pass
-        if self._logfile is not None:
-            self._logfile.close()
-            self._logfile = None
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -392,7 +190,8 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
                  f"heading {home.heading:.0f}°")
             proc.start()
             terrain = TerrainServer(scenario.terrain) if sitl == "arduplane" else None
-            link = VehicleLink(proc.main_url, out_dir / "flight.tlog", terrain).open(timeout_s=60.0)
+            link = open_vehicle(proc.main_url, heartbeat_timeout_s=60.0, open_retry_s=60.0,
+                                tlog=out_dir / "flight.tlog").follow(terrain)
             report.files["tlog"] = str(out_dir / "flight.tlog")
             report.timings_s["heartbeat"] = round(time.monotonic() - started, 1)
             _request_streams(link)
@@ -428,7 +227,7 @@ def _fly_attached(scenario, mission, url, out_dir, timeout_s, progress, echo) ->
     terrain = TerrainServer(scenario.terrain) if result.autopilot == "ardupilot" else None
     report = FlightReport(url, result.autopilot, None, None, len(mission.items), 0, upload=result.summary(),
                           notes=list(result.notes))
-    link = VehicleLink(url, out_dir / "flight.tlog", terrain).open()
+    link = open_vehicle(url, heartbeat_timeout_s=30.0, open_retry_s=30.0, tlog=out_dir / "flight.tlog").follow(terrain)
     report.files["tlog"] = str(out_dir / "flight.tlog")
     try:
         _follow(link, mission, report, None, 1.0, timeout_s, 120.0, 90.0, progress, echo, started)
@@ -441,7 +240,7 @@ def _fly_attached(scenario, mission, url, out_dir, timeout_s, progress, echo) ->
     return report
 
 
-def _wait_standby(link: VehicleLink, timeout_s: float) -> None:
+def _wait_standby(link: Vehicle, timeout_s: float) -> None:
     """Until the autopilot's HEARTBEAT leaves BOOT/CALIBRATING (ArduPlane refuses a mission before that)."""
     deadline = time.monotonic() + timeout_s
     while link.state.system_status < MAV.MAV_STATE_STANDBY and time.monotonic() < deadline:
@@ -464,15 +263,15 @@ def _upload_retrying(mission: Mission, url: str, echo, tries: int = 4):
     raise LinkError(f"{url}: upload failed")
 
 
-def _request_streams(link: VehicleLink) -> None:
+def _request_streams(link: Vehicle) -> None:
     if not link.is_ardupilot:
         return
     for stream, rate in ((MAV.MAV_DATA_STREAM_ALL, 2), (MAV.MAV_DATA_STREAM_POSITION, 5),
                          (MAV.MAV_DATA_STREAM_EXTRA1, 4), (MAV.MAV_DATA_STREAM_EXTENDED_STATUS, 2)):
-        link.send("request_data_stream_send", link.target[0], link.target[1], stream, rate, 1)
+        link.send("request_data_stream_send", link.target_system, link.target_component, stream, rate, 1)
 
 
-def _apply_params(link: VehicleLink, values: dict[str, float], report: FlightReport, echo) -> None:
+def _apply_params(link: Vehicle, values: dict[str, float], report: FlightReport, echo) -> None:
     """Read each derived parameter back and set those the vehicle does not hold (PX4 airframe defaults)."""
     for name, value in values.items():
         got = link.get_param(name)
@@ -485,12 +284,12 @@ def _apply_params(link: VehicleLink, values: dict[str, float], report: FlightRep
             echo(f"warning: {msg}")
 
 
-def _new_texts(link: VehicleLink, seen: int) -> tuple[list[tuple[int, str]], int]:
+def _new_texts(link: Vehicle, seen: int) -> tuple[list[tuple[int, str]], int]:
     texts = link.state.statustext
     return [(sev, text) for _, sev, text in texts[seen:]], len(texts)
 
 
-def _wait_terrain(link: VehicleLink, mission: Mission, report: FlightReport, timeout_s: float, echo) -> None:
+def _wait_terrain(link: Vehicle, mission: Mission, report: FlightReport, timeout_s: float, echo) -> None:
     places = terrain_items(mission)
     if not places or link.terrain is None:
         return
@@ -513,7 +312,7 @@ def _wait_terrain(link: VehicleLink, mission: Mission, report: FlightReport, tim
                        f"({report.terrain}); not switching to AUTO")
 
 
-def _arm(link: VehicleLink, report: FlightReport, timeout_s: float, echo, sitl: SitlProcess | None) -> None:
+def _arm(link: Vehicle, report: FlightReport, timeout_s: float, echo, sitl: SitlProcess | None) -> None:
     deadline = time.monotonic() + timeout_s
     seen_texts = 0
     shown: set[str] = set()
@@ -546,7 +345,7 @@ def _arm(link: VehicleLink, report: FlightReport, timeout_s: float, echo, sitl: 
                          reason="arm_refused")
 
 
-def _set_auto(link: VehicleLink) -> None:
+def _set_auto(link: Vehicle) -> None:
     if link.is_ardupilot:
         mode, want = (1, ARDUPLANE_AUTO, 0), ARDUPLANE_AUTO
     else:
@@ -563,14 +362,14 @@ def _set_auto(link: VehicleLink) -> None:
     raise LinkError("the vehicle did not switch to AUTO")
 
 
-def _follow(link: VehicleLink, mission: Mission, report: FlightReport, sitl: SitlProcess | None, speedup: float,
+def _follow(link: Vehicle, mission: Mission, report: FlightReport, sitl: SitlProcess | None, speedup: float,
             timeout_s: float, arm_timeout_s: float, terrain_timeout_s: float, progress: bool, echo,
             started: float, stuck_s: float = 30.0) -> None:
     off = seq_offset(link.is_ardupilot)
     final_idx = final_item_index(mission)
     final_seq = final_idx + off
     report.final_seq = final_seq
-    report.autopilot = link.name
+    report.autopilot = link.firmware_name
     deadline = started + timeout_s
     if link.is_ardupilot:
         _wait_terrain(link, mission, report, min(terrain_timeout_s, max(1.0, deadline - time.monotonic())), echo)
@@ -652,7 +451,7 @@ def _distance_m(a, b) -> float:
     return math.hypot(dn, de, a[2] - b[2])
 
 
-def _end_sitl_flight(link: VehicleLink, report: FlightReport, sitl: str) -> None:
+def _end_sitl_flight(link: Vehicle, report: FlightReport, sitl: str) -> None:
     """Disarm a SITL (forced, in the air) so that it closes its log; ArduPlane back to real time first."""
     try:
         if link.error:
