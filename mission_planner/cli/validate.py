@@ -38,7 +38,7 @@ def validate(plan, log_path, scenario, as_json, output, terminal_radius, max_cro
     report = run_validate(mission, log, scen, terminal_radius_m=terminal_radius,
                           thresholds={"max_cross_track_m": max_cross_track, "min_clearance_m": min_clearance})
     if output:
-        from mission_planner.logs.validation import report_figure
+        from mission_planner.plots.flight_report import report_figure
 
         report["picture"] = str(report_figure(mission, log, report, scen, output))
     if as_json:

@@ -46,7 +46,7 @@ DEFAULT_WP_RADIUS = {"ardupilot": ("WP_RADIUS", 90.0), "px4": ("NAV_ACC_RAD", 10
 MIN_INFER_RADIUS_M = 50.0
 
 
-def _xy(lat, lon, lat0, lon0):
+def local_xy(lat, lon, lat0, lon0):
     lat = np.asarray(lat, float)
     lon = np.asarray(lon, float)
     x = np.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
@@ -54,7 +54,7 @@ def _xy(lat, lon, lat0, lon0):
     return x, y
 
 
-def _in_windows(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
+def in_windows(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
     mask = np.zeros(len(t), bool)
     for a, b in windows:
         mask |= (t >= a) & (t <= b)
@@ -104,7 +104,7 @@ class _Flown:
     lon0: float
 
     def xy(self, lat, lon):
-        return _xy(lat, lon, self.lat0, self.lon0)
+        return local_xy(lat, lon, self.lat0, self.lon0)
 
 
 def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m: float = 300.0,
@@ -203,11 +203,11 @@ def _flown_window(log: FlightLog, lat0: float, lon0: float, missing: list, notes
     if not windows:
         raise LogError(f"{log.path}: never flown in the mission mode (AUTO / AUTO.MISSION) while armed; "
                        f"nothing of the mission to validate")
-    sel = _in_windows(t, windows)
+    sel = in_windows(t, windows)
     if sel.sum() < 2:
         raise LogError(f"{log.path}: fewer than 2 position samples flown in AUTO while armed")
     flat, flon = log.lat[sel], log.lon[sel]
-    fx, fy = _xy(flat, flon, lat0, lon0)
+    fx, fy = local_xy(flat, flon, lat0, lon0)
     if log.duration_s > 0 and t[-1] <= windows[-1][1] and log.has_arming and log.armed[-1][1] >= t[-1]:
         notes.append("log ends while still armed (truncated?)")
     return _Flown(windows, sel, t[sel], flat, flon, log.alt_amsl_m[sel], fx, fy, lat0, lon0)
@@ -400,7 +400,7 @@ def _judge_attitude_and_rates(report, log: FlightLog, flown: _Flown, terminal, s
     """Peak bank and vertical rates, judged outside the terminal phases against the vehicle's limits."""
     if log.roll_deg is not None:
         rt, rr = log.roll_deg
-        rm = _in_windows(rt, flown.windows)
+        rm = in_windows(rt, flown.windows)
         if rm.any():
             tm = np.interp(rt[rm], flown.t, terminal.astype(float)) < 0.5
             rsel = np.abs(rr[rm])
@@ -432,58 +432,3 @@ def _judge_attitude_and_rates(report, log: FlightLog, flown: _Flown, terminal, s
     ms = report.get("max_sink_cruise_ms")
     if ms is not None and ms > vehicle.sink_rate_ms + th["rate_margin_ms"]:
         reasons.append(f"sink rate {ms:.1f} m/s > limit {vehicle.sink_rate_ms:.1f} m/s")
-
-
-def report_figure(mission: Mission, log: FlightLog, report: dict, scenario, output):
-    """Plan and flown track on a map (hillshaded terrain with a scenario) beside the altitude profile
-    (flown and planned altitude against time, with the DEM ground under both) → image file."""
-    from mission_planner.plots import _agg, _save, draw_map
-
-    plt = _agg()
-    ground_at = None
-    if scenario is not None:
-        def ground_at(la, lo):
-            return float(scenario.terrain.elevation_latlon(np.array([la]), np.array([lo]), strict=False)[0])
-    try:
-        plan = np.array([p[1:] for p in positions_amsl(mission, ground_at)])
-    except ValueError as exc:
-        raise MissionPlannerError(f"mission: {exc}") from None
-    windows = [tuple(w) for w in report["flown_window_s"]]
-    sel = _in_windows(log.t_s, windows)
-    ft, flat, flon, falt = log.t_s[sel], log.lat[sel], log.lon[sel], log.alt_amsl_m[sel]
-    fig = plt.figure(figsize=(15, 6.5))
-    ax1 = fig.add_subplot(1, 2, 1)
-    if scenario is not None:
-        flown = scenario.to_local(np.column_stack([flat, flon, falt]))
-        planned = scenario.to_local(plan)
-        draw_map(ax1, scenario, {"plan": planned, "flown": flown})
-    else:
-        lat0, lon0 = plan[0, 0], plan[0, 1]
-        px, py = _xy(plan[:, 0], plan[:, 1], lat0, lon0)
-        fx, fy = _xy(flat, flon, lat0, lon0)
-        ax1.plot(px / 1e3, py / 1e3, "-o", color="#d62728", label="plan")
-        ax1.plot(fx / 1e3, fy / 1e3, "-", color="#1f77b4", lw=1.2, label="flown")
-        ax1.set_xlabel("east (km)")
-        ax1.set_ylabel("north (km)")
-        ax1.set_aspect("equal")
-        ax1.legend(fontsize=8)
-    ax2 = fig.add_subplot(1, 2, 2)
-    ax2.plot(ft, falt, color="#1f77b4", lw=1.2, label="flown alt AMSL")
-    reach = {e["seq"]: e["t_s"] for e in report["reached"]}
-    offset = 0 if report["seq_convention"].startswith("PX4") else 1
-    pts = [(reach[i + offset], plan[k, 2]) for k, (i, *_r4) in enumerate(positions_amsl(mission, ground_at))
-           if (i + offset) in reach]
-    if pts:
-        pt = np.array(pts)
-        ax2.plot(pt[:, 0], pt[:, 1], "o--", color="#d62728", label="planned (at the reach times)")
-    if scenario is not None:
-        g = np.asarray(scenario.terrain.elevation_latlon(flat, flon, strict=False), float)
-        ax2.fill_between(ft, np.nanmin(g) - 50 if np.isfinite(g).any() else 0, g, color="#8c564b", alpha=0.5,
-                         label="DEM under the flown track")
-    ax2.set_xlabel("time (s)")
-    ax2.set_ylabel("altitude AMSL (m)")
-    ax2.legend(fontsize=8)
-    fig.suptitle(f"{report['log']}: {report['verdict'].upper()}"
-                 + (f" (min clearance {report['min_clearance_m']} m)" if report.get("min_clearance_m") else ""))
-    fig.tight_layout()
-    return _save(fig, output)
