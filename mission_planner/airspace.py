@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from mission_planner.errors import MissionFileError
+from mission_planner.errors import MissionFileError, ScenarioError
 
 POLYGON, CIRCLE = 0, 1
 MAX_VERTICES = 1000  # per polygon: far above what an autopilot stores (ArduPilot's fence: ~70–100 points)
@@ -302,8 +302,6 @@ def zone_from_lla(name: str, frame, terrain, *, ring_lla=None, centre_lla=None, 
                   floor_m: float | None = None, ceiling_m: float | None = None, reference: str = "amsl",
                   inclusion: bool = False, source: str = "") -> Zone:
     """A zone from lat/lon into `frame`; AGL limits made AMSL conservatively over `terrain`."""
-    from mission_planner.errors import ScenarioError
-
     where = f"{source}: {'zone ' + repr(name) if name else 'a zone'}"
     if ring_lla is not None:
         ring = np.asarray(ring_lla, dtype=np.float64)
@@ -608,3 +606,18 @@ def endpoint_conflict(zone: Zone, name: str, xyz) -> str | None:
     if not zone.inclusion and zone.contains(x, y, z):
         return f"{name} lies inside {zone.label()}"
     return None
+
+
+def add_zone_files(scenario, paths):
+    """The scenario with the zones of `paths` (GeoJSON, KML, KMZ, .plan geoFence) added."""
+    import dataclasses
+
+    zones = list(scenario.zones)
+    for p in paths:
+        for zone in read_zone_file(p, scenario.frame, scenario.terrain):
+            for name, xyz in (("the start", scenario.start), ("the goal", scenario.goal)):
+                why = endpoint_conflict(zone, name, xyz)
+                if why:
+                    raise ScenarioError(f"{p}: {why}")
+            zones.append(zone)
+    return dataclasses.replace(scenario, zones=zones)

@@ -219,7 +219,7 @@ def _direct_line_penetration(sc, zones) -> float:
 def test_kml_zone_across_the_direct_line_is_avoided_over_seeds(tmp_path):
     """plan --no-fly with a KML polygon across the straight line start → goal, on the Jacksboro DEM,
     5 seeds: every mission is feasible and its flown path (turn arcs, takeoff, RTL) stays out."""
-    from mission_planner.cli.plan import add_zone_files
+    from mission_planner.airspace import add_zone_files
     from mission_planner.export import read_mission
     from mission_planner.scenario import load_scenario
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
@@ -10,24 +11,6 @@ from pathlib import Path
 import click
 
 from mission_planner.cli.options import OutputFile
-
-
-def add_zone_files(scenario, paths):
-    """The scenario with the zones of `paths` (GeoJSON, KML, KMZ, .plan geoFence) added."""
-    import dataclasses
-
-    from mission_planner.airspace import endpoint_conflict, read_zone_file
-    from mission_planner.errors import ScenarioError
-
-    zones = list(scenario.zones)
-    for p in paths:
-        for zone in read_zone_file(p, scenario.frame, scenario.terrain):
-            for name, xyz in (("the start", scenario.start), ("the goal", scenario.goal)):
-                why = endpoint_conflict(zone, name, xyz)
-                if why:
-                    raise ScenarioError(f"{p}: {why}")
-            zones.append(zone)
-    return dataclasses.replace(scenario, zones=zones)
 
 
 def _parse_params(values: tuple[str, ...]) -> dict:
@@ -96,11 +79,46 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     infeasible route exits 1 with the violations listed (written only with --allow-infeasible).
     """
     from mission_planner.export import format_for, write_mission
-    from mission_planner.optimizers import REGISTRY, resolve
     from mission_planner.planning import plan_route
-    from mission_planner.scenario import load_scenario
 
     fmt = format_for(output)
+    scenario = _scenario_with_flags(scenario_path, algorithm, seed, waypoints, particles, iterations, divisions,
+                                    params, no_fly)
+    if (fence or fence_from_threats) and fmt != "plan":
+        raise click.BadParameter(f"a {fmt} file holds no geofence; write a .plan (or upload the mission)",
+                                 param_hint="--fence")
+    ms = scenario.mission
+    with _progress_bar(scenario.planner, sys.stderr.isatty() if progress is None else progress) as callback:
+        planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
+                             altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
+                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats)
+    mission, report = planned.mission, planned.report
+    report["mission"].update({"file": str(output), "format": fmt})
+    written = False
+    if mission is not None and (planned.feasible or allow_infeasible):
+        write_mission(mission, output, fmt, threats_lla=scenario.threats_lla)
+        written = True
+        from mission_planner.export import format_warnings
+
+        for warning in format_warnings(mission, fmt):
+            click.echo(f"warning: {warning}", err=True)
+    report["mission"]["written"] = written
+    if report_path:
+        from mission_planner.export.atomic import atomic_write_text
+
+        atomic_write_text(report_path, json.dumps({"scenario": str(scenario_path), **report}, indent=2,
+                                                  allow_nan=False, default=_json_default) + "\n")
+    _say_outcome(planned, output, written)
+
+
+def _scenario_with_flags(scenario_path, algorithm, seed, waypoints, particles, iterations, divisions, params,
+                         no_fly):
+    """The scenario with the command line's [planner] flags over its own, the algorithm and its
+    parameters checked (`optimizers.resolve`, naming the file and key or --param), --no-fly zones added."""
+    from mission_planner.airspace import add_zone_files
+    from mission_planner.optimizers import REGISTRY, resolve
+    from mission_planner.scenario import load_scenario
+
     scenario = load_scenario(scenario_path)
     if algorithm is not None and algorithm not in REGISTRY:
         raise click.BadParameter(f"{algorithm!r}: choose one of {', '.join(REGISTRY)}", param_hint="--algorithm")
@@ -114,57 +132,31 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
                                      iterations=iterations, divisions=divisions,
                                      params={**base_params, **extra})
     resolve(scenario.planner.algorithm, scenario.planner.params, where="--param:")
-    if no_fly:
-        scenario = add_zone_files(scenario, no_fly)
-    if (fence or fence_from_threats) and fmt != "plan":
-        raise click.BadParameter(f"a {fmt} file holds no geofence; write a .plan (or upload the mission)",
-                                 param_hint="--fence")
-    pl = scenario.planner
-    ms = scenario.mission
+    return add_zone_files(scenario, no_fly) if no_fly else scenario
 
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = None
-    callback = None
-    if show:
-        bar = click.progressbar(length=pl.iterations + 1, label=f"{pl.algorithm} Nw={pl.waypoints}",
-                                file=sys.stderr, show_pos=True,
-                                item_show_func=lambda s: s)
 
+@contextlib.contextmanager
+def _progress_bar(pl, show: bool):
+    """A progress bar over the iterations on stderr (when `show`): yields the optimiser's callback."""
+    if not show:
+        yield None
+        return
+    with click.progressbar(length=pl.iterations + 1, label=f"{pl.algorithm} Nw={pl.waypoints}", file=sys.stderr,
+                           show_pos=True, item_show_func=lambda s: s) as bar:
         def callback(it, tracker):
             bar.update(1, f"best F {tracker.best_cost:.4f} feasible {'yes' if tracker.gc is not None else 'not yet'}")
 
-        bar.__enter__()
-    try:
-        planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
-                             altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
-                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats)
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+        yield callback
 
-    result, check, mission, notes, report = planned.result, planned.check, planned.mission, planned.notes, \
-        planned.report
-    report["mission"].update({"file": str(output), "format": fmt})
-    written = False
-    if mission is not None and (planned.feasible or allow_infeasible):
-        write_mission(mission, output, fmt, threats_lla=scenario.threats_lla)
-        written = True
-        from mission_planner.export import format_warnings
 
-        for warning in format_warnings(mission, fmt):
-            click.echo(f"warning: {warning}", err=True)
-    report["mission"]["written"] = written
-    report = {"scenario": str(scenario_path), **report}
-    if report_path:
-        from mission_planner.export.atomic import atomic_write_text
-
-        atomic_write_text(report_path, json.dumps(report, indent=2, allow_nan=False, default=_json_default) + "\n")
-
+def _say_outcome(planned, output, written: bool) -> None:
+    """The optimiser's line, the notes, then the proof's verdict (exit 1 with the violations)."""
+    result, check, mission = planned.result, planned.check, planned.mission
     gc = "never" if result.gc is None else f"iteration {result.gc}"
     click.echo(f"{result.algorithm}: F = {result.cost:.4f} (length {result.terms['length']:.3f}, altitude "
                f"{result.terms['altitude']:.3f}, threat {result.terms['threat']:.3f}), first feasible gbest: {gc}, "
                f"{result.evaluations} evaluations in {result.runtime_s:.2f} s")
-    for note in notes:
+    for note in planned.notes:
         click.echo(f"note: {note}")
     if planned.feasible:
         terminal = ", ".join(f"{t['phase']} {t['length_m']:.0f} m" for t in check.terminal) or "none"
