@@ -173,7 +173,20 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         notes.append(f"goal {name or f'at route point {k}'}: item {k} ({what})")
 
     legs = [(route[k], route[k + 1]) for k in range(len(route) - 1)]
-    goal, goal_ground = route[-1], float(route_ground[-1])
+    notes.extend(_add_ending(scenario, terrain, route, float(route_ground[-1]), ending, landing, planned_return,
+                             home_ground, step_m, acceptance_m, add, items, legs, firmware, yaw, goals))
+    notes.extend(_closing_notes(firmware, ending, items, altitude_frame, home_ground, terrain, legs, step_m))
+    mission = Mission(items=items, home=home, firmware=firmware,
+                      cruise_speed_ms=float(vehicle.airspeed_ms), hover_speed_ms=None)
+    return mission, notes
+
+
+def _add_ending(scenario, terrain, route, goal_ground, ending, landing, planned_return, home_ground, step_m,
+                acceptance_m, add, items, legs, firmware, yaw, goals) -> list[str]:
+    """The mission's end after the last route point: RTL (with the return flown back over the route,
+    unless it is planned), a landing pattern, an unlimited loiter, or a straight-in landing. Its notes."""
+    notes: list[str] = []
+    goal = route[-1]
     if ending == "rtl":
         if planned_return:
             notes.append("ending: the last leg, planned like the others, comes back over the start; then RTL: the "
@@ -185,12 +198,18 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     elif landing is not None:
         notes.extend(_add_landing_pattern(scenario, terrain, route, landing, add, items, firmware, yaw))
     elif ending == "loiter":
-        radius = loiter_radius_m(vehicle)
+        radius = loiter_radius_m(scenario.vehicle)
         add(NAV_LOITER_UNLIM, (0.0, 0.0, radius, 0.0), goal[0], goal[1], goal[2], goal_ground)
         notes.append(f"ending: unlimited loiter at the goal, radius {radius:.0f} m")
     else:
         notes.extend(_add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw,
                                   items))
+    return notes
+
+
+def _closing_notes(firmware, ending, items, altitude_frame, home_ground, terrain, legs, step_m) -> list[str]:
+    """What the user must know about this mission on its autopilot and in its altitude frame."""
+    notes: list[str] = []
     if firmware == "px4" and ending != "land":
         notes.append(f"PX4: ending {ending!r} has no landing; PX4 1.16 refuses such a fixed-wing mission by default "
                      f"(MIS_TKO_LAND_REQ = 2, 'Landing waypoint/pattern required'): set MIS_TKO_LAND_REQ to 0 "
@@ -206,10 +225,7 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
         notes.append(f"altitudes relative to home: {home_ground:.1f} m AMSL subtracted")
     elif altitude_frame == "terrain":
         notes.append(_terrain_frame_note(terrain, legs, step_m))
-
-    mission = Mission(items=items, home=home, firmware=firmware,
-                      cruise_speed_ms=float(vehicle.airspeed_ms), hover_speed_ms=None)
-    return mission, notes
+    return notes
 
 
 def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, firmware, yaw, items) -> list[str]:
