@@ -224,3 +224,26 @@ def test_usable_group_sizes():
     assert usable_group_sizes([2, 5, 10, 20, 50, 100], 7) == [2, 5]
     assert usable_group_sizes([2, 5, 10, 20, 50, 100], 100) == [2, 5, 10, 20, 50, 100]
     assert usable_group_sizes([2, 5], 1) == [1]
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_an_evaluation_budget_ends_every_algorithm_early_and_reproducibly(problem, name):
+    """base.Termination: checked before each iteration, so a run spends its budget and at most one more
+    iteration; the same seed and budget give the same route."""
+    full = run_optimizer(name, problem, 3, 40, M)
+    budget = full.evaluations // 4
+    a = run_optimizer(name, problem, 3, 40, M, max_evaluations=budget)
+    b = run_optimizer(name, problem, 3, 40, M, max_evaluations=budget)
+    assert full.stopped_by == "iterations" and a.stopped_by == "evaluations"
+    per_iteration = full.evaluations / len(full.history)
+    assert budget <= a.evaluations <= budget + 3 * per_iteration, (budget, a.evaluations, per_iteration)
+    assert len(a.history) < len(full.history)
+    assert np.array_equal(a.route, b.route) and a.cost == b.cost
+
+
+def test_a_time_budget_ends_a_run_and_bad_budgets_are_refused(problem):
+    r = run_optimizer("dcastar-pso", problem, 1, 100000, M, max_time_s=0.3)
+    assert r.stopped_by == "time" and r.runtime_s < 5.0 and len(r.history) < 100000
+    for bad in ({"max_evaluations": 0}, {"max_time_s": float("nan")}, {"max_evaluations": True}):
+        with pytest.raises(ParameterError, match=next(iter(bad))):
+            run_optimizer("pso", problem, 1, 5, M, **bad)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from mission_planner.errors import ParameterError
 from mission_planner.optimizers.aiwpso import AIWPSO
-from mission_planner.optimizers.base import OptimizerResult, Tracker
+from mission_planner.optimizers.base import OptimizerResult, Termination, Tracker
 from mission_planner.optimizers.ccpso2 import CCPSO2
 from mission_planner.optimizers.cso import CSO
 from mission_planner.optimizers.dcastar_pso import DCAStarPSO
@@ -113,16 +113,26 @@ def resolve(name: str, params: dict | None = None, where: str = "", where_name: 
 
 
 def run_optimizer(name: str, problem, seed: int, iterations: int, particles: int, callback=None,
-                  **params) -> OptimizerResult:
-    """Run `name` on `problem` with a fresh `numpy.random.Generator(PCG64(seed))`, after `check_run`."""
+                  max_evaluations: int | None = None, max_time_s: float | None = None, **params) -> OptimizerResult:
+    """Run `name` on `problem` with a fresh `numpy.random.Generator(PCG64(seed))`, after `check_run`:
+    `iterations` of `particles`, ending sooner once `max_evaluations` or `max_time_s` is spent
+    (`base.Termination`; the result's `stopped_by` says which). The same seed and budget in evaluations
+    give the same route; a time budget depends on the machine."""
     import numpy as np
 
+    from mission_planner.errors import ParameterError
+
     opt, params = resolve(name, params)
+    for key, value in (("max_evaluations", max_evaluations), ("max_time_s", max_time_s)):
+        if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                      and np.isfinite(value) and value > 0):
+            raise ParameterError(f"{key} = {value!r}: must be a finite number above 0", key, value)
     check_run(problem, particles)
     rng = np.random.default_rng(seed)
+    termination = None if max_evaluations is None and max_time_s is None else Termination(max_evaluations, max_time_s)
     return opt.run(problem, rng, iterations=iterations, particles=particles, seed=seed, callback=callback,
-                   **params)
+                   termination=termination, **params)
 
 
-__all__ = ["REGISTRY", "OptimizerResult", "ParameterError", "Tracker", "check_run", "memory_estimate", "resolve",
-           "run_optimizer"]
+__all__ = ["REGISTRY", "OptimizerResult", "ParameterError", "Termination", "Tracker", "check_run", "memory_estimate",
+           "resolve", "run_optimizer"]

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.operators import move, start_swarm
 from mission_planner.optimizers.params import check_params
-from mission_planner.optimizers.pso import move, start_swarm
 
 
 class AIWPSO:
@@ -37,13 +37,13 @@ class AIWPSO:
                                 "sigma_start": 1.0, "sigma_end": 0.1}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
         span = (problem.upper - problem.lower).reshape(-1)
-        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback, termination)
         w = p["w_max"]
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             r1 = rng.random(x.shape)
             r2 = rng.random(x.shape)
             v = w * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)

@@ -32,9 +32,28 @@ class OptimizerResult:
     evaluations: int  # full-route evaluations (a group-cost evaluation of the window counts as its share)
     runtime_s: float
     params: dict[str, Any] = field(default_factory=dict)
+    stopped_by: str = "iterations"  # or "evaluations" / "time" (Termination)
 
 
 INFEASIBLE_RANK = PE  # an infeasible route ranks as if it carried one more penalty
+
+
+@dataclass(frozen=True)
+class Termination:
+    """When a run stops, apart from its `iterations` (which also drive the algorithms' schedules): once
+    `max_evaluations` full-route evaluations are spent or `max_time_s` of wall time has passed, checked
+    before each iteration (as pymoo's termination criteria sit apart from its algorithms)."""
+
+    max_evaluations: int | None = None
+    max_time_s: float | None = None
+
+    def reached(self, tracker) -> str | None:
+        """"evaluations" or "time" once that budget is spent, else None."""
+        if self.max_evaluations is not None and tracker.evaluations >= self.max_evaluations:
+            return "evaluations"
+        if self.max_time_s is not None and time.perf_counter() - tracker._t0 >= self.max_time_s:
+            return "time"
+        return None
 
 
 def rank(costs, feasible):
@@ -51,8 +70,10 @@ class Tracker:
     """
 
     def __init__(self, problem, algorithm: str, seed: int | None, params: dict[str, Any],
-                 feasibility_first: bool = True):
+                 feasibility_first: bool = True, termination: Termination | None = None):
         self.problem = problem
+        self.termination = termination
+        self.stopped_by = "iterations"
         self.feasibility_first = feasibility_first
         self.algorithm = algorithm
         self.seed = seed
@@ -91,6 +112,15 @@ class Tracker:
             self.best_route = routes[i].copy()
             self.best_feasible = bool(feasible[i])
 
+    def iterations(self, last: int, first: int = 1):
+        """The iteration numbers first..last, ending sooner when the termination's budget is spent."""
+        for it in range(first, last + 1):
+            reason = self.termination.reached(self) if self.termination is not None else None
+            if reason is not None:
+                self.stopped_by = reason
+                return
+            yield it
+
     def end_iteration(self) -> None:
         """Record gbest after one iteration (the first call records the initial swarm, iteration 0)."""
         if self.best_feasible and self.gc is None:
@@ -104,4 +134,4 @@ class Tracker:
             cost=self.best_cost, terms={k: float(v[0]) for k, v in terms.items()},
             feasible=self.best_feasible, history=list(self.history), gc=self.gc,
             evaluations=int(round(self.evaluations)), runtime_s=time.perf_counter() - self._t0,
-            params=dict(self.params))
+            params=dict(self.params), stopped_by=self.stopped_by)

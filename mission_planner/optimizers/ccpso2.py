@@ -52,10 +52,10 @@ class CCPSO2:
     defaults: dict[str, Any] = {"p": 0.5, "group_sizes": [2, 5, 10, 20, 50, 100]}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p)
+        tr = Tracker(problem, self.name, seed, p, termination=termination)
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         sizes = usable_group_sizes(p["group_sizes"], nw)
@@ -69,7 +69,7 @@ class CCPSO2:
         if callback is not None:
             callback(0, tr)
         rows = np.arange(m)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             if it > 1 and not f_context < f_before:
                 s = sizes[int(rng.integers(0, len(sizes)))]
             f_before = f_context

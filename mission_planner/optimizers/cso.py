@@ -35,12 +35,12 @@ class CSO:
     defaults: dict[str, Any] = {"phi": 0.15}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"cso: needs at least 2 particles (got {particles})")
-        tr = Tracker(problem, self.name, seed, p)
+        tr = Tracker(problem, self.name, seed, p, termination=termination)
         x = problem.initial_swarm(particles, rng)
         m = len(x)
         half = m // 2
@@ -49,7 +49,7 @@ class CSO:
         tr.end_iteration()
         if callback is not None:
             callback(0, tr)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             perm = rng.permutation(m)
             a, b = perm[:half], perm[half:2 * half]
             a_wins = f_x[a] <= f_x[b]

@@ -65,7 +65,7 @@ class DCAStarPSO:
                 "gbest_context": True, "dc_swarm": True, "dc_repair": True, "pbest_to_gbest": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params) -> OptimizerResult:
+            callback=None, termination=None, **params) -> OptimizerResult:
         p = check_params(self.name, self.defaults, params)
         nw = problem.n_waypoints
         gmax = int(p["groups_max"]) or nw
@@ -73,7 +73,7 @@ class DCAStarPSO:
         g = int(p["g0"]) or max(gmin, min(gmax, math.ceil(nw / 3)))
         use_dc, use_astar = bool(p["dc"]), bool(p["astar"])
         ff = bool(p["feasibility_first"])
-        tr = Tracker(problem, self.name, seed, p, feasibility_first=ff)
+        tr = Tracker(problem, self.name, seed, p, feasibility_first=ff, termination=termination)
         ctx = _Groups(problem, tr, INFEASIBLE_RANK if ff else 0.0, float(p["threat_weight"]) if ff else 0.0)
         m_swarm = particles - 1 if use_astar else particles
 
@@ -89,7 +89,7 @@ class DCAStarPSO:
         if use_astar:
             self._astar_step(problem, x, tr, ff)
 
-        for it in range(iterations + 1):
+        for it in tr.iterations(iterations, first=0):
             if it > 0:
                 r1 = rng.random(x.shape)
                 r2 = rng.random(x.shape)

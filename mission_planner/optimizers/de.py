@@ -42,12 +42,12 @@ class DE:
     defaults: dict[str, Any] = {"F": 0.4, "Cr": 0.9}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` generations of a population of `particles`; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
         if particles < 4:
             raise ValueError(f"de: needs at least 4 particles (got {particles})")
-        tr = Tracker(problem, self.name, seed, p)
+        tr = Tracker(problem, self.name, seed, p, termination=termination)
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         dim = 3 * nw
@@ -56,7 +56,7 @@ class DE:
         if callback is not None:
             callback(0, tr)
         rows = np.arange(m)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             r = distinct_indices(rng, m, 3)
             mutant = x[r[:, 0]] + p["F"] * (x[r[:, 1]] - x[r[:, 2]])
             cross = rng.random((m, dim)) <= p["Cr"]

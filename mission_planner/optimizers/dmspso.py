@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.operators import close_iteration, move, start_swarm
 from mission_planner.optimizers.params import check_params
-from mission_planner.optimizers.pso import close_iteration, move, start_swarm
 
 
 def subswarm_bests(perm: np.ndarray, f_pbest: np.ndarray, size: int) -> np.ndarray:
@@ -56,16 +56,16 @@ class DMSPSO:
                                 "global_frac": 0.1, "vmax_frac": 0.2}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
         size = max(1, int(p["subswarm"]))
         period = max(1, int(p["regroup"]))
         global_from = iterations - math.ceil(max(0.0, p["global_frac"]) * iterations) + 1
-        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback, termination)
         m = len(x)
         perm = np.arange(m)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             if it >= global_from:
                 guide = tr.best_route  # global phase
             else:

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult
+from mission_planner.optimizers.operators import close_iteration, move, start_swarm
 from mission_planner.optimizers.params import check_params
-from mission_planner.optimizers.pso import close_iteration, move, start_swarm
 
 
 class PSOPC:
@@ -38,15 +38,15 @@ class PSOPC:
                                 "vmax_frac": 0.2}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"psopc: needs at least 2 particles (got {particles})")
-        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback)
+        tr, vmax, x, v, pbest, f_pbest = start_swarm(problem, rng, self.name, seed, p, particles, callback, termination)
         m = len(x)
         rows = np.arange(m)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             w = p["w_start"] + (p["w_end"] - p["w_start"]) * (it - 1) / max(iterations - 1, 1)
             r1, r2, r3 = rng.random(x.shape), rng.random(x.shape), rng.random(x.shape)
             c3 = rng.uniform(p["c3_min"], p["c3_max"], size=(m, 1, 1))

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from mission_planner.optimizers.base import OptimizerResult, Tracker
+from mission_planner.optimizers.operators import update_pbest
 from mission_planner.optimizers.params import check_params
-from mission_planner.optimizers.pso import update_pbest
 
 
 class QPSO:
@@ -36,17 +36,17 @@ class QPSO:
     defaults: dict[str, Any] = {"beta_start": 0.7, "beta_end": 0.3}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p)
+        tr = Tracker(problem, self.name, seed, p, termination=termination)
         x = problem.initial_swarm(particles, rng)
         f_x, _ = tr.evaluate(x)
         pbest, f_pbest = x.copy(), f_x.copy()
         tr.end_iteration()
         if callback is not None:
             callback(0, tr)
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             beta = p["beta_start"] + (p["beta_end"] - p["beta_start"]) * (it - 1) / max(iterations - 1, 1)
             mbest = pbest.mean(axis=0)
             phi = rng.random(x.shape)

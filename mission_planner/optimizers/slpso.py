@@ -42,10 +42,10 @@ class SLPSO:
     defaults: dict[str, Any] = {"alpha": 0.5, "beta": 0.01, "m_base": 100}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
-            callback=None, **params: Any) -> OptimizerResult:
+            callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p)
+        tr = Tracker(problem, self.name, seed, p, termination=termination)
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         n = 3 * nw
@@ -60,7 +60,7 @@ class SLPSO:
             callback(0, tr)
         wp = np.arange(nw)[None, :, None]
         co = np.arange(3)[None, None, :]
-        for it in range(1, iterations + 1):
+        for it in tr.iterations(iterations):
             order = np.argsort(f_x, kind="stable")
             xs, dxs = x[order], dx[order]
             learn = (rng.random(m) < p_learn) & (rank > 0)
