@@ -11,7 +11,8 @@ Exit statuses (the same table in README "Exit status" and `mission-planner --hel
 - 2: bad input: the file, key, value or option at fault is named in the message;
 - 3: link or vehicle failure: no heartbeat, a cut or silent link, a transfer past its deadline, a SITL
   that died;
-- 130: interrupted (Ctrl-C).
+- 130: interrupted (Ctrl-C);
+- 143: terminated (SIGTERM; `fly` stops its SITL first).
 """
 
 from __future__ import annotations
@@ -21,12 +22,14 @@ EXIT_REFUSED = 1
 EXIT_BAD_INPUT = 2
 EXIT_LINK = 3
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # `fly` stopped by SIGTERM, after its SITL was stopped (128 + 15, as a shell reports it)
 EXIT_STATUSES = {
     EXIT_OK: "done (feasible, verified, validated)",
     EXIT_REFUSED: "judged and refused (check violations, validate FAIL, the vehicle refused)",
     EXIT_BAD_INPUT: "bad input (the file, key, value or option is named)",
     EXIT_LINK: "link or vehicle failure (no heartbeat, cut link, timeout, SITL died)",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+    EXIT_TERMINATED: "terminated (SIGTERM; fly stops its SITL first)",
 }
 
 

@@ -99,3 +99,17 @@ def test_every_public_exception_lives_in_errors_with_a_status_and_a_reason() -> 
     for cls in classes:
         assert cls.exit_code in errors.EXIT_STATUSES and cls.reason and cls.__doc__, cls
     assert {c.exit_code for c in classes} == {1, 2, 3, 130}
+
+
+def test_the_exit_status_table_is_in_help_and_readme() -> None:
+    from click.testing import CliRunner
+
+    from mission_planner.cli import main
+    from mission_planner.errors import EXIT_STATUSES
+
+    shown = CliRunner().invoke(main, ["--help"]).output
+    readme = (ROOT / "README.md").read_text()
+    assert "Exit status:" in shown and "## Exit status" in readme
+    for code, text in EXIT_STATUSES.items():
+        assert f"{code:>3}  {text}" in shown
+        assert f"| {code} |" in readme

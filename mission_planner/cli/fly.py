@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from mission_planner.cli.options import FiniteRange
-from mission_planner.errors import MissionFileError, MissionPlannerError
+from mission_planner.errors import EXIT_TERMINATED, MissionFileError, MissionPlannerError
 
 
 @click.command()
@@ -61,7 +61,7 @@ def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_ti
     from mission_planner.sitl.sortie import fly as do_fly
 
     if sitl is not None:  # SIGTERM unwinds like Ctrl-C, through the finally blocks that stop the SITL
-        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(EXIT_TERMINATED))
 
     report = do_fly(scenario, mission, sitl=sitl, url=url, out_dir=out, timeout_s=timeout_s, speedup=speedup,
                     arm_timeout_s=arm_timeout_s, progress=show, echo=lambda s: click.echo(s, err=True))

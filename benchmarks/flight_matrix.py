@@ -1,0 +1,146 @@
+"""Planned against flown: plan missions, fly each in SITL with `fly`, judge the log with `validate`.
+
+    python benchmarks/flight_matrix.py [--scenario FILE ...] [--seeds 1 2 3] [--frames amsl terrain]
+        [--endings rtl land] [--sitl arduplane] [--speedup 20] [--out DIR] [--markdown FILE]
+
+One row per flight: the mission (scenario, seed, altitude frame, ending), the firmware, the proof's
+minimum clearance of the path as flown (`plan`'s check, which is the predicted path), the flown minimum
+clearance measured over the DEM from the autopilot's own log (`validate`, outside the terminal
+segments), their difference, the largest cross-track error, the items reached and the verdict.
+Targets (issue "What is planned is what is flown"): every item reached, flown clearance ≥
+min_clearance_m on every flight, |predicted − flown| ≤ 5 m. Needs the SITL binary (`arduplane` /
+`px4` on PATH, sitl/README.md); each flight runs in its own private network namespace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_DIFF_M = 5.0
+
+
+def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "mission_planner", *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path) -> dict:
+    """Plan, fly and validate one mission; the row of the table."""
+    name = f"{scenario.stem}-s{seed}-{frame}-{ending}-{sitl}"
+    work = out / name
+    work.mkdir(parents=True, exist_ok=True)
+    firmware = "px4" if sitl == "px4" else "ardupilot"
+    row = {"mission": name, "scenario": scenario.name, "seed": seed, "frame": frame, "ending": ending,
+           "firmware": firmware}
+    plan, report = work / "mission.plan", work / "plan.json"
+    started = time.monotonic()
+    res = _cli("plan", scenario, "-o", plan, "--seed", seed, "--altitude-frame", frame, "--ending", ending,
+               "--firmware", firmware, "--report", report, "--no-progress", timeout=600)
+    rep = json.loads(report.read_text()) if report.exists() else {}
+    row["planned_feasible"] = bool(rep.get("feasible"))
+    row["predicted_min_clearance_m"] = (rep.get("check") or {}).get("min_clearance_m")
+    row["min_clearance_limit_m"] = ((rep.get("check") or {}).get("limits") or {}).get("min_clearance_m")
+    if res.returncode != 0:
+        row["verdict"] = f"not planned (exit {res.returncode})"
+        return row
+    flight = work / "flight"
+    res = _cli("fly", scenario, plan, "--sitl", sitl, "--out", flight, "--speedup", speedup, "--timeout", 1500,
+               "--no-progress", timeout=1700)
+    fj = flight / "flight.json"
+    info = json.loads(fj.read_text()) if fj.exists() else {}
+    row["completed"] = bool(info.get("completed"))
+    row["fly_exit"] = res.returncode
+    logs = sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))
+    if not logs:
+        row["verdict"] = f"no log (fly exit {res.returncode}: {(res.stderr or '').strip().splitlines()[-1:]})"
+        return row
+    val = _cli("validate", "--plan", plan, "--log", logs[-1], "--scenario", scenario, "--json", timeout=600)
+    try:
+        v = json.loads(val.stdout)
+    except json.JSONDecodeError:
+        row["verdict"] = f"validate exit {val.returncode}: {val.stderr.strip()[-200:]}"
+        return row
+    row["flown_min_clearance_m"] = v.get("min_clearance_m")
+    row["flown_min_clearance_at"] = v.get("min_clearance_at")
+    legs = [leg for leg in v.get("legs", []) if leg.get("flown") and not leg.get("terminal")]
+    row["max_cross_track_m"] = max((leg["cross_track_max_m"] for leg in legs if leg["cross_track_max_m"] is not None),
+                                   default=None)
+    row["reached"] = f"{len(v.get('waypoints_reached', []))}/{len(v.get('waypoints_expected', []))}"
+    row["verdict"] = v.get("verdict")
+    row["reasons"] = v.get("reasons", [])
+    p, f = row["predicted_min_clearance_m"], row["flown_min_clearance_m"]
+    row["diff_m"] = None if p is None or f is None else round(f - p, 1)
+    row["wall_s"] = round(time.monotonic() - started, 1)
+    return row
+
+
+def _fmt(v, nd=1):
+    return "—" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
+
+
+def table(rows: list[dict]) -> list[str]:
+    lines = ["| mission | firmware | planned (proof) min clearance m | flown min clearance m | flown − planned m | "
+             "max cross-track m | reached | verdict |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('predicted_min_clearance_m'))} | "
+                     f"{_fmt(r.get('flown_min_clearance_m'))} | {_fmt(r.get('diff_m'))} | "
+                     f"{_fmt(r.get('max_cross_track_m'), 0)} | {r.get('reached', '—')} | {r.get('verdict')} |")
+    return lines
+
+
+def summary(rows: list[dict]) -> list[str]:
+    flown = [r for r in rows if r.get("flown_min_clearance_m") is not None]
+    limit = [r for r in flown if r["flown_min_clearance_m"] >= (r.get("min_clearance_limit_m") or 0)]
+    close = [r for r in flown if r.get("diff_m") is not None and abs(r["diff_m"]) <= TARGET_DIFF_M]
+    done = [r for r in flown if r.get("reached", "").split("/")[0] == r.get("reached", "").split("/")[-1]]
+    diffs = sorted(r["diff_m"] for r in flown if r.get("diff_m") is not None)
+    out = [f"flights: {len(rows)}, flown and validated: {len(flown)}",
+           f"every item reached: {len(done)}/{len(flown)} (target: all)",
+           f"flown clearance >= min_clearance_m: {len(limit)}/{len(flown)} (target: all)",
+           f"|flown - predicted| <= {TARGET_DIFF_M:g} m: {len(close)}/{len(flown)} (target: all)"]
+    if diffs:
+        out.append(f"flown - predicted: min {diffs[0]:+.1f} m, median {diffs[len(diffs) // 2]:+.1f} m, "
+                   f"max {diffs[-1]:+.1f} m")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", nargs="+", type=Path, default=[ROOT / "examples" / "jacksboro.toml"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    ap.add_argument("--frames", nargs="+", default=["amsl"], choices=["amsl", "relative", "terrain"])
+    ap.add_argument("--endings", nargs="+", default=["rtl"], choices=["rtl", "land", "loiter"])
+    ap.add_argument("--sitl", default="arduplane", choices=["arduplane", "px4"])
+    ap.add_argument("--speedup", type=float, default=20.0)
+    ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
+    ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
+    args = ap.parse_args()
+    rows = []
+    results = args.out / "results.jsonl"
+    args.out.mkdir(parents=True, exist_ok=True)
+    for scenario in args.scenario:
+        for seed in args.seeds:
+            for frame in args.frames:
+                for ending in args.endings:
+                    if args.sitl == "px4" and frame == "terrain":
+                        continue  # PX4 has no terrain frame
+                    row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out)
+                    rows.append(row)
+                    with results.open("a") as fh:
+                        fh.write(json.dumps(row) + "\n")
+                    print(table([row])[-1], flush=True)
+    print("\n".join(["", *table(rows), "", *summary(rows)]))
+    if args.markdown:
+        args.markdown.write_text("\n".join([*table(rows), "", *(f"- {s}" for s in summary(rows))]) + "\n")
+
+
+if __name__ == "__main__":
+    main()
