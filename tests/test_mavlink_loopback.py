@@ -155,7 +155,7 @@ def test_reorder_and_delay(lossy_vehicle):
 def test_cut_link_fails_and_says_how_far(lossy_vehicle):
     with FaultyRelay(lossy_vehicle.port, Faults(cut_after=60)) as relay:
         with pytest.raises(MavlinkError) as info:
-            upload(Mission(items=waypoints(100)), relay.url, item_timeout_s=0.2, timeout_s=20)
+            upload(Mission(items=waypoints(100)), relay.url, item_timeout_s=0.2, timeout_s=8)
     message = str(info.value)
     sent = int(message.split("sent ")[1].split(" of 100")[0])
     assert 0 < sent < 100, message
