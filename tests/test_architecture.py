@@ -113,3 +113,13 @@ def test_the_exit_status_table_is_in_help_and_readme() -> None:
     for code, text in EXIT_STATUSES.items():
         assert f"{code:>3}  {text}" in shown
         assert f"| {code} |" in readme
+
+
+def test_help_loads_neither_numba_nor_rasterio_nor_pymavlink() -> None:
+    """`mission-planner --help` stays light (the heavy imports happen inside the commands)."""
+    code = ("import sys\nfrom click.testing import CliRunner\nfrom mission_planner.cli import main\n"
+            "assert CliRunner().invoke(main, ['--help']).exit_code == 0\n"
+            "print(sorted(m for m in ('numba', 'rasterio', 'pymavlink', 'matplotlib', 'scipy') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
