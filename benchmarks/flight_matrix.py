@@ -54,14 +54,21 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     flight = work / "flight"
     res = _cli("fly", scenario, plan, "--sitl", sitl, "--out", flight, "--speedup", speedup, "--timeout", 1500,
                "--no-progress", timeout=1700)
+    row["fly_exit"] = res.returncode
+    if not (sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))):
+        row["verdict"] = f"no log (fly exit {res.returncode}: {(res.stderr or '').strip().splitlines()[-1:]})"
+        return row
+    judge(row, scenario, plan, flight)
+    row["wall_s"] = round(time.monotonic() - started, 1)
+    return row
+
+
+def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
+    """`validate` of the flight's autopilot log against the plan over the scenario's DEM, into `row`."""
     fj = flight / "flight.json"
     info = json.loads(fj.read_text()) if fj.exists() else {}
     row["completed"] = bool(info.get("completed"))
-    row["fly_exit"] = res.returncode
     logs = sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))
-    if not logs:
-        row["verdict"] = f"no log (fly exit {res.returncode}: {(res.stderr or '').strip().splitlines()[-1:]})"
-        return row
     val = _cli("validate", "--plan", plan, "--log", logs[-1], "--scenario", scenario, "--json", timeout=600)
     try:
         v = json.loads(val.stdout)
@@ -73,13 +80,37 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     legs = [leg for leg in v.get("legs", []) if leg.get("flown") and not leg.get("terminal")]
     row["max_cross_track_m"] = max((leg["cross_track_max_m"] for leg in legs if leg["cross_track_max_m"] is not None),
                                    default=None)
+    # The cruise legs alone (after the first: the takeoff's climb-out, whose end validate and the proof
+    # both take as where it first is min_clearance_m above the ground).
+    cruise = [leg["min_clearance_m"] for leg in legs[1:] if leg.get("min_clearance_m") is not None]
+    row["flown_cruise_min_clearance_m"] = min(cruise) if cruise else None
     row["reached"] = f"{len(v.get('waypoints_reached', []))}/{len(v.get('waypoints_expected', []))}"
     row["verdict"] = v.get("verdict")
     row["reasons"] = v.get("reasons", [])
-    p, f = row["predicted_min_clearance_m"], row["flown_min_clearance_m"]
+    p, f = row.get("predicted_min_clearance_m"), row["flown_min_clearance_m"]
     row["diff_m"] = None if p is None or f is None else round(f - p, 1)
-    row["wall_s"] = round(time.monotonic() - started, 1)
     return row
+
+
+def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:
+    """The rows of every flight already under `out` (each folder's plan.json and flight/), validated anew."""
+    rows = []
+    for work in sorted(p for p in out.iterdir() if (p / "plan.json").exists()):
+        rep = json.loads((work / "plan.json").read_text())
+        stem = work.name.split("-s")[0]
+        seed, frame, ending, sitl = work.name[len(stem) + 2:].split("-")
+        row = {"mission": work.name, "scenario": f"{stem}.toml", "seed": int(seed), "frame": frame,
+               "ending": ending, "firmware": "px4" if sitl == "px4" else "ardupilot",
+               "planned_feasible": bool(rep.get("feasible")),
+               "predicted_min_clearance_m": (rep.get("check") or {}).get("min_clearance_m"),
+               "min_clearance_limit_m": ((rep.get("check") or {}).get("limits") or {}).get("min_clearance_m")}
+        if (work / "flight").is_dir() and (sorted((work / "flight").glob("*.BIN"))
+                                           + sorted((work / "flight").glob("*.ulg"))):
+            judge(row, scenarios[stem], work / "mission.plan", work / "flight")
+        else:
+            row["verdict"] = "not flown"
+        rows.append(row)
+    return rows
 
 
 def _fmt(v, nd=1):
@@ -87,11 +118,12 @@ def _fmt(v, nd=1):
 
 
 def table(rows: list[dict]) -> list[str]:
-    lines = ["| mission | firmware | planned (proof) min clearance m | flown min clearance m | flown − planned m | "
-             "max cross-track m | reached | verdict |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| mission | firmware | proof min clearance m | flown min clearance m | flown − proof m | "
+             "flown, cruise legs m | max cross-track m | reached | verdict |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('predicted_min_clearance_m'))} | "
                      f"{_fmt(r.get('flown_min_clearance_m'))} | {_fmt(r.get('diff_m'))} | "
+                     f"{_fmt(r.get('flown_cruise_min_clearance_m'))} | "
                      f"{_fmt(r.get('max_cross_track_m'), 0)} | {r.get('reached', '—')} | {r.get('verdict')} |")
     return lines
 
@@ -122,7 +154,14 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
     ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
+    ap.add_argument("--rejudge", action="store_true", help="fly nothing: validate the flights already in --out")
     args = ap.parse_args()
+    if args.rejudge:
+        rows = rejudge(args.out, {s.stem: s.resolve() for s in args.scenario})
+        print("\n".join([*table(rows), "", *summary(rows)]))
+        if args.markdown:
+            args.markdown.write_text("\n".join([*table(rows), "", *(f"- {s}" for s in summary(rows))]) + "\n")
+        return
     rows = []
     results = args.out / "results.jsonl"
     args.out.mkdir(parents=True, exist_ok=True)
