@@ -176,3 +176,29 @@ def test_ardupilot_storage_of_altitudes_and_unstored_params() -> None:
     assert compare_items(sent, back, ardupilot=False) != []  # a generic vehicle must return it exactly
     off = [home, dataclasses.replace(sent[1], z=569.63)]
     assert compare_items(sent, off, ardupilot=True) == ["item 1: z is 569.63, sent " + repr(sent[1].z)]
+
+
+def test_every_readable_fixture_plan_encodes_for_the_wire():
+    """A survey ComplexItem holds a SET_CAMERA_MODE whose position QGC writes as null: it used to crash
+    the upload before sending (`cannot convert float NaN to integer`); it is sent as x = y = 0."""
+    import glob
+
+    from mission_planner.errors import MissionFileError
+    from mission_planner.export import read_mission
+    from mission_planner.mavlink.results import wire_items
+    from mission_planner.mission import MISSION_TYPE_MISSION
+
+    encoded = 0
+    for path in sorted(glob.glob(str(require_shared("fixtures/plans") / "*.plan"))):
+        try:
+            mission = read_mission(path)
+        except MissionFileError:
+            continue  # refused when read, naming the file: never sent
+        for ardupilot in (True, False):
+            items = wire_items(mission, MISSION_TYPE_MISSION, ardupilot)
+            assert all(isinstance(w.x, int) and isinstance(w.y, int) for w in items)
+        encoded += 1
+    assert encoded >= 7
+    survey = read_mission(require_shared("fixtures/plans/mavsdk__qgroundcontrol_sample_with_survey.plan"))
+    cam = [w for w in wire_items(survey, MISSION_TYPE_MISSION, False) if w.command == 530]
+    assert cam and (cam[0].x, cam[0].y) == (0, 0)

@@ -73,12 +73,19 @@ class WireItem:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
 
+def _int_field(value, scale: float) -> int:
+    """x / y of MISSION_ITEM_INT (int32): a command without a position (QGroundControl writes null, read as
+    NaN: DO_ and camera commands, a survey's SET_CAMERA_MODE) sends 0, which is also what ArduPilot's
+    AP_Mission stores for it."""
+    if value is None or not math.isfinite(value):
+        return 0
+    return int(round(value * scale))
+
+
 def encode_item(item: MissionItem) -> WireItem:
     """A MissionItem as MISSION_ITEM_INT fields (lat/lon → degE7 for global frames)."""
-    if item.frame in GLOBAL_FRAMES:
-        x, y = int(round(item.x * 1e7)), int(round(item.y * 1e7))
-    else:
-        x, y = int(round(item.x)), int(round(item.y))
+    scale = 1e7 if item.frame in GLOBAL_FRAMES else 1.0
+    x, y = _int_field(item.x, scale), _int_field(item.y, scale)
     p = item.params
     return WireItem(item.frame, item.command, int(bool(item.autocontinue)), _f32(p[0]), _f32(p[1]), _f32(p[2]),
                     _f32(p[3]), x, y, _f32(item.z))
