@@ -112,6 +112,27 @@ ARDUPILOT_CLIENT = """
         got = [(b.command, round(b.x, 7), round(b.y, 7), b.params[0]) for b in back.fence]
         assert got == sent, (got, sent)
         print("FENCE", len(got), "items back vertex for vertex")
+    # Every QGroundControl/MAVSDK-made plan of the fixtures: verified on the vehicle, or refused before
+    # anything is sent, or refused when read.
+    import glob
+    from mission_planner.errors import MissionFileError
+    verified, refused, unreadable = [], [], []
+    for path in sorted(glob.glob(os.path.join("FIXTURE_PLANS", "*.plan"))):
+        name = os.path.basename(path)
+        try:
+            plan = read_mission(path)
+        except MissionFileError:
+            unreadable.append(name)
+            continue
+        try:
+            res = upload(plan, "tcp:127.0.0.1:5762", signing_key=key, heartbeat_timeout_s=30, home_tolerance_m=None,
+                         allow_missing_terrain=True)
+            assert res.verified, (name, res)
+            verified.append(name)
+        except MissionFileError as exc:
+            assert exc.exit_code == 2 and "nothing was sent" in str(exc), (name, str(exc))
+            refused.append(name)
+    print("FIXTURES verified", sorted(verified), "refused", sorted(refused), "unreadable", len(unreadable))
     print("ARDUPILOT-SITL-OK")
 """
 
@@ -131,9 +152,21 @@ def test_arduplane_sitl_upload_verify_download_signing(tmp_path):
     r = CliRunner().invoke(main, ["plan", str(REPO / "examples" / "jacksboro.toml"), "--no-fly", str(kml), "--fence",
                                   "--fence-from-threats", "--seed", "2", "-o", str(tmp_path / "fenced.plan")])
     assert r.exit_code == 0, r.output
+    from conftest import require_shared
+
     client = ARDUPILOT_CLIENT.replace('"fenced.plan"', repr(str(tmp_path / "fenced.plan")))
+    client = client.replace('"FIXTURE_PLANS"', repr(str(require_shared("fixtures/plans"))))
     out = _run_in_netns(_arduplane_start(), client, tmp_path)
     assert "ARDUPILOT-SITL-OK" in out and "FENCE 7 items back vertex for vertex" in out
+    # A survey's SET_CAMERA_MODE (NaN param3) and QGC's uncomputed "calculated above terrain" altitudes
+    # (NaN param7) are what ArduPilot refuses mid-upload (AP_Mission): refused before sending instead.
+    line = next(s for s in out.splitlines() if s.startswith("FIXTURES"))
+    for name in ("mavsdk__qgroundcontrol_sample.plan", "mavsdk__qgroundcontrol_sample_with_digicam_control.plan",
+                 "qgc__simple_square.plan"):
+        assert name in line.split("refused")[0], line
+    for name in ("mavsdk__qgroundcontrol_sample_with_survey.plan", "qgc__ArduPilotSITL-ArduPlane.plan",
+                 "qgc__TerrainTest-ArduPlane.plan"):
+        assert name in line.split("refused")[1], line
 
 
 PX4_CLIENT = """

@@ -5,7 +5,13 @@ from __future__ import annotations
 import re
 import time
 
-from mission_planner.errors import MavlinkError, MissionPlannerError, TransferCancelled, VehicleRefused
+from mission_planner.errors import (
+    MavlinkError,
+    MissionFileError,
+    MissionPlannerError,
+    TransferCancelled,
+    VehicleRefused,
+)
 from mission_planner.mavlink.connection import bounded_waits, load_signing_key
 from mission_planner.mavlink.preflight import (
     DEFAULT_HOME_TOLERANCE_M,
@@ -23,6 +29,7 @@ from mission_planner.mavlink.wire import (
     PX4_REFUSAL_BY_ID,
     WireItem,
     ardupilot_checksum,
+    ardupilot_refusal,
     compare_items,
 )
 from mission_planner.mission import (
@@ -136,6 +143,24 @@ def preflight(link: Vehicle, mission: Mission, home_tolerance_m: float | None, a
     return notes
 
 
+def _refuse_what_ardupilot_refuses(lists: dict[int, list[WireItem]]) -> None:
+    """Before anything is sent: an item ArduPilot would refuse mid-transfer (a NaN parameter or altitude,
+    `wire.ardupilot_refusal`) is an error naming it (exit 2), so that no half-uploaded mission is left."""
+    from mission_planner.mavlink.mav2 import MAV
+
+    for mtype, items in lists.items():
+        for seq, w in enumerate(items):
+            why = ardupilot_refusal(w)
+            if why:
+                name = MAV.enums["MAV_CMD"][w.command].name if w.command in MAV.enums["MAV_CMD"] else str(w.command)
+                where = f"mission item {seq - 1} (seq {seq})" if mtype == MISSION_TYPE_MISSION else \
+                    f"{MISSION_TYPE_NAMES[mtype]} item {seq}"
+                hint = ("let QGroundControl compute the 'calculated above terrain' altitude, or give one"
+                        if "altitude" in why else "give the parameter a value in the plan")
+                raise MissionFileError(f"{where}, {name}: {why}; ArduPilot would refuse it mid-upload, so nothing "
+                                       f"was sent ({hint})")
+
+
 def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, timeout_s: float,
                item_timeout_s: float, retries: int, refusal_wait_s: float) -> UploadResult:
     notices = Notices()
@@ -147,8 +172,11 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
     retrans = restarts = 0
     lost: list[str] = []
     first_ack = None
+    lists = {mtype: wire_items(mission, mtype, link.is_ardupilot) for mtype in types}
+    if link.is_ardupilot:
+        _refuse_what_ardupilot_refuses(lists)
     for mtype in types:
-        items = wire_items(mission, mtype, link.is_ardupilot)
+        items = lists[mtype]
         outcome = client.upload(items, mtype, max(0.1, deadline - time.monotonic()))
         sent[mtype], ack_ids[mtype] = items, outcome.opaque_id
         retrans += outcome.retransmissions

@@ -124,7 +124,10 @@ def ardupilot_returned(wire: WireItem) -> WireItem:
     deepstall yaw direction, `loiter_ccw = is_negative(param4)`, unchanged for NaN) and
     `mission_cmd_to_mavlink_int` writes `loiter_ccw ? -1 : 1` (seen in ArduPlane SITL: 0 came back 1)."""
     frame = FRAME_FROM_INT.get(wire.frame, wire.frame)
-    if wire.command == NAV_RETURN_TO_LAUNCH:
+    if wire.command == NAV_RETURN_TO_LAUNCH or wire.command not in _AP_STORED_IN_LOCATION:
+        # `mission_cmd_to_mavlink_int` starts from a zeroed packet and sets a frame only for the commands
+        # `stored_in_location` lists: every other one (RTL, DO_ and camera commands) comes back in frame 0
+        # (seen in ArduPlane SITL: a DO_DIGICAM_CONTROL sent in frame 2 came back 0).
         frame = FRAME_GLOBAL
     out = replace(wire, frame=frame)
     if wire.command == NAV_LAND:
@@ -183,11 +186,12 @@ def _ardupilot_stored(name: str, sent: Any, got: Any) -> bool:
     """True where `got` is what ArduPilot's storage makes of `sent`: AP_Mission keeps a location's
     altitude as whole centimetres (`Location::alt`, int32 cm) and sends back `alt * 0.01f`
     (`AP_Mission::mission_cmd_to_mavlink_int`), one float step or a centimetre from what was sent; a
-    param it does not store (a plane's yaw, param4) comes back as 0 for the NaN that was sent."""
+    param it does not store (a plane's yaw, param4), or the altitude of a command without a location,
+    comes back as 0 for the NaN that was sent."""
     if name == "z" and isinstance(sent, float) and isinstance(got, float) and math.isfinite(sent):
         return abs(sent - got) <= ARDUPILOT_ALT_QUANTUM_M + 1e-4
-    if name.startswith("param") and isinstance(sent, float) and math.isnan(sent):
-        return got == 0.0
+    if (name.startswith("param") or name == "z") and isinstance(sent, float) and math.isnan(sent):
+        return got == 0.0  # (a NaN altitude only ever reaches here for a command without a location)
     return False
 
 
@@ -295,3 +299,24 @@ def decode_event(msg: Any) -> Px4Event | None:
     payload = raw_payload(msg, 53)
     event_id, _time_ms, sequence = struct.unpack_from("<IIH", payload, 0)
     return Px4Event(event_id, sequence, payload[12] & 0x0F)
+
+
+# ArduPilot's AP_Mission::sanity_check_params: a NaN is refused in every param of every command except
+# param4 of these (and params 3–4 of NAV_VTOL_LAND); AP_Mission::mavlink_int_to_mission_cmd refuses a NaN
+# altitude (z) for the commands AP_Mission::stored_in_location lists (MAV_MISSION_INVALID_PARAM7).
+_AP_NAN_PARAM4_OK = frozenset({16, 17, 21, 22, 84})  # NAV_WAYPOINT, LOITER_UNLIM, LAND, TAKEOFF, VTOL_TAKEOFF
+_AP_VTOL_LAND = 85
+_AP_STORED_IN_LOCATION = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 84, 85, 92, 94, 179, 188, 189, 191, 195, 201,
+                                    5000, 5001, 5002, 5003, 5004, 5100})
+
+
+def ardupilot_refusal(wire: WireItem) -> str | None:
+    """Why ArduPilot would refuse this item (its MAV_MISSION_RESULT and the field), or None: the NaN
+    rules of AP_Mission (see above), so that such a plan is refused before anything is sent."""
+    allowed = {3} if wire.command in _AP_NAN_PARAM4_OK else {2, 3} if wire.command == _AP_VTOL_LAND else set()
+    for k, value in enumerate((wire.param1, wire.param2, wire.param3, wire.param4)):
+        if math.isinf(value) or (math.isnan(value) and k not in allowed):
+            return f"param{k + 1} is {value} (MAV_MISSION_INVALID_PARAM{k + 1}, AP_Mission::sanity_check_params)"
+    if wire.command in _AP_STORED_IN_LOCATION and not math.isfinite(wire.z):
+        return f"the altitude (param7) is {wire.z} (MAV_MISSION_INVALID_PARAM7, AP_Mission::mavlink_int_to_mission_cmd)"
+    return None
