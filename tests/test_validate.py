@@ -153,3 +153,29 @@ def test_bad_inputs(tmp_path):
         assert r["verdict"] == "fail" and r["not_reached"]
     except LogError as exc:
         assert "cut.BIN" in str(exc)
+
+
+def test_a_log_that_begins_armed_is_validated(tmp_path):
+    """LOG_DISARMED 0 starts the DataFlash log at arming and can miss that ARM record (an ArduPlane SITL
+    flight of the flight matrix held only its final forced disarm): the first arming record being a
+    disarm means the log began armed, not that the vehicle never armed."""
+    import struct
+
+    from click.testing import CliRunner
+
+    from mission_planner.cli import main
+
+    data = bytearray(require_shared("sitl/arduplane-cmac-box/00000001.BIN").read_bytes())
+    arm = data.find(b"\xa3\x95\xbb" + struct.pack("<Q", 22745065) + b"\x01")  # ARM (187), ArmState 1
+    assert arm > 0
+    del data[arm:arm + 18]
+    ev = [i for i in range(len(data) - 12) if data[i:i + 3] == b"\xa3\x95\xb6" and data[i + 11] == 10]  # EV ARMED
+    for at in reversed(ev):
+        del data[at:at + 12]
+    log = tmp_path / "begins_armed.BIN"
+    log.write_bytes(bytes(data))
+    plan = require_shared("sitl/arduplane-cmac-box/mission_flown.waypoints")
+    res = CliRunner().invoke(main, ["validate", "--plan", str(plan), "--log", str(log), "--json"])
+    assert res.exit_code == 0, res.output
+    report = json.loads(res.output)
+    assert report["verdict"] == "pass" and "armed when the log began" in " ".join(report["notes"])

@@ -338,6 +338,12 @@ def _read_bin(path: Path) -> FlightLog:
         log.roll_deg = (np.array(att_t), np.array(att_r))
     if not arm_t and ev_t:
         arm_t, arm_s = ev_t, ev_s
+    if arm_t and not arm_s[0] and len(arr):
+        # The first arming record is a disarm: the log began armed. ArduPilot with LOG_DISARMED 0 starts
+        # logging when it arms, and the ARM record of that moment can be missing (seen in ArduPlane SITL:
+        # a 48-minute flight whose log held only the final forced disarm).
+        arm_t, arm_s = [float(arr[0, 0]), *arm_t], [True, *arm_s]
+        log.notes.append("armed when the log began (its first arming record is a disarm)")
     log.has_arming = bool(arm_t)
     log.armed = _intervals(arm_t, arm_s, t_last)
     log.has_modes = bool(mode_t)

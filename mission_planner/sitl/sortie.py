@@ -222,7 +222,7 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
 
 def _fly_attached(scenario, mission, url, out_dir, timeout_s, progress, echo) -> FlightReport:
     started = time.monotonic()
-    result = mp_mavlink.upload(mission, url)
+    result = mp_mavlink.upload(mission, url, allow_missing_terrain=True)  # see _upload_retrying
     echo(result.summary())
     terrain = TerrainServer(scenario.terrain) if result.autopilot == "ardupilot" else None
     report = FlightReport(url, result.autopilot, None, None, len(mission.items), 0, upload=result.summary(),
@@ -254,7 +254,12 @@ def _upload_retrying(mission: Mission, url: str, echo, tries: int = 4):
     storage is up): retry."""
     for attempt in range(tries):
         try:
-            return mp_mavlink.upload(mission, url, timeout_s=60.0, heartbeat_timeout_s=30.0)
+            # The upload's own terrain preflight is left to `_wait_terrain`: ArduPilot asks for the terrain
+            # under the mission's items only once it holds the mission, and fly serves it and then waits
+            # for every terrain-frame item before AUTO (found in SITL: a 40 km terrain-frame mission was
+            # refused before upload for items whose terrain the vehicle had not been asked for yet).
+            return mp_mavlink.upload(mission, url, timeout_s=60.0, heartbeat_timeout_s=30.0,
+                                     allow_missing_terrain=True)
         except MavlinkError as exc:
             if attempt == tries - 1 or exc.reason != "mav_mission_no_space":
                 raise
