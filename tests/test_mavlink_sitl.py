@@ -189,6 +189,24 @@ PX4_CLIENT = """
         print("refused:", exc)
     back = download(url, heartbeat_timeout_s=30).mission
     assert len(back.items) == len(items) + len(landing)
+    # The fixture plans: verified, or refused by PX4 with its reason (the ArduPlane plans' LOITER_TURNS,
+    # which PX4's mission parser does not know: MAV_MISSION_UNSUPPORTED), never a false verify failure.
+    import glob, os
+    from mission_planner.errors import MissionFileError, VehicleRefused
+    from mission_planner.export import read_mission
+    verified, refused = [], []
+    for path in sorted(glob.glob(os.path.join("FIXTURE_PLANS", "*.plan"))):
+        try:
+            plan = read_mission(path)
+        except MissionFileError:
+            continue
+        try:
+            assert upload(plan, url, heartbeat_timeout_s=30, home_tolerance_m=None).verified
+            verified.append(os.path.basename(path))
+        except VehicleRefused as exc:
+            assert exc.reason != "verify_mismatch", (path, str(exc))
+            refused.append(os.path.basename(path))
+    print("FIXTURES verified", sorted(verified), "refused", sorted(refused))
     print("PX4-SITL-OK")
 """
 
@@ -215,8 +233,15 @@ def test_px4_sitl_upload_verify_download(tmp_path):
     binary, etc = _px4()
     start = (f"PX4_SIMULATOR=sihsim PX4_SIM_MODEL=sihsim_airplane PX4_SYS_AUTOSTART=10041 "
              f"{shlex.quote(binary)} -d {shlex.quote(etc)} -w {shlex.quote(str(tmp_path / 'px4'))}")
-    out = _run_in_netns(start, PX4_CLIENT, tmp_path)
+    from conftest import require_shared
+
+    out = _run_in_netns(start, PX4_CLIENT.replace('"FIXTURE_PLANS"', repr(str(require_shared("fixtures/plans")))),
+                        tmp_path)
     assert "PX4-SITL-OK" in out
+    line = next(s for s in out.splitlines() if s.startswith("FIXTURES"))
+    for name in ("mavsdk__qgroundcontrol_sample.plan", "mavsdk__qgroundcontrol_sample_with_survey.plan",
+                 "qgc__simple_square.plan"):
+        assert name in line.split("refused")[0], line
 
 
 ARDUPILOT_PREFLIGHT_CLIENT = """

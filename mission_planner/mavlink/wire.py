@@ -23,6 +23,7 @@ from mission_planner.mission import (
     MISSION_TYPE_MISSION,
     NAV_LAND,
     NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
     NAV_WAYPOINT,
     MissionItem,
     float_or_nan,
@@ -140,8 +141,13 @@ FRAME_TO_INT = {v: k for k, v in FRAME_FROM_INT.items()}
 
 def px4_returned(wire: WireItem) -> WireItem:
     """What PX4 1.16 sends back in MISSION_ITEM_INT: positions in the INT frames (0→5, 3→6, 10→11),
-    which mean the same (seen in SITL: frame 3 items came back as 6)."""
-    return replace(wire, frame=FRAME_TO_INT.get(wire.frame, wire.frame))
+    which mean the same (seen in SITL: frame 3 items came back as 6); a NAV_TAKEOFF with its yaw only
+    (`mavlink_mission.cpp`: `parse_mavlink_mission_item` keeps param4 of MAV_CMD_NAV_TAKEOFF,
+    `format_mavlink_mission_item` writes nothing else), so a QGroundControl plan's takeoff pitch comes back 0."""
+    out = replace(wire, frame=FRAME_TO_INT.get(wire.frame, wire.frame))
+    if wire.command == NAV_TAKEOFF:
+        out = replace(out, param1=0.0, param2=0.0, param3=0.0)
+    return out
 
 
 def _same(a: Any, b: Any) -> bool:
