@@ -42,7 +42,14 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
     The paper tests Nd dividing points per segment against the ground itself. A mission must keep
     min_clearance_m at DEM resolution along every leg (the proof), so by default the cost tests enough
     dividing points for a leg three times the mean leg at DEM resolution, against the ground plus
-    1.25 × min_clearance_m (the margin absorbs what falls between the points and the turn arcs)."""
+    1.25 × min_clearance_m (the margin absorbs what falls between the points and the turn arcs).
+
+    The 1.25 is empirical, not derived. Two derivations were planned against it on the examples
+    (seeds 1–12/18, feasible after the proof): the DEM's chord deviation between dividing points plus a
+    turn's corner cut, G₉₉·(s_max/2 + R(sec(θ/2) − 1)), lost case I (8/18 against 17/18) by pushing
+    routes up into takeoff and return failures; the chord term alone, G₉₉·s/2, did as well overall
+    (33 against 34 of 42) but proves clearances nearer the limit while SITL flies 4–9 m below the proven
+    path (docs/flights.md). The margin waits for a tracking model of the autopilot in the proof."""
     pl = scenario.planner
     if paper_collision:
         return 0.0, pl.divisions
