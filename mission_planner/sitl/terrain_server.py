@@ -137,7 +137,11 @@ class TerrainServer:
             self.status.last_report = time.monotonic()
             key = (int(msg.lat), int(msg.lon))
             if key in self.status.checks:
-                self.status.checks[key] = int(msg.spacing)
+                # Once reported with data, a place stays known: AP_Terrain keeps TERRAIN_CACHE_SZ grids in
+                # memory (12 by default) and reloads evicted ones from its terrain store, so a long
+                # mission's places need not all be in the cache at once (seen in ArduPlane SITL: 11 of
+                # 15 places at a time, the rest evicted by the checks of the others).
+                self.status.checks[key] = max(self.status.checks[key], int(msg.spacing))
         return 0
 
     def check(self, mav, places) -> None:
@@ -148,7 +152,8 @@ class TerrainServer:
             mav.terrain_check_send(*key)
 
     def ready(self) -> bool:
-        """The vehicle reports nothing pending, some blocks loaded and terrain at every checked place."""
+        """The vehicle reports nothing pending, some blocks loaded, and has reported terrain at every
+        checked place (at some time: see the TERRAIN_REPORT handling)."""
         s = self.status
         return (s.pending == 0 and (s.loaded or 0) > 0 and all(v > 0 for v in s.checks.values()))
 
