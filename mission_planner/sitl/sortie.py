@@ -176,6 +176,13 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
         params.values["RTL_AUTOLAND"] = 3.0
         params.notes.append("RTL_AUTOLAND 3: the mission has a DO_LAND_START (ArduPlane will not arm with 0); "
                             "RTL still goes home")
+    places = terrain_items(mission)
+    if sitl == "arduplane" and places:
+        # AP_Terrain allocates TERRAIN_CACHE_SZ grids at boot (12 by default): room for the terrain under
+        # every terrain-frame place and around the aircraft, so that all can be checked before AUTO.
+        params.values["TERRAIN_CACHE_SZ"] = float(min(128, max(12, 2 * len(places) + 8)))
+        params.notes.append(f"TERRAIN_CACHE_SZ {params.values['TERRAIN_CACHE_SZ']:g}: terrain grids for the "
+                            f"{len(places)} terrain-frame places")
     for note in params.notes:
         echo(f"note: {note}")
     params.write(out_dir / ("vehicle.parm" if sitl == "arduplane" else "vehicle.params"))
