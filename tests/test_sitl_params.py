@@ -96,3 +96,22 @@ def test_binary_from_environment(tmp_path, monkeypatch):
     assert find_binary("arduplane") == fake.resolve()
     monkeypatch.setenv("ARDUPILOT_SITL", str(tmp_path / "nothing"))
     assert find_binary("arduplane") is None
+
+
+def test_fly_warns_where_a_leg_climbs_faster_than_the_aircraft_holds():
+    """In ArduPlane SITL a climb asking for its full TECS_CLMB_MAX ended tens of metres below the planned
+    line (docs/flights.md): fly says which legs ask for more than ~93 % of the vehicle's climb limit."""
+    from mission_planner.mission import Mission, MissionItem
+    from mission_planner.sitl.sortie import climb_warnings
+
+    home = (36.60, -84.38, 471.0)
+    # 2,048 m at 0.2049 (11.58°, the README scenario's seed-3 climb to its waypoint 6) and a gentle leg.
+    dlat = 2048.0 / 110_574.0
+    items = [MissionItem(22, 0, (12.0, 0, 0, 0), 36.60, -84.38, 551.0),
+             MissionItem(16, 0, (0, 0, 0, 0), 36.60 + 0.01, -84.38, 513.3),
+             MissionItem(16, 0, (0, 0, 0, 0), 36.60 + 0.01 + dlat, -84.38, 513.3 + 419.4),
+             MissionItem(16, 0, (0, 0, 0, 0), 36.60 + 0.02 + dlat, -84.38, 513.3 + 419.4 + 20.0)]
+    mission = Mission(items=items, home=home, firmware="ardupilot")
+    warnings = climb_warnings(mission, climb_limit_ms=3.742, airspeed_ms=18.0)
+    assert len(warnings) == 1 and warnings[0].startswith("item 2 → 3 climbs 419 m over 2048 m: 3.69 m/s"), warnings
+    assert climb_warnings(mission, climb_limit_ms=5.0, airspeed_ms=18.0) == []  # headroom: nothing to say

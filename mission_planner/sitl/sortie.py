@@ -119,6 +119,57 @@ def mission_warnings(mission: Mission, firmware: str) -> list[str]:
     return out
 
 
+# The share of its climb-rate limit (TECS_CLMB_MAX / FW_T_CLMB_MAX) an aircraft holds where the height
+# demand asks for the limit: 0.93 is the 10th percentile of ArduPlane SITL's saturated climbs
+# (docs/flights.md), where legs asking for more ended tens of metres below the planned line.
+HELD_CLIMB_SHARE = 0.93
+CLIMB_PARAMS = {"ardupilot": ("TECS_CLMB_MAX", "AIRSPEED_CRUISE"), "px4": ("FW_T_CLMB_MAX", "FW_AIRSPD_TRIM")}
+
+
+def climb_warnings(mission: Mission, climb_limit_ms: float, airspeed_ms: float) -> list[str]:
+    """The legs between position items whose climb, flown at `airspeed_ms`, asks for more than
+    HELD_CLIMB_SHARE of the autopilot's climb-rate limit (the takeoff's own climb excepted): there the
+    aircraft falls behind the planned line, and the proof's clearance is not what is flown. Terrain-frame
+    legs are left out (their target follows the ground)."""
+    from mission_planner.mission import positions_amsl
+
+    if not (climb_limit_ms > 0 and airspeed_ms > 0):
+        return []
+    try:
+        pos = positions_amsl(mission)
+    except ValueError:
+        return []
+    items = mission.items
+    worst = []
+    for (i, la, lo, z), (j, lb, lob, zb) in zip(pos, pos[1:], strict=False):
+        if items[j].command == NAV_TAKEOFF or items[j].frame in (FRAME_GLOBAL_TERRAIN_ALT,
+                                                                   FRAME_GLOBAL_TERRAIN_ALT_INT):
+            continue
+        h = math.hypot((lob - lo) * 111_320.0 * math.cos(math.radians(0.5 * (la + lb))), (lb - la) * 110_574.0)
+        if h < 1.0 or zb <= z:
+            continue
+        need = (zb - z) / h * airspeed_ms
+        if need > HELD_CLIMB_SHARE * climb_limit_ms:
+            worst.append((need, i, j, zb - z, h))
+    worst.sort(reverse=True)
+    return [f"item {i + 1} → {j + 1} climbs {dz:.0f} m over {h:.0f} m: {need:.2f} m/s at {airspeed_ms:g} m/s, "
+            f"more than the ~{HELD_CLIMB_SHARE:.0%} of the {climb_limit_ms:.2f} m/s climb limit the aircraft "
+            "holds; it will fall behind the planned line there (docs/flights.md)" for need, i, j, dz, h in worst[:3]]
+
+
+def _warn_climbs(link: Vehicle, mission: Mission, report: FlightReport, echo) -> None:
+    """Read the vehicle's climb limit and cruise speed, and warn where the mission needs more."""
+    names = CLIMB_PARAMS.get(link.firmware_name)
+    if names is None:
+        return
+    limit, speed = (link.get_param(n) for n in names)
+    if limit is None or speed is None:
+        return
+    for warning in climb_warnings(mission, float(limit), float(speed)):
+        report.notes.append(warning)
+        echo(f"warning: {warning}")
+
+
 class _Progress:
     """A click progress bar on a terminal, one line per reached item otherwise."""
 
@@ -383,6 +434,7 @@ def _follow(link: Vehicle, mission: Mission, report: FlightReport, sitl: SitlPro
     report.final_seq = final_seq
     report.autopilot = link.firmware_name
     deadline = started + timeout_s
+    _warn_climbs(link, mission, report, echo)
     if link.is_ardupilot:
         _wait_terrain(link, mission, report, min(terrain_timeout_s, max(1.0, deadline - time.monotonic())), echo)
     if not link.is_ardupilot:
