@@ -76,7 +76,7 @@ def _check_flight(out_dir: Path, res) -> dict:
 def test_fly_arduplane_then_validate(arduplane, short_scenario, tmp_path):
     plan = _plan(short_scenario, tmp_path / "short.plan")
     out = tmp_path / "flight"
-    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 40, "--timeout", 150,
                "--no-progress")
     report = _check_flight(out, res)
     assert "pre-arm" in res.stderr or report["prearm"] == []
@@ -110,7 +110,7 @@ def test_fly_terrain_frame_mission_served_from_the_dem(arduplane, short_scenario
     assert mission.items[0].frame == 3
     assert {it.frame for it in mission.items[1:] if it.is_position} == {10}
     out = tmp_path / "flight"
-    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+    res = _cli("fly", short_scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 40, "--timeout", 150,
                "--no-progress")
     report = _check_flight(out, res)
     assert "terrain loaded" in res.stderr
@@ -184,7 +184,7 @@ def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
     loiters = [(round(i.x, 5), round(i.y, 5), i.params[0]) for i in mission.items if i.command == 18]
     assert (36.615, -84.355, 1.0) in loiters  # goal A's loiter_turns = 1
     out = tmp_path / "flight"
-    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 170,
+    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 40, "--timeout", 170,
                "--no-progress", timeout=190)
     assert res.returncode == 0, res.stdout + res.stderr
     report = json.loads((out / "flight.json").read_text())
