@@ -13,6 +13,13 @@ import numpy as np
 EARTH_RADIUS_M = 6371008.8
 
 
+def east_north_m(a, b) -> tuple[float, float]:
+    """East/north metres from a to b ((lat, lon, ...) rows), on the tangent plane at their mid-latitude."""
+    lat_mid = np.radians(0.5 * (a[0] + b[0]))
+    return (float(np.radians(b[1] - a[1]) * EARTH_RADIUS_M * np.cos(lat_mid)),
+            float(np.radians(b[0] - a[0]) * EARTH_RADIUS_M))
+
+
 def offset_latlon(lat, lon, east_m, north_m):
     """(lat, lon) moved by east/north metres on the local tangent plane (scalars or arrays)."""
     dlat = np.degrees(np.asarray(north_m, dtype=float) / EARTH_RADIUS_M)

@@ -106,7 +106,9 @@ def test_fly_warns_where_a_leg_climbs_faster_than_the_aircraft_holds():
 
     home = (36.60, -84.38, 471.0)
     # 2,048 m at 0.2049 (11.58°, the README scenario's seed-3 climb to its waypoint 6) and a gentle leg.
-    dlat = 2048.0 / 110_574.0
+    from mission_planner.geodesy import offset_latlon
+
+    dlat = offset_latlon(36.61, -84.38, 0.0, 2048.0)[0] - 36.61
     items = [MissionItem(22, 0, (12.0, 0, 0, 0), 36.60, -84.38, 551.0),
              MissionItem(16, 0, (0, 0, 0, 0), 36.60 + 0.01, -84.38, 513.3),
              MissionItem(16, 0, (0, 0, 0, 0), 36.60 + 0.01 + dlat, -84.38, 513.3 + 419.4),

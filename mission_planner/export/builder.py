@@ -16,7 +16,7 @@ import numpy as np
 
 from mission_planner.errors import MissionFileError
 from mission_planner.export.qgc_plan import ALT_MODE_OF_FRAME
-from mission_planner.geodesy import EARTH_RADIUS_M, offset_latlon
+from mission_planner.geodesy import east_north_m, offset_latlon
 from mission_planner.mission import (
     DO_LAND_START,
     FRAME_GLOBAL,
@@ -55,16 +55,9 @@ def _offset(lat: float, lon: float, east_m: float, north_m: float) -> tuple[floa
     return float(moved[0]), float(moved[1])
 
 
-def _east_north(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """East/north metres from a to b (lat, lon rows)."""
-    lat_mid = math.radians(0.5 * (a[0] + b[0]))
-    return (math.radians(b[1] - a[1]) * EARTH_RADIUS_M * math.cos(lat_mid),
-            math.radians(b[0] - a[0]) * EARTH_RADIUS_M)
-
-
 def _sample_leg(terrain: Any, a: np.ndarray, b: np.ndarray, step_m: float):
     """Points along a→b (lat, lon, alt linear) at about `step_m`: (s_m, lat, lon, alt, ground)."""
-    east, north = _east_north(a, b)
+    east, north = east_north_m(a, b)
     length = math.hypot(east, north)
     n = max(2, int(math.ceil(length / step_m)) + 1)
     t = np.linspace(0.0, 1.0, n)
@@ -238,7 +231,7 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     position (as Mission Planner writes it); PX4 1.16 refuses a positioned one ("Invalid item"), so
     for PX4 it is frame 2 with zeros, as QGroundControl writes it."""
     goal, previous = route[-1], route[-2]
-    east, north = _east_north(previous, goal)
+    east, north = east_north_m(previous, goal)
     length = math.hypot(east, north)
     if length < 1.0:
         raise MissionFileError("landing: the last leg has no horizontal length to set the approach direction")
@@ -349,7 +342,7 @@ def _turnaround(terrain, goal, previous, radius: float, clearance_m: float, step
     """Where to centre the turn-back loiter: one radius from the goal — beyond it on the last leg's
     course if that circle and the legs to and from it keep `clearance_m` at the goal's altitude, else
     the first such direction of 45° steps to either side, else beyond."""
-    east, north = _east_north(previous, goal)
+    east, north = east_north_m(previous, goal)
     course = math.atan2(east, north)
     ring = np.linspace(0, 2 * math.pi, 72, endpoint=False)
     for delta in (0, 45, -45, 90, -90, 135, -135, 180):
@@ -372,7 +365,7 @@ def loiter_radius_m(vehicle) -> float:
 
 
 def _bearing(a: np.ndarray, b: np.ndarray) -> float:
-    east, north = _east_north(a, b)
+    east, north = east_north_m(a, b)
     return math.degrees(math.atan2(east, north)) % 360
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import mission_planner.mavlink as mp_mavlink
 from mission_planner.errors import LinkError, MavlinkError, MissionPlannerError, VehicleRefused
+from mission_planner.geodesy import east_north_m
 from mission_planner.mavlink.mav2 import mavutil
 from mission_planner.mavlink.vehicle import Vehicle, open_vehicle
 from mission_planner.mission import (
@@ -145,7 +146,7 @@ def climb_warnings(mission: Mission, climb_limit_ms: float, airspeed_ms: float) 
         if items[j].command == NAV_TAKEOFF or items[j].frame in (FRAME_GLOBAL_TERRAIN_ALT,
                                                                    FRAME_GLOBAL_TERRAIN_ALT_INT):
             continue
-        h = math.hypot((lob - lo) * 111_320.0 * math.cos(math.radians(0.5 * (la + lb))), (lb - la) * 110_574.0)
+        h = math.hypot(*east_north_m((la, lo), (lb, lob)))
         if h < 1.0 or zb <= z:
             continue
         need = (zb - z) / h * airspeed_ms
