@@ -3,10 +3,11 @@
     python benchmarks/flight_matrix.py [--scenario FILE ...] [--seeds 1 2 3] [--frames amsl terrain]
         [--endings rtl land] [--sitl arduplane] [--speedup 20] [--out DIR] [--markdown FILE]
 
-One row per flight: the mission (scenario, seed, altitude frame, ending), the firmware, the proof's
-minimum clearance of the path as flown (`plan`'s check, which is the predicted path), the flown minimum
-clearance measured over the DEM from the autopilot's own log (`validate`, outside the terminal
-segments), their difference, the largest cross-track error, the items reached and the verdict.
+One row per flight: the mission (scenario, seed, altitude frame, ending), the firmware, the minimum
+clearance of the geometric path (`plan`'s proof) and of the predicted track (the autopilot's tracking
+simulated, `mission_planner.tracking`), the flown minimum clearance measured over the DEM from the
+autopilot's own log (`validate`, outside the terminal segments), flown − predicted, the largest
+cross-track error, the items reached and the verdict.
 Targets (issue "What is planned is what is flown"): every item reached, flown clearance ≥
 min_clearance_m on every flight, |predicted − flown| ≤ 5 m. Needs the SITL binary (`arduplane` /
 `px4` on PATH, sitl/README.md); each flight runs in its own private network namespace.
@@ -45,9 +46,7 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     res = _cli("plan", scenario, "-o", plan, "--seed", seed, "--altitude-frame", frame, "--ending", ending,
                "--firmware", firmware, "--report", report, "--no-progress", timeout=600)
     rep = json.loads(report.read_text()) if report.exists() else {}
-    row["planned_feasible"] = bool(rep.get("feasible"))
-    row["predicted_min_clearance_m"] = (rep.get("check") or {}).get("min_clearance_m")
-    row["min_clearance_limit_m"] = ((rep.get("check") or {}).get("limits") or {}).get("min_clearance_m")
+    row.update(_planned(rep))
     if res.returncode != 0:
         row["verdict"] = f"not planned (exit {res.returncode})"
         return row
@@ -61,6 +60,15 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     judge(row, scenario, plan, flight)
     row["wall_s"] = round(time.monotonic() - started, 1)
     return row
+
+
+def _planned(rep: dict) -> dict:
+    """What the plan report says of the mission: feasible, the geometric proof's minimum clearance, the
+    predicted track's (the autopilot's tracking, `mission_planner.tracking`) and the limit."""
+    check = rep.get("check") or {}
+    return {"planned_feasible": bool(rep.get("feasible")), "proof_min_clearance_m": check.get("min_clearance_m"),
+            "predicted_min_clearance_m": (check.get("predicted") or {}).get("min_clearance_m"),
+            "min_clearance_limit_m": (check.get("limits") or {}).get("min_clearance_m")}
 
 
 def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
@@ -101,9 +109,7 @@ def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:
         seed, frame, ending, sitl = work.name[len(stem) + 2:].split("-")
         row = {"mission": work.name, "scenario": f"{stem}.toml", "seed": int(seed), "frame": frame,
                "ending": ending, "firmware": "px4" if sitl == "px4" else "ardupilot",
-               "planned_feasible": bool(rep.get("feasible")),
-               "predicted_min_clearance_m": (rep.get("check") or {}).get("min_clearance_m"),
-               "min_clearance_limit_m": ((rep.get("check") or {}).get("limits") or {}).get("min_clearance_m")}
+               **_planned(rep)}
         if (work / "flight").is_dir() and (sorted((work / "flight").glob("*.BIN"))
                                            + sorted((work / "flight").glob("*.ulg"))):
             judge(row, scenarios[stem], work / "mission.plan", work / "flight")
@@ -118,10 +124,12 @@ def _fmt(v, nd=1):
 
 
 def table(rows: list[dict]) -> list[str]:
-    lines = ["| mission | firmware | proof min clearance m | flown min clearance m | flown − proof m | "
-             "flown, cruise legs m | max cross-track m | reached | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mission | firmware | proof min clearance m | predicted m | flown min clearance m | "
+             "flown − predicted m | flown, cruise legs m | max cross-track m | reached | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('predicted_min_clearance_m'))} | "
+        lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('proof_min_clearance_m'))} | "
+                     f"{_fmt(r.get('predicted_min_clearance_m'))} | "
                      f"{_fmt(r.get('flown_min_clearance_m'))} | {_fmt(r.get('diff_m'))} | "
                      f"{_fmt(r.get('flown_cruise_min_clearance_m'))} | "
                      f"{_fmt(r.get('max_cross_track_m'), 0)} | {r.get('reached', '—')} | {r.get('verdict')} |")

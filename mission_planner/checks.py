@@ -11,8 +11,10 @@ What is checked, and how:
   straight leg before and after the waypoint. Each turn may use at most half of an adjoining leg (the
   other half belongs to the turn at the leg's other end); a leg whose other end is the start or the
   goal (no turn there) is available whole.
-- climb / dive: each leg's flight-path angle atan(Δz / horizontal length) against max_climb_deg and
-  max_dive_deg (reported as positive angles).
+- climb / dive: each leg's flight-path angle atan(Δz / horizontal length) against the vehicle's climb
+  and dive limits (reported as positive angles): max_climb_deg / max_dive_deg, or the angle 90 % of
+  max_climb_rate_ms / max_sink_rate_ms gives at the true airspeed at the ceiling where that is
+  shallower (`Vehicle.climb_limit_deg`: TECS limits a rate, and the aircraft flies faster up high).
 - clearance: height above the terrain along every leg, sampled at DEM resolution (`Terrain.profile`),
   and along the turn arcs (corner-cutting): at each turn the aircraft is modelled on the arc of radius
   R tangent to both legs at R·tan(θ/2) from the waypoint (clamped to the straight leg available), its
@@ -53,11 +55,13 @@ from mission_planner.mission import (
     Mission,
 )
 
-KINDS = ("turn", "turn_leg", "climb", "dive", "clearance", "threat", "no_fly", "nodata", "outside")
+KINDS = ("turn", "turn_leg", "climb", "dive", "clearance", "tracking", "threat", "no_fly", "nodata", "outside")
 # Which element each kind's index refers to ("clearance" is a leg, or a waypoint for a turn arc).
 ELEMENT = {"turn": "waypoint", "turn_leg": "waypoint", "climb": "leg", "dive": "leg", "clearance": "leg",
+           "tracking": "leg",
            "threat": "leg", "no_fly": "leg", "nodata": "leg", "outside": "waypoint"}
-UNITS = {"turn": "deg", "turn_leg": "m", "climb": "deg", "dive": "deg", "clearance": "m", "threat": "m",
+UNITS = {"turn": "deg", "turn_leg": "m", "climb": "deg", "dive": "deg", "clearance": "m", "tracking": "m",
+         "threat": "m",
          "no_fly": "m", "nodata": "m", "outside": "m"}
 POSITION_COMMANDS = {NAV_TAKEOFF: "TAKEOFF", NAV_WAYPOINT: "WAYPOINT", NAV_LOITER_UNLIM: "LOITER_UNLIM",
                      NAV_LOITER_TURNS: "LOITER_TURNS", NAV_LOITER_TIME: "LOITER_TIME",
@@ -128,6 +132,8 @@ class CheckReport:
     profile: RouteProfile | None = None
     flown: Any = None  # flight.FlownPath
     failsafe: Any = None  # flight.FailsafeCoverage, where computed
+    predicted: dict[str, Any] | None = None  # the autopilot's predicted track (`tracking`), where modelled
+    points: np.ndarray | None = None  # (n, 3) the stops judged, frame x, y, z AMSL
 
     @property
     def feasible(self) -> bool:
@@ -156,6 +162,7 @@ class CheckReport:
             "labels": self.labels,
             "terminal_segments": self.terminal,
             "failsafe": None if self.failsafe is None else self.failsafe.to_dict(),
+            "predicted": self.predicted,
             "notes": self.notes,
         }
 
@@ -180,6 +187,14 @@ class CheckReport:
         for t in self.terminal:
             lines.append(f"  terminal {t['phase']} on leg {t['leg']}: {t['length_m']:.0f} m near the ground, lowest "
                          f"clearance {_fmt(t['min_clearance_m'])} m (floor there {_fmt(t['floor_m'])} m)")
+        if self.predicted is not None:
+            p = self.predicted
+            at = f" at {p['min_clearance_lat']:.6f}, {p['min_clearance_lon']:.6f}, leg {p['min_clearance_leg']}" \
+                if p.get("min_clearance_lat") is not None else ""
+            gap = max(p["legs"], key=lambda r: abs(r["diff_m"]), default=None)
+            gap_text = f"; largest gap at a waypoint {gap['diff_m']:+.1f} m (item {gap['label']})" if gap else ""
+            lines.append(f"  predicted track ({p['model']}): min clearance {_fmt(p['min_clearance_m'])} m{at}"
+                         f"{gap_text}")
         if self.failsafe is not None:
             f = self.failsafe
             need = "no RTL altitude covers it (the climb is too steep for the terrain ahead)" \
@@ -266,6 +281,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
     best = _judge_clearance(scenario, path, inside, labels, nlegs, add, lla)
     _judge_threats(scenario, pts, d, length3, labels, add, lla)
     _judge_zones(scenario, path, nlegs, labels, add, lla)
+    predicted = _judge_tracking(scenario, [dataclasses.replace(s, xyz=p) for s, p in zip(route_stops, pts, strict=True)]
+                                + [s for s in stops if s.kind == "rtl"], model, inside, labels, add, lla)
 
     order = {k: j for j, k in enumerate(KINDS)}
     out.sort(key=lambda x: (x.index if x.element == "waypoint" else x.index - 0.5, order[x.kind]))
@@ -282,12 +299,71 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
         max_climb_deg=float(max(0.0, phi_deg[judged_legs].max(initial=0.0))),
         max_dive_deg=float(max(0.0, -phi_deg[judged_legs].min(initial=0.0))),
         turn_radius_m=radius,
-        limits={"max_turn_deg": v.max_turn_deg, "max_climb_deg": v.max_climb_deg,
-                "max_dive_deg": v.max_dive_deg, "min_clearance_m": v.min_clearance_m,
+        limits={"max_turn_deg": v.max_turn_deg, "max_climb_deg": v.climb_limit_deg,
+                "max_dive_deg": v.dive_limit_deg, "min_clearance_m": v.min_clearance_m,
                 "takeoff_pitch_deg": v.takeoff_pitch_deg, "terminal_floor_m": model.vertical_error_m,
                 "rtl_altitude_m": model.rtl_m},
         labels=labels, terminal=path.terminal_segments(lla), notes=list(path.notes), profile=profile,
-        flown=path)
+        flown=path, predicted=predicted, points=pts)
+
+
+def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[str, Any] | None:
+    """The autopilot's predicted track (`tracking.simulate`: ArduPlane's L1 guidance, waypoint switching,
+    altitude slopes and TECS limits) judged against min_clearance_m, one "tracking" violation per leg
+    that comes lower; the last descent into a NAV_LAND below min_clearance_m is terminal (its floor is
+    the geometric model's, judged there). Returns the report's `predicted` section, or None where the
+    firmware's tracking is not modelled (PX4) or the route leaves the DEM."""
+    from mission_planner import tracking
+    from mission_planner.flight import leading_run_below
+
+    if model.firmware != "ardupilot" or not inside.all():
+        return None
+    v = scenario.vehicle
+    terrain = scenario.terrain
+    track = tracking.simulate(stops, tracking.Autopilot.of(v),
+                              lambda x, y: terrain.elevation(x, y, strict=False))
+    if not len(track.t_s):
+        return None
+    ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)
+    clearance = track.xyz[:, 2] - ground
+    nlegs = len([s for s in stops if s.kind != "rtl"]) - 1
+    leg = np.where(track.target < 0, nlegs + 1, track.target)
+    judged = np.isfinite(clearance)
+    lands = [k for k, s in enumerate(stops) if s.kind == "land"]
+    for k in lands:
+        idx = np.flatnonzero(leg == k)
+        if idx.size:
+            tail = idx[::-1][: leading_run_below(clearance[idx[::-1]], float(v.min_clearance_m))]
+            judged[tail] = False
+    floor = float(v.min_clearance_m)
+    for k in np.unique(leg[judged]):
+        idx = np.flatnonzero(judged & (leg == k))
+        j = int(idx[np.argmin(clearance[idx])])
+        if clearance[j] < floor - CLEARANCE_TOLERANCE_M:
+            where = lla(*track.xyz[j, :2])
+            what = f"leg {k}{_leg_label(labels, int(k))}" if k <= nlegs else "the return to launch"
+            add("tracking", int(k), float(clearance[j]), floor,
+                f"{what} as ArduPlane flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
+                f"ground at {_latlon_text(where)}, below min_clearance_m {floor:g}", where)
+    best = {"min_clearance_m": None, "min_clearance_lat": None, "min_clearance_lon": None,
+            "min_clearance_leg": None}
+    if judged.any():
+        j = int(np.flatnonzero(judged)[np.argmin(clearance[judged])])
+        lat, lon = lla(*track.xyz[j, :2])
+        best = {"min_clearance_m": _num(clearance[j]), "min_clearance_lat": round(lat, 7),
+                "min_clearance_lon": round(lon, 7), "min_clearance_leg": int(leg[j])}
+    rows = []
+    for k, s in enumerate(stops):
+        if s.kind in ("home", "takeoff", "rtl") or not math.isfinite(track.reached_s[k]) or track.reached_s[k] <= 0:
+            continue
+        i = min(int(np.searchsorted(track.t_s, track.reached_s[k])), len(track.t_s) - 1)
+        rows.append({"leg": k, "label": _label(labels, k).strip(" ()") or str(k),
+                     "planned_m": round(float(s.xyz[2]), 1), "predicted_m": round(float(track.xyz[i, 2]), 1),
+                     "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1)})
+    ap = tracking.Autopilot.of(v)
+    return {"model": f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
+                     f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s",
+            **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}
 
 
 def _judge_turns(pts, corner, theta_deg, v, labels, add, lla) -> None:
@@ -323,15 +399,25 @@ def _judge_climb(pts, route_stops, horiz, phi_deg, v, labels, add, lla) -> np.nd
             judged_legs[leg - 1] = False
             continue  # the altitude change is flown on the loiter circle, climbing or sinking as it can
         phi = phi_deg[leg - 1]
-        limit = max(v.max_climb_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.max_climb_deg
+        limit = max(v.climb_limit_deg, v.takeoff_pitch_deg) if kinds[leg] == "takeoff" else v.climb_limit_deg
         mid = lla(*(0.5 * (pts[leg - 1, :2] + pts[leg, :2])))
         if phi > limit:
             add("climb", leg, phi, limit, f"leg {leg}{_leg_label(labels, leg)} climbs at "
-                f"{phi:.1f} deg, steeper than {limit:g} deg", mid)
-        elif -phi > v.max_dive_deg:
-            add("dive", leg, -phi, v.max_dive_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
-                f"steeper than max_dive_deg {v.max_dive_deg:g}", mid)
+                f"{phi:.1f} deg, steeper than {limit:.3g} deg{_rate_note(v, True)}", mid)
+        elif -phi > v.dive_limit_deg:
+            add("dive", leg, -phi, v.dive_limit_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
+                f"steeper than its limit {v.dive_limit_deg:.3g} deg{_rate_note(v, False)}", mid)
     return judged_legs
+
+
+def _rate_note(v, climb: bool) -> str:
+    """Where the rate limit, not the angle, sets a leg's climb (or dive) limit: say so."""
+    angle, limit = (v.max_climb_deg, v.climb_limit_deg) if climb else (v.max_dive_deg, v.dive_limit_deg)
+    if limit >= angle - 1e-9:
+        return ""
+    rate, name = (v.max_climb_rate_ms, "max_climb_rate_ms") if climb else (v.max_sink_rate_ms, "max_sink_rate_ms")
+    return (f" (90 % of {name} {rate:g} m/s at {v.true_airspeed_ms:.1f} m/s true airspeed; "
+            f"{'max_climb_deg' if climb else 'max_dive_deg'} is {angle:g})")
 
 
 def _judge_threats(scenario, pts, d, length3, labels, add, lla) -> None:

@@ -63,8 +63,8 @@ class Problem:
         self.threat_norm = norm if norm > 0 else 1.0
         v = scenario.vehicle
         self.max_turn_rad = math.radians(v.max_turn_deg)
-        self.phi_min = -math.radians(v.max_dive_deg)
-        self.phi_max = math.radians(v.max_climb_deg)
+        self.phi_min = -math.radians(v.dive_limit_deg)
+        self.phi_max = math.radians(v.climb_limit_deg)
         self.safe_m = v.min_clearance_m
         self.turn_radius_m = v.turn_radius_m
         sp = scenario.space

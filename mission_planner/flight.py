@@ -349,7 +349,7 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
             # max_climb_deg; it circles up to the rest (ArduPlane LOITER_TO_ALT).
             line = _line(a.xyz, b.xyz, step)
             s_h = np.hypot(line[:, 0] - a.xyz[0], line[:, 1] - a.xyz[1])
-            line[:, 2] = np.minimum(line[:, 2], a.xyz[2] + s_h * math.tan(math.radians(v.max_climb_deg)))
+            line[:, 2] = np.minimum(line[:, 2], a.xyz[2] + s_h * math.tan(math.radians(v.climb_limit_deg)))
             add(line, CRUISE, k)
         else:
             add(_line(a.xyz, b.xyz, step), CRUISE, k)
@@ -373,7 +373,7 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
     rtl = [s for s in stops if s.kind == "rtl"]
     if rtl:
         last = route[-1].xyz
-        ret = rtl_path(last, home, float(rtl[0].xyz[2]), v.max_climb_deg, step)
+        ret = rtl_path(last, home, float(rtl[0].xyz[2]), v.climb_limit_deg, step)
         add(ret, RTL, len(route))
         if model.firmware == "px4":
             z_home_loiter = launch_z + PX4_RTL_DESCEND_ALT_M
@@ -411,8 +411,8 @@ def launch_heading(home: np.ndarray, takeoff: np.ndarray, nxt: np.ndarray | None
 def takeoff_climb_end(home: np.ndarray, heading: np.ndarray, altitude_m: float, vehicle) -> np.ndarray:
     """Where the takeoff climb from `home` (on the ground) on `heading` reaches `altitude_m` AMSL: the
     flight-path angle is min(takeoff_pitch_deg, max_climb_deg), the shallower and so longer climb."""
-    pitch = vehicle.takeoff_pitch_deg if vehicle.takeoff_pitch_deg > 0 else vehicle.max_climb_deg
-    climb = math.radians(min(pitch, vehicle.max_climb_deg))
+    pitch = vehicle.takeoff_pitch_deg if vehicle.takeoff_pitch_deg > 0 else vehicle.climb_limit_deg
+    climb = math.radians(min(pitch, vehicle.climb_limit_deg))
     run = max(0.0, float(altitude_m - home[2])) / math.tan(climb)
     return np.array([home[0] + heading[0] * run, home[1] + heading[1] * run, float(altitude_m)])
 
@@ -517,8 +517,8 @@ def terrain_following(target: np.ndarray, distance_m: np.ndarray, vehicle) -> np
     the ground rises too steeply right from the start the flown altitude falls below the target."""
     target = np.where(np.isfinite(target), target, -np.inf)
     ds = np.abs(np.diff(distance_m))
-    up = ds * math.tan(math.radians(vehicle.max_climb_deg))
-    down = ds * math.tan(math.radians(vehicle.max_dive_deg))
+    up = ds * math.tan(math.radians(vehicle.climb_limit_deg))
+    down = ds * math.tan(math.radians(vehicle.dive_limit_deg))
     need = target.copy()
     for i in range(len(need) - 2, -1, -1):  # climb early for what lies ahead
         need[i] = max(need[i], need[i + 1] - up[i])
@@ -689,7 +689,7 @@ def return_is_safe(scenario, start: np.ndarray, dest: np.ndarray, radius: float,
     min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known)."""
     v = scenario.vehicle
     step = float(scenario.terrain.resolution_m)
-    ret = rtl_path(start, dest, float(dest[2]), v.max_climb_deg, step)
+    ret = rtl_path(start, dest, float(dest[2]), v.climb_limit_deg, step)
     g = np.asarray(scenario.terrain.elevation(ret[:, 0], ret[:, 1], strict=False), dtype=float)
     if not np.all(np.nan_to_num(ret[:, 2] - g, nan=-np.inf) >= v.min_clearance_m - 1e-3):
         return False
@@ -718,7 +718,7 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
         return FailsafeCoverage(model.rtl_m, 1.0, model.rtl_m, 0, None, 0)
     d = path.distance_m[usable]
     pick = usable[np.unique(np.searchsorted(d, np.arange(d[0], d[-1] + spacing_m, spacing_m)).clip(0, d.size - 1))]
-    tan_c = math.tan(math.radians(v.max_climb_deg))
+    tan_c = math.tan(math.radians(v.climb_limit_deg))
     loiter_need = loiter_floor_m(scenario, home, radius)
     dests = [np.array([home[0], home[1], z_rtl])]
     if rally is not None and model.firmware != "px4":
@@ -839,7 +839,7 @@ def choose_takeoff(scenario, home: np.ndarray, takeoff_alt_m: float, first: np.n
             end = takeoff_climb_end(home, vec, alt, v)
             horiz = float(np.hypot(*(first[:2] - end[:2])))
             phi = math.degrees(math.atan2(float(first[2] - end[2]), max(horiz, 1e-9)))
-            if phi > v.max_climb_deg or -phi > v.max_dive_deg:
+            if phi > v.climb_limit_deg or -phi > v.dive_limit_deg:
                 continue
             path = flown_path(scenario, [Stop("home", home), Stop("takeoff", end), Stop("waypoint", first)], model)
             c = path.clearance_m

@@ -121,34 +121,52 @@ REPAIR_ROUNDS = 4
 
 def clearance_repair(points: np.ndarray, check) -> np.ndarray | None:
     """The route with the waypoints at both ends of every cruise leg (and at every turn) the proof
-    found too low raised by the deficit plus a metre; None when no such violation is there."""
+    found too low — on the geometric path or on the autopilot's predicted track — raised by the
+    deficit plus a metre; None when no such violation is there. A mission stop is the route point at
+    its position, so a leg of the route flown back raises the same waypoints as the leg out."""
     raised = points.copy()
     n = len(points)
-    changed = False
+    lifts: dict[int, float] = {}
     for v in check.violations:
-        if v.kind != "clearance" or not math.isfinite(v.value):
+        if v.kind not in ("clearance", "tracking") or not math.isfinite(v.value):
             continue
         lift = float(v.limit - v.value) + 1.0
         ends = [v.index] if v.element == "waypoint" else [v.index - 1, v.index]
         for k in ends:
             # mission stops → route points: the route's interior waypoints only (not S, T)
-            j = _route_index(check, k)
+            j = _route_index(check, k, points)
             if j is not None and 0 < j < n - 1:
-                raised[j, 2] += lift
-                changed = True
-    return raised if changed else None
+                lifts[j] = max(lifts.get(j, 0.0), lift)
+    for j, lift in lifts.items():
+        raised[j, 2] += lift
+    return raised if lifts else None
 
 
-def _route_index(check, stop: int) -> int | None:
-    """The route point behind mission stop `stop` (by its label "item K WAYPOINT": item K - 1 is route
-    point K, the takeoff being item 0), or None for home, the takeoff and the ending's stops."""
+def _repair_helped(trial, check) -> bool:
+    """A repaired route is kept only where it breaks no other limit than before (a raised waypoint can
+    steepen a neighbouring leg past its climb or dive limit) and has fewer low legs, or as many, less
+    low."""
+    def tally(report):
+        low = [v for v in report.violations if v.kind in ("clearance", "tracking")]
+        other = len(report.violations) - len(low)
+        return other, len(low), min((v.value - v.limit for v in low), default=0.0)
+
+    other1, low1, worst1 = tally(trial)
+    other0, low0, worst0 = tally(check)
+    return other1 <= other0 and (low1 < low0 or (low1 == low0 and worst1 > worst0))
+
+
+def _route_index(check, stop: int, points: np.ndarray) -> int | None:
+    """The route point behind mission stop `stop`: the one at its position (within 0.5 m), or None
+    for home, the takeoff and the ending's own stops."""
     labels = check.labels or []
-    if not 0 <= stop < len(labels):
+    if check.points is None or not 0 <= stop < len(check.points) or not 0 <= stop < len(labels):
         return None
-    parts = labels[stop].split()
-    if len(parts) == 3 and parts[0] == "item" and parts[2] == "WAYPOINT":
-        return int(parts[1])
-    return None
+    if "WAYPOINT" not in labels[stop]:
+        return None
+    d = np.hypot(*(points[:, :2] - check.points[stop, :2]).T)
+    j = int(np.argmin(d))
+    return j if d[j] < 0.5 else None
 
 
 def make_failsafe_safe(scenario, mission, check, model) -> tuple[float, list[str]]:
@@ -411,8 +429,7 @@ def _built(scenario, points, build, repair: bool, notes):
                 if raised is None:
                     break
                 trial = build(raised)
-                if len(trial[3].violations) >= len(check.violations) and trial[3].min_clearance_m <= \
-                        check.min_clearance_m:
+                if not _repair_helped(trial[3], check):
                     break
                 points = raised
                 route_lla, mission, build_notes, check = trial

@@ -101,6 +101,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_turn_deg": Key(NUM, 60.0, "largest heading change at a waypoint, deg (θ_max)", 1, 180),
         "max_climb_deg": Key(NUM, 12.0, "steepest climb, deg (φ_max)", 0.5, 60),
         "max_dive_deg": Key(NUM, 12.0, "steepest dive, deg (φ_min = -max_dive_deg)", 0.5, 60),
+        "max_climb_rate_ms": Key(NUM, 5.0, "the airframe's climb-rate limit, m/s (ArduPlane TECS_CLMB_MAX, PX4 "
+                                 "FW_T_CLMB_MAX; both default 5); legs climb at most at the angle 90 % of it "
+                                 "gives at the true airspeed", 0.1, 100),
+        "max_sink_rate_ms": Key(NUM, 5.0, "the airframe's sink-rate limit, m/s (TECS_SINK_MAX, FW_T_SINK_MAX)",
+                                0.1, 100),
         "min_clearance_m": Key(NUM, 40.0, "minimum height above the terrain along every leg, m (D_safe)",
                                0, 5000),
         "takeoff_pitch_deg": Key(NUM, 15.0, "NAV_TAKEOFF minimum pitch, deg", 0, 45),
@@ -169,6 +174,9 @@ class Vehicle:
     min_clearance_m: float = 40.0
     takeoff_pitch_deg: float = 15.0
     acceptance_radius_m: float | None = None
+    max_climb_rate_ms: float = 5.0
+    max_sink_rate_ms: float = 5.0
+    ceiling_amsl_m: float = 0.0  # the highest altitude it flies (the flight space's top): set by the scenario
 
     def __post_init__(self):
         if self.acceptance_radius_m is None:
@@ -181,11 +189,36 @@ class Vehicle:
 
     @property
     def climb_rate_ms(self) -> float:
-        return self.airspeed_ms * math.sin(math.radians(self.max_climb_deg))
+        return self.max_climb_rate_ms
 
     @property
     def sink_rate_ms(self) -> float:
-        return self.airspeed_ms * math.sin(math.radians(self.max_dive_deg))
+        return self.max_sink_rate_ms
+
+    @property
+    def true_airspeed_ms(self) -> float:
+        """The cruise airspeed (an equivalent airspeed) as true airspeed at the ceiling, where it is fastest
+        (`tracking.eas2tas`)."""
+        from mission_planner.tracking import eas2tas
+
+        return self.airspeed_ms * eas2tas(self.ceiling_amsl_m)
+
+    def _rate_angle_deg(self, rate_ms: float) -> float:
+        from mission_planner.tracking import PLANNED_RATE_SHARE
+
+        return math.degrees(math.asin(min(1.0, PLANNED_RATE_SHARE * rate_ms / self.true_airspeed_ms)))
+
+    @property
+    def climb_limit_deg(self) -> float:
+        """The steepest climb a leg may ask for: max_climb_deg, or the angle PLANNED_RATE_SHARE of
+        max_climb_rate_ms gives at the true airspeed at the ceiling, whichever is shallower (issue #14:
+        TECS holds a climb rate, not an angle)."""
+        return min(self.max_climb_deg, self._rate_angle_deg(self.max_climb_rate_ms))
+
+    @property
+    def dive_limit_deg(self) -> float:
+        """The steepest descent, alike from max_dive_deg and max_sink_rate_ms."""
+        return min(self.max_dive_deg, self._rate_angle_deg(self.max_sink_rate_ms))
 
 
 @dataclass
@@ -435,7 +468,7 @@ def _resolve(data: dict, path: Path) -> Scenario:
             raise _fail(path, label, "lat/lon", [t["lat"], t["lon"]], f"outside the DEM {dem.source}")
         rally.append((float(t["lat"]), float(t["lon"]), float(t["alt_rel_m"])))
 
-    vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()})
+    vehicle = Vehicle(**{k: float(v) for k, v in vehicle_t.items()}, ceiling_amsl_m=space.z_max_m)
     params = planner_t.pop("params", None) or {}
     planner = PlannerSettings(**planner_t, params=dict(params))
     via = [n for n in points if n.startswith("goals #")]

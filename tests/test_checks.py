@@ -301,7 +301,7 @@ def test_cli_check_clean_and_violating(scenario_file, tmp_path) -> None:
             "max_dive_deg"} <= set(data)
     assert data["feasible"] is False and data["min_clearance_m"] < 0
     assert all({"kind", "index", "value", "limit"} <= set(v) for v in data["violations"])
-    assert {"clearance", "dive", "climb"} >= {v["kind"] for v in data["violations"]}
+    assert {"clearance", "tracking", "dive", "climb"} >= {v["kind"] for v in data["violations"]}
     assert any(v["kind"] == "clearance" for v in data["violations"])
 
     r = runner.invoke(main, ["check", str(scenario_file), clean, "--json"])

@@ -91,7 +91,8 @@ def test_issue_mission_through_the_ridge_is_refused(tmp_path) -> None:
     assert [v for v in data["violations"] if v.get("label") == "RTL" and v["value"] < 0]
     # Only a short climb-out is terminal, and it is reported with its length.
     (takeoff,) = data["terminal_segments"]
-    assert takeoff["phase"] == "takeoff" and 0 < takeoff["length_m"] < 500
+    # (22 m/s EAS is 24 m/s true at this ceiling: TECS's 5 m/s gives a 10.7° climb, not 12°)
+    assert takeoff["phase"] == "takeoff" and 0 < takeoff["length_m"] < 600
     png = tmp_path / "profile.png"
     r = CliRunner().invoke(main, ["profile", str(scen), str(mission), "-o", str(png)])
     assert r.exit_code == 0 and png.stat().st_size > 10_000 and "violation(s)" in r.output

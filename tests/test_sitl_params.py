@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pytest
@@ -17,12 +16,13 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def test_arduplane_params_from_vehicle():
-    v = Vehicle(airspeed_ms=18, max_bank_deg=45, max_climb_deg=12, max_dive_deg=10, acceptance_radius_m=40)
+    v = Vehicle(airspeed_ms=18, max_bank_deg=45, max_climb_deg=12, max_dive_deg=10, acceptance_radius_m=40,
+                max_climb_rate_ms=3.742, max_sink_rate_ms=3.126)
     p = derive_params(v, "arduplane")
     assert p.values == {
         "ROLL_LIMIT_DEG": 45.0,
-        "TECS_CLMB_MAX": round(18 * math.sin(math.radians(12)), 3),
-        "TECS_SINK_MAX": round(18 * math.sin(math.radians(10)), 3),
+        "TECS_CLMB_MAX": 3.742,  # the airframe's rates, not an angle: TECS limits a rate
+        "TECS_SINK_MAX": 3.126,
         "AIRSPEED_CRUISE": 18.0,
         "WP_RADIUS": 40.0,
     }
@@ -37,8 +37,8 @@ def test_px4_params_from_vehicle(tmp_path):
     v = Vehicle(airspeed_ms=15, max_bank_deg=40, max_climb_deg=12, max_dive_deg=12)
     p = derive_params(v, "px4")
     assert p.values["FW_R_LIM"] == 40.0
-    assert p.values["FW_T_CLMB_MAX"] == pytest.approx(15 * math.sin(math.radians(12)), abs=1e-3)
-    assert p.values["FW_T_SINK_MAX"] == pytest.approx(15 * math.sin(math.radians(12)), abs=1e-3)
+    assert p.values["FW_T_CLMB_MAX"] == 5.0  # the defaults of max_climb_rate_ms / max_sink_rate_ms
+    assert p.values["FW_T_SINK_MAX"] == 5.0
     assert p.values["FW_AIRSPD_TRIM"] == 15.0
     assert p.values["NAV_ACC_RAD"] == v.acceptance_radius_m
     path = p.write(tmp_path / "vehicle.params")
@@ -48,11 +48,12 @@ def test_px4_params_from_vehicle(tmp_path):
 
 
 def test_out_of_range_values_are_clamped_with_a_note():
-    v = Vehicle(airspeed_ms=30, max_bank_deg=20, max_climb_deg=40, max_dive_deg=3)
+    v = Vehicle(airspeed_ms=30, max_bank_deg=20, max_climb_deg=40, max_dive_deg=3, max_climb_rate_ms=19.3,
+                max_sink_rate_ms=1.6)
     p = derive_params(v, "px4")
     assert p.values["FW_R_LIM"] == 35.0  # PX4's minimum
-    assert p.values["FW_T_CLMB_MAX"] == 15.0  # 30 sin 40° = 19.3 → PX4's maximum
-    assert p.values["FW_T_SINK_MAX"] == 2.0  # 30 sin 3° = 1.6 → PX4's minimum
+    assert p.values["FW_T_CLMB_MAX"] == 15.0  # 19.3 → PX4's maximum
+    assert p.values["FW_T_SINK_MAX"] == 2.0  # 1.6 → PX4's minimum
     assert p.values["FW_AIRSPD_MAX"] == 37.5  # trim above SIH's 20 m/s maximum
     assert p.values["NAV_ACC_RAD"] == 200.0  # the turn radius at 20° bank, 252 m → PX4's maximum
     assert len(p.notes) == 5

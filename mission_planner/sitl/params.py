@@ -3,8 +3,8 @@
 | vehicle limit                   | ArduPlane        | PX4            |
 |---------------------------------|------------------|----------------|
 | max_bank_deg                    | ROLL_LIMIT_DEG   | FW_R_LIM       |
-| airspeed × sin(max_climb_deg)   | TECS_CLMB_MAX    | FW_T_CLMB_MAX  |
-| airspeed × sin(max_dive_deg)    | TECS_SINK_MAX    | FW_T_SINK_MAX  |
+| max_climb_rate_ms               | TECS_CLMB_MAX    | FW_T_CLMB_MAX  |
+| max_sink_rate_ms                | TECS_SINK_MAX    | FW_T_SINK_MAX  |
 | airspeed_ms                     | AIRSPEED_CRUISE  | FW_AIRSPD_TRIM |
 | acceptance_radius_m             | WP_RADIUS        | NAV_ACC_RAD    |
 | takeoff_pitch_deg               | (NAV_TAKEOFF p1) | FW_TKO_PITCH_MIN |
@@ -96,12 +96,12 @@ def derive_params(vehicle, firmware: str) -> ParamSet:
     if firmware not in FIRMWARES:
         raise MissionPlannerError(f"--sitl {firmware!r}: expected one of {', '.join(FIRMWARES)}")
     v = float(vehicle.airspeed_ms)
-    climb = v * math.sin(math.radians(float(vehicle.max_climb_deg)))
-    sink = v * math.sin(math.radians(float(vehicle.max_dive_deg)))
+    climb = float(vehicle.max_climb_rate_ms)
+    sink = float(vehicle.max_sink_rate_ms)
     bank = float(vehicle.max_bank_deg)
     radius = float(vehicle.acceptance_radius_m)
-    why_c = f"{v:g} m/s × sin {vehicle.max_climb_deg:g}°"
-    why_s = f"{v:g} m/s × sin {vehicle.max_dive_deg:g}°"
+    why_c = "max_climb_rate_ms"
+    why_s = "max_sink_rate_ms"
     notes: list[str] = []
     if firmware == "arduplane":
         values = {

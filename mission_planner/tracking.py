@@ -1,0 +1,381 @@
+"""The autopilot's tracking of a mission, simulated: the path ArduPlane actually flies (issue #14).
+
+`flight.flown_path` is the geometric model of a mission (straight legs, altitude linear from waypoint to
+waypoint, the turn arc inside each corner). An autopilot does not fly that: it switches to the next leg
+before the waypoint, climbs and sinks at most at its TECS limits, and starts each leg's altitude slope
+from where it actually is. This module flies the mission through the guidance laws of ArduPlane's own
+source, step by step (`DT_S`), for the vehicle's parameters, and returns the predicted track; `checks`
+judges it beside the geometric path.
+
+From the firmware (ArduPlane 4.7, skybrush-io/ardupilot 6a8c9b91):
+
+- **Lateral guidance**: `AP_L1_Control::update_waypoint` — L1 distance 0.3183·NAVL1_DAMPING·
+  NAVL1_PERIOD·groundspeed, lateral acceleration K_L1·V²/L1·sin ν with K_L1 = 4·damping², ν the angle
+  to the L1 point on the line prev → next (cross-track capture within ±45°); `update_loiter` for
+  circles (the capture law and the PD circle law). Bank = atan(a/g) within ROLL_LIMIT_DEG, reached
+  with a first-order roll response (`ROLL_TAU_S`); the heading turns at g·tan(bank)/V.
+- **Waypoint switching**: `Plane::verify_nav_wp` — reached at `AP_L1_Control::turn_distance`
+  (min(WP_RADIUS·EAS2TAS², L1) scaled by the turn angle / 90° below 90°, the angle from
+  `Plane::setup_turn_angle`) or when past the finish line (`Location::past_interval_finish_line`).
+  The next leg starts from the previous *planned* waypoint (`Plane::set_next_WP`: prev_WP_loc =
+  next_WP_loc, cross-tracking); the first leg after the takeoff from where the aircraft is.
+- **Altitude target**: `Plane::setup_alt_slope` / `set_offset_altitude_location` /
+  `set_target_altitude_proportion` — in AUTO the target moves linearly from the previous waypoint's
+  altitude to the next one's with the along-track proportion; a change below ALT_SLOPE_MIN (15 m)
+  is demanded at once; a climb below CLIMB_SLOPE_HGT (25 m) above home is demanded at once; when the
+  aircraft is more than ALT_SLOPE_MAXHGT (5 m) above a climbing slope, the slope is rebuilt from
+  where it is. In RTL a climb is demanded at once and a descent glides (`setup_alt_slope`, RTL case).
+- **Height control**: `AP_TECS::_update_height_demand` — the demand is rate limited to TECS_CLMB_MAX
+  up and TECS_SINK_MAX down, then low-pass filtered with TECS_HDEM_TCONST; the aircraft follows the
+  filtered demand and its rate with the energy loop's time constant TECS_TIME_CONST, never faster
+  than the fraction `climb_fraction` of the rate limits that SITL flights achieve (docs/flights.md).
+- **Speed**: AIRSPEED_CRUISE is an equivalent airspeed; the aircraft flies the true airspeed
+  EAS·EAS2TAS (ISA density at its altitude, `AP_Baro::get_EAS2TAS`) over the ground (no wind).
+
+Not modelled: wind, the takeoff climb (the track starts where `flight.takeoff_climb_end` ends it), the
+landing flare (a NAV_LAND is flown as a glide to its point). Terrain following: a terrain-frame leg's
+target is the DEM under the aircraft plus the interpolated height plus ArduPlane's look-ahead for
+rising ground, `Plane::lookahead_adjustment`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+G = 9.80665
+# The share of the TECS rate limits a leg may ask for. ArduPlane SITL held 0.93–0.98 of TECS_CLMB_MAX on
+# full-rate climbs (docs/flights.md); planning below the lowest leaves the energy loop room to catch up.
+PLANNED_RATE_SHARE = 0.90
+DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 5 Hz resolves its dynamics)
+ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
+LOITER_EXIT_DEG = 10.0
+TERRAIN_LOOKAHEAD_M = 2000.0  # TERRAIN_LOOKAHD
+TERRAIN_SPACING_M = 100.0  # TERRAIN_SPACING  # a loiter ends when the aircraft heads at the next waypoint within this
+
+
+def eas2tas(alt_amsl_m: float) -> float:
+    """sqrt(ρ₀/ρ) in the ISA troposphere (`AP_Baro::get_EAS2TAS` with the standard temperature)."""
+    t = 288.15 - 0.0065 * max(-500.0, min(alt_amsl_m, 11000.0))
+    rho = 101325.0 * (t / 288.15) ** 5.25588 / (287.053 * t)
+    return math.sqrt(1.225 / rho)
+
+
+@dataclass
+class Autopilot:
+    """The ArduPlane parameters the tracking depends on (their firmware defaults)."""
+
+    airspeed_ms: float = 18.0  # AIRSPEED_CRUISE (EAS); the project's default vehicle
+    climb_max_ms: float = 5.0  # TECS_CLMB_MAX
+    sink_max_ms: float = 5.0  # TECS_SINK_MAX
+    wp_radius_m: float = 90.0  # WP_RADIUS
+    loiter_radius_m: float = 60.0  # WP_LOITER_RAD
+    l1_period_s: float = 17.0  # NAVL1_PERIOD
+    l1_damping: float = 0.75  # NAVL1_DAMPING
+    roll_limit_deg: float = 45.0  # ROLL_LIMIT_DEG
+    alt_slope_min_m: float = 15.0  # ALT_SLOPE_MIN
+    alt_slope_maxhgt_m: float = 5.0  # ALT_SLOPE_MAXHGT
+    climb_slope_hgt_m: float = 25.0  # CLIMB_SLOPE_HGT
+    hdem_tconst_s: float = 3.0  # TECS_HDEM_TCONST
+    time_const_s: float = 5.0  # TECS_TIME_CONST
+    climb_fraction: float = 0.95  # of the rate limits, what the aircraft holds (SITL flights)
+    speed_factor: float = 1.0  # true airspeed over EAS·EAS2TAS(ISA): a warmer day, TECS's speed drift
+
+    PARAMS = {"AIRSPEED_CRUISE": "airspeed_ms", "TECS_CLMB_MAX": "climb_max_ms", "TECS_SINK_MAX": "sink_max_ms",
+              "WP_RADIUS": "wp_radius_m", "WP_LOITER_RAD": "loiter_radius_m", "NAVL1_PERIOD": "l1_period_s",
+              "NAVL1_DAMPING": "l1_damping", "ROLL_LIMIT_DEG": "roll_limit_deg", "ALT_SLOPE_MIN": "alt_slope_min_m",
+              "ALT_SLOPE_MAXHGT": "alt_slope_maxhgt_m", "CLIMB_SLOPE_HGT": "climb_slope_hgt_m",
+              "TECS_HDEM_TCONST": "hdem_tconst_s", "TECS_TIME_CONST": "time_const_s"}
+
+    def with_params(self, params: dict) -> Autopilot:
+        """This autopilot with the values of a parameter dump (names as ArduPlane's) where it has them."""
+        import dataclasses
+
+        new = {attr: abs(float(params[name])) for name, attr in self.PARAMS.items()
+               if name in params and math.isfinite(float(params[name]))}
+        return dataclasses.replace(self, **new)
+
+    @classmethod
+    def of(cls, vehicle, params: dict | None = None) -> Autopilot:
+        """The autopilot `fly` sets up for a scenario's [vehicle] (sitl.params), overridden by `params`."""
+        ap = cls(airspeed_ms=vehicle.airspeed_ms, climb_max_ms=vehicle.max_climb_rate_ms,
+                 sink_max_ms=vehicle.max_sink_rate_ms, wp_radius_m=vehicle.acceptance_radius_m,
+                 roll_limit_deg=vehicle.max_bank_deg)
+        return ap.with_params(params) if params else ap
+
+
+@dataclass
+class Track:
+    """The predicted track: time, frame x, y, z AMSL per step; the stop index each step flies toward;
+    the time each stop was reached (NaN where never)."""
+
+    t_s: np.ndarray
+    xyz: np.ndarray
+    target: np.ndarray
+    reached_s: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Sim:
+    def __init__(self, ap: Autopilot, ground_at, home_z: float):
+        self.ap = ap
+        self.ground_at = ground_at
+        self.home_z = home_z
+        self.t = 0.0
+        self.x = self.y = self.z = self.psi = self.bank = 0.0
+        self.h_in_prev = self.h_rl = self.h_lpf = None
+        self.rows: list[tuple[float, float, float, float, int]] = []
+
+    def start(self, x, y, z, psi):
+        self.x, self.y, self.z, self.psi = float(x), float(y), float(z), float(psi)
+        self.h_in_prev = self.h_rl = self.h_lpf = self.z
+
+    def speed(self) -> float:
+        return self.ap.airspeed_ms * self.ap.speed_factor * eas2tas(self.z)
+
+    def l1_dist(self, v: float) -> float:
+        return 0.3183099 * self.ap.l1_damping * self.ap.l1_period_s * v
+
+    def lat_acc_line(self, ax, ay, bx, by) -> float:
+        """`AP_L1_Control::update_waypoint` from A to B: the demanded lateral acceleration (+ left)."""
+        v = self.speed()
+        l1 = self.l1_dist(v)
+        abx, aby = bx - ax, by - ay
+        n = math.hypot(abx, aby)
+        if n < 1e-6:
+            abx, aby = bx - self.x, by - self.y
+            n = math.hypot(abx, aby)
+            if n < 1e-6:
+                return 0.0
+        abx, aby = abx / n, aby / n
+        vx, vy = v * math.cos(self.psi), v * math.sin(self.psi)
+        px, py = self.x - ax, self.y - ay
+        dist_a = math.hypot(px, py)
+        along = px * abx + py * aby
+        if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
+            ux, uy = -px / dist_a, -py / dist_a
+            nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
+        elif along > n + v * 3:
+            qx, qy = bx - self.x, by - self.y
+            d = max(math.hypot(qx, qy), 1e-6)
+            ux, uy = qx / d, qy / d
+            nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
+        else:
+            xtrack = abx * py - aby * px  # + left of the line
+            nu2 = math.atan2(abx * vy - aby * vx, abx * vx + aby * vy)
+            nu1 = math.asin(max(-0.7071, min(0.7071, xtrack / max(l1, 0.1))))
+            nu = nu1 + nu2
+        nu = max(-math.pi / 2, min(math.pi / 2, nu))
+        k = 4.0 * self.ap.l1_damping ** 2
+        return -k * v * v / l1 * math.sin(nu)  # ν + to the right of the velocity → turn left (+)
+
+    def lat_acc_loiter(self, cx, cy, radius, direction) -> float:
+        """`AP_L1_Control::update_loiter` around (cx, cy): direction +1 clockwise (ArduPlane's default)."""
+        v = self.speed()
+        l1 = self.l1_dist(v)
+        omega = 2 * math.pi / self.ap.l1_period_s
+        kx, kv = omega * omega, 2.0 * self.ap.l1_damping * omega
+        k = 4.0 * self.ap.l1_damping ** 2
+        rx, ry = self.x - cx, self.y - cy  # centre → aircraft
+        d = math.hypot(rx, ry)
+        ux, uy = (rx / d, ry / d) if d > 0.1 else (math.cos(self.psi), math.sin(self.psi))
+        vx, vy = v * math.cos(self.psi), v * math.sin(self.psi)
+        # ArduPilot works in north-east (x north, y east; cross product sign flips against east-north).
+        xtrack_cap = -(ux * vy - uy * vx)
+        ltrack_cap = -(vx * ux + vy * uy)
+        nu = max(-math.pi / 2, min(math.pi / 2, math.atan2(xtrack_cap, ltrack_cap)))
+        cap = k * v * v / l1 * math.sin(nu)
+        err = d - radius
+        pd = err * kx + (-ltrack_cap) * kv
+        tangent = xtrack_cap * direction
+        if ltrack_cap < 0 and tangent < 0:
+            pd = max(pd, 0.0)
+        ctr = tangent * tangent / max(0.5 * radius, radius + err)
+        circ = direction * (pd + ctr)
+        acc = cap if (err > 0 and direction * cap < direction * circ) else circ
+        return -acc  # ArduPilot's + is a right turn (clockwise seen from above); here + is left
+
+    def lookahead(self, b, dist: float) -> float:
+        """`Plane::lookahead_adjustment` / `AP_Terrain::lookahead`: the rise of the DEM toward the next
+        waypoint (within TERRAIN_LOOKAHD, every TERRAIN_SPACING) above a climb at half the TECS climb
+        rate, added to a terrain-following target so that the climb starts early."""
+        n = int(min(dist, TERRAIN_LOOKAHEAD_M) // TERRAIN_SPACING_M)
+        if n <= 0:
+            return 0.0
+        v = self.speed()
+        bearing = math.atan2(b[1] - self.y, b[0] - self.x)
+        s = TERRAIN_SPACING_M * np.arange(1, n + 1)
+        ahead = np.asarray(self.ground_at(self.x + s * math.cos(bearing), self.y + s * math.sin(bearing)), float)
+        rise = ahead - float(self.ground_at(self.x, self.y)) - 0.5 * self.ap.climb_max_ms / v * s
+        rise = rise[np.isfinite(rise)]
+        return float(min(max(rise.max(initial=0.0), 0.0), 1000.0))
+
+    def height(self, target: float) -> None:
+        """`AP_TECS::_update_height_demand` and the energy loop's response."""
+        ap = self.ap
+        h_in = 0.5 * (target + self.h_in_prev)
+        self.h_in_prev = target
+        up, down = ap.climb_max_ms * DT_S, ap.sink_max_ms * DT_S
+        self.h_rl = min(max(h_in, self.h_rl - down), self.h_rl + up)
+        coef = min(DT_S / (DT_S + max(ap.hdem_tconst_s, DT_S)), 1.0)
+        rate_dem = (self.h_rl - self.h_lpf) / ap.hdem_tconst_s
+        self.h_lpf = self.h_rl * coef + (1 - coef) * self.h_lpf
+        vz = rate_dem + (self.h_lpf - self.z) / ap.time_const_s
+        f = ap.climb_fraction
+        self.z += max(-ap.sink_max_ms * f, min(ap.climb_max_ms * f, vz)) * DT_S
+
+    def step(self, lat_acc: float, target_z: float, aim: int) -> None:
+        v = self.speed()
+        lim = math.radians(self.ap.roll_limit_deg)
+        bank_dem = max(-lim, min(lim, math.atan(lat_acc / G)))
+        self.bank += (bank_dem - self.bank) * min(1.0, DT_S / ROLL_TAU_S)
+        self.psi = _wrap(self.psi + G * math.tan(self.bank) / v * DT_S)
+        self.height(target_z)
+        vh = v  # the vertical speed is small beside the airspeed: the path is flown at v over the ground
+        self.x += vh * math.cos(self.psi) * DT_S
+        self.y += vh * math.sin(self.psi) * DT_S
+        self.t += DT_S
+        self.rows.append((self.t, self.x, self.y, self.z, aim))
+
+
+def _bearing(ax, ay, bx, by) -> float:
+    return math.atan2(by - ay, bx - ax)
+
+
+def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, float] | None = None,
+             first: int | None = None, max_time_s: float | None = None) -> Track:
+    """Fly `stops` (`flight.Stop`, as `checks.mission_route` makes them) through ArduPlane's guidance.
+
+    The track starts at the takeoff's end (the stop after home) on the launch course, or at `start`
+    (x, y, z, heading in radians from east, counter-clockwise) flying toward stop `first`. `ground_at`
+    (x, y) → DEM height, for terrain-frame items. It ends at a NAV_LAND's point, or one circle at home
+    after an RTL, or after the last stop."""
+    kinds = [s.kind for s in stops]
+    pts = [np.asarray(s.xyz, float) for s in stops]
+    home_z = float(pts[0][2])
+    sim = _Sim(ap, ground_at, home_z)
+    reached = np.full(len(stops), np.nan)
+    notes: list[str] = []
+    if start is None:
+        k0 = 1 if len(stops) > 1 and kinds[0] == "home" and kinds[1] == "takeoff" else 0
+        a = pts[k0]
+        prev = pts[k0 - 1] if k0 > 0 else a
+        psi = _bearing(prev[0], prev[1], a[0], a[1]) if math.hypot(*(a[:2] - prev[:2])) > 1 else \
+            _bearing(a[0], a[1], pts[k0 + 1][0], pts[k0 + 1][1])
+        sim.start(a[0], a[1], a[2], psi)
+        reached[: k0 + 1] = 0.0
+        first = k0 + 1
+    else:
+        sim.start(*start)
+        reached[: first] = 0.0
+    total = sum(math.hypot(*(pts[i][:2] - pts[i - 1][:2])) for i in range(1, len(pts)))
+    limit = max_time_s or (3.0 * total / max(ap.airspeed_ms, 1.0) + 1200.0)
+    crosstrack = False  # the first leg is flown from where the aircraft is (`Plane::set_next_WP`)
+    prev_xyz = np.array([sim.x, sim.y, sim.z])
+    k = first
+    while k < len(stops) and sim.t < limit:
+        b = pts[k]
+        kind = kinds[k]
+        if kind == "rtl":
+            _fly_rtl(sim, b, pts[0], limit)
+            reached[k] = sim.t
+            break
+        a = prev_xyz if crosstrack else np.array([sim.x, sim.y, sim.z])
+        a_z = float(prev_xyz[2])
+        nxt = next((j for j in range(k + 1, len(stops)) if kinds[j] != "rtl"), None)
+        turn = 90.0
+        if nxt is not None and kind == "waypoint":
+            turn = abs(math.degrees(_wrap(_bearing(b[0], b[1], pts[nxt][0], pts[nxt][1]) -
+                                          _bearing(a[0], a[1], b[0], b[1]))))
+        offset = float(b[2]) - a_z
+        if abs(offset) < ap.alt_slope_min_m and kind != "land":
+            offset = 0.0
+        agl_a = stops[k - 1].agl_m if k > 0 else None
+        agl_b = stops[k].agl_m
+        v = sim.speed()
+        accept = min(ap.wp_radius_m * eas2tas(sim.z) ** 2, sim.l1_dist(v))
+        accept = accept if turn >= 90 else accept * turn / 90.0
+        if kind == "land":
+            accept = 0.0
+        look, next_look = 0.0, sim.t
+        while sim.t < limit:
+            abx, aby = b[0] - a[0], b[1] - a[1]
+            d2 = abx * abx + aby * aby
+            p = 1.0 if d2 < 1e-3 else ((sim.x - a[0]) * abx + (sim.y - a[1]) * aby) / d2
+            dist = math.hypot(b[0] - sim.x, b[1] - sim.y)
+            if kind != "loiter" and (dist <= accept or p >= 1.0):
+                break
+            if kind == "loiter" and dist <= max(stops[k].radius_m, ap.loiter_radius_m) * 1.05:
+                break
+            q = max(0.0, min(1.0, p))
+            if agl_a is not None and agl_b is not None:
+                if sim.t >= next_look:
+                    look, next_look = sim.lookahead(b, dist), sim.t + 1.0
+                target = float(sim.ground_at(sim.x, sim.y)) + agl_a + (agl_b - agl_a) * q + look
+            else:
+                target = float(b[2]) - offset * (1.0 - q)
+                if offset > 0 and sim.z - home_z < ap.climb_slope_hgt_m:
+                    target = float(b[2])
+                elif offset > 0 and sim.z - target > ap.alt_slope_maxhgt_m and q < 1.0:
+                    offset = (float(b[2]) - sim.z) / max(1.0 - q, 1e-3)  # rebuilt from where it is
+                    target = float(b[2]) - offset * (1.0 - q)
+            sim.step(sim.lat_acc_line(a[0], a[1], b[0], b[1]), target, k)
+        if kind == "loiter":
+            _fly_loiter(sim, b, max(stops[k].radius_m, ap.loiter_radius_m),
+                        pts[nxt] if nxt is not None else None, k, limit)
+        reached[k] = sim.t
+        if kind == "land":
+            break
+        prev_xyz = b
+        crosstrack = True
+        k += 1
+    if sim.t >= limit:
+        notes.append(f"the simulation stopped at {limit:.0f} s before the mission's end")
+    rows = np.array(sim.rows) if sim.rows else np.zeros((0, 5))
+    return Track(rows[:, 0], rows[:, 1:4], rows[:, 4].astype(int), reached, notes)
+
+
+def _fly_loiter(sim: _Sim, centre, radius: float, nxt, k: int, limit: float) -> None:
+    """Circle (clockwise) to the loiter's altitude, then until heading at the next stop (ArduPlane
+    `verify_loiter_to_alt` / `verify_loiter_heading`), at most two circles past reaching it."""
+    z = float(centre[2])
+    swept = 0.0
+    last = math.atan2(sim.y - centre[1], sim.x - centre[0])
+    while sim.t < limit:
+        sim.step(sim.lat_acc_loiter(centre[0], centre[1], radius, 1), z, k)
+        ang = math.atan2(sim.y - centre[1], sim.x - centre[0])
+        swept += abs(_wrap(ang - last))
+        last = ang
+        if abs(sim.z - z) > 5.0 and swept < 2 * math.pi * 20:
+            continue
+        if nxt is None:
+            if swept >= 2 * math.pi:
+                return
+            continue
+        to = _bearing(sim.x, sim.y, nxt[0], nxt[1])
+        if abs(math.degrees(_wrap(to - sim.psi))) < LOITER_EXIT_DEG or swept > 4 * math.pi + 2 * math.pi:
+            return
+
+
+def _fly_rtl(sim: _Sim, rtl_xyz, home, limit: float) -> None:
+    """`Plane::do_RTL`: straight home at the RTL altitude (a climb demanded at once, a descent glided
+    over the return), then one circle of WP_LOITER_RAD there."""
+    a = np.array([sim.x, sim.y, sim.z])
+    z_rtl = float(rtl_xyz[2])
+    offset = z_rtl - float(a[2]) if sim.z > z_rtl else 0.0
+    radius = sim.ap.loiter_radius_m
+    while sim.t < limit:
+        abx, aby = home[0] - a[0], home[1] - a[1]
+        d2 = abx * abx + aby * aby
+        q = 1.0 if d2 < 1e-3 else max(0.0, min(1.0, ((sim.x - a[0]) * abx + (sim.y - a[1]) * aby) / d2))
+        if math.hypot(home[0] - sim.x, home[1] - sim.y) <= radius:
+            break
+        sim.step(sim.lat_acc_line(a[0], a[1], home[0], home[1]), z_rtl - offset * (1 - q), -1)
+    centre = np.array([home[0], home[1], z_rtl])
+    _fly_loiter(sim, centre, radius, None, -1, limit)
