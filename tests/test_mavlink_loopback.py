@@ -221,3 +221,41 @@ def test_lost_final_ack_is_not_a_false_failure():
         assert [round(i.z, 3) for i in v.incoming[-1][1]] == [300.0 + i for i in range(10)]
     finally:
         v.close()
+
+
+def test_upload_computes_calculated_above_terrain_altitudes_from_a_dem(vehicle, tmp_path):
+    """QGC's TerrainTest plan holds a 'calculated above terrain' item (AltitudeMode 3, Altitude 150) whose
+    altitude QGC never computed (param7 null). upload --dem computes it as QGC does (terrain + Altitude,
+    frame 0) and the vehicle holds that; a DEM that does not cover the item is an error naming it, exit 2,
+    before anything is sent."""
+    import numpy as np
+    import rasterio
+    from click.testing import CliRunner
+    from rasterio.transform import from_origin
+
+    from mission_planner.cli import main
+    from tests.conftest import require_shared
+
+    plan = require_shared("fixtures/plans/qgc__TerrainTest-ArduPlane.plan")
+    dem = tmp_path / "issaquah.tif"
+    z = np.full((60, 60), 600.0, np.float32) + np.arange(60, dtype=np.float32)[None, :]  # rising eastward
+    with rasterio.open(dem, "w", driver="GTiff", width=60, height=60, count=1, dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(-122.16, 47.68, 0.0025, 0.0025)) as ds:
+        ds.write(z, 1)
+    from mission_planner.cli.mavlink import fill_from_dem
+    from mission_planner.export import read_mission
+
+    mission = read_mission(plan)
+    notes = fill_from_dem(mission, str(dem))  # what upload --dem does before connecting
+    assert notes == [n for n in notes if "mission item 3: 'calculated above terrain' 150 m" in n] and notes
+    mission.items = [it for it in mission.items if it.frame != 10]  # MAVSDK serves no terrain for item 4
+    assert upload(mission, vehicle.url, home_tolerance_m=None).verified  # MAVSDK sends no HOME_POSITION
+    item = download(vehicle.url).mission.items[3]
+    col = (item.y + 122.16) / 0.0025 - 0.5  # the DEM's bilinear height under the item
+    assert item.frame in (0, 5) and item.z == pytest.approx(600.0 + col + 150.0, abs=0.05)
+    far = tmp_path / "elsewhere.tif"
+    with rasterio.open(far, "w", driver="GTiff", width=60, height=60, count=1, dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(8.0, 47.0, 0.0025, 0.0025)) as ds:
+        ds.write(z, 1)
+    r = CliRunner().invoke(main, ["upload", str(plan), "--connect", vehicle.url, "--dem", str(far)])
+    assert r.exit_code == 2 and "mission item 3" in r.output and "outside the DEM" in r.output, r.output

@@ -118,3 +118,35 @@ def test_fly_warns_where_a_leg_climbs_faster_than_the_aircraft_holds():
     warnings = climb_warnings(mission, climb_limit_ms=3.742, airspeed_ms=18.0)
     assert len(warnings) == 1 and warnings[0].startswith("item 2 → 3 climbs 419 m over 2048 m: 3.69 m/s"), warnings
     assert climb_warnings(mission, climb_limit_ms=5.0, airspeed_ms=18.0) == []  # headroom: nothing to say
+
+
+def test_px4_logs_what_validate_reads_without_touching_the_build(tmp_path):
+    """fly gives PX4 its own etc (the build's entries linked) with logging/logger_topics.txt: every topic the
+    ULog reader uses is listed, at most at 10 Hz, and the build's etc is not written."""
+    import inspect
+
+    from mission_planner.logs import readers
+    from mission_planner.sitl.runner import PX4_LOGGED_TOPICS, Home, SitlProcess
+
+    build = tmp_path / "build"
+    (build / "bin").mkdir(parents=True)
+    (build / "bin" / "px4").write_text("")
+    for d in ("init.d-posix", "init.d", "extras"):
+        (build / "etc" / d).mkdir(parents=True)
+    before = sorted(p.name for p in (build / "etc").iterdir())
+    work = tmp_path / "run"
+    work.mkdir()
+    proc = SitlProcess("px4", build / "bin" / "px4", Home(36.6, -84.38, 471.0, 44.0), work,
+                       derive_params(Vehicle(), "px4"))
+    cmd, _ = proc.command()
+    etc = Path(cmd[cmd.index("-d") + 1])
+    assert etc == work / "etc" and (etc / "init.d-posix").resolve() == (build / "etc" / "init.d-posix").resolve()
+    listed = {line.split()[0]: int(line.split()[1])
+              for line in (etc / "logging" / "logger_topics.txt").read_text().splitlines() if not line.startswith("#")}
+    assert listed == PX4_LOGGED_TOPICS
+    source = inspect.getsource(readers._read_ulg)
+    used = {t for t in ("vehicle_global_position", "vehicle_gps_position", "vehicle_attitude", "vehicle_status",
+                        "mission_result") if f'"{t}"' in source}
+    assert used and used <= set(listed)
+    assert all(interval == 0 or interval >= 100 for interval in listed.values())
+    assert sorted(p.name for p in (build / "etc").iterdir()) == before

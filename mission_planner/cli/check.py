@@ -19,6 +19,11 @@ def _load(scenario_path: str, mission_path: str, rtl_altitude_m: float | None = 
 
     scenario = load_scenario(scenario_path)
     mission = read_mission(mission_path)
+    from mission_planner.export.qgc_plan import fill_calculated_above_terrain
+
+    for note in fill_calculated_above_terrain(mission, lambda la, lo: scenario.terrain.elevation_latlon(
+            la, lo, strict=False), scenario.terrain.source):
+        click.echo(f"note: {note}", err=True)
     model = FlightModel.for_mission(scenario, mission, firmware=firmware, rtl_altitude_m=rtl_altitude_m)
     return scenario, check_mission(scenario, mission, model)
 

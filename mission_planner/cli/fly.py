@@ -49,6 +49,11 @@ def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_ti
 
     scenario = load_scenario(scenario_path)
     mission = read_mission(plan_path)
+    from mission_planner.export.qgc_plan import fill_calculated_above_terrain
+
+    for note in fill_calculated_above_terrain(mission, lambda la, lo: scenario.terrain.elevation_latlon(
+            la, lo, strict=False), scenario.terrain.source):
+        click.echo(f"note: {note}", err=True)
     out = Path(out_dir) if out_dir else Path(f"{Path(plan_path).stem}-{sitl or 'flight'}")
     show = sys.stderr.isatty() if progress is None else progress
     if sitl is not None and os.environ.get(NETNS_ENV) != "1":

@@ -24,6 +24,16 @@ _heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=FiniteRange
                           "(at most --timeout)")
 
 
+def fill_from_dem(mission, dem: str) -> list[str]:
+    """`export.qgc_plan.fill_calculated_above_terrain` from the DEM file `dem`."""
+    from mission_planner.export.qgc_plan import fill_calculated_above_terrain
+    from mission_planner.terrain import Terrain, open_dem
+
+    terrain = Terrain.from_dem(open_dem(dem))
+    return fill_calculated_above_terrain(mission, lambda la, lo: terrain.elevation_latlon(la, lo, strict=False),
+                                         dem)
+
+
 @click.command()
 @click.argument("plan", type=click.Path(dir_okay=False))
 @_connect
@@ -44,9 +54,13 @@ _heartbeat = click.option("--heartbeat-timeout", "heartbeat_s", type=FiniteRange
 @click.option("--set-rtl-altitude", "rtl_altitude_m", type=FiniteRange(min=0.0, max=10000.0), default=None,
               help="set the vehicle's RTL altitude above home, m (ArduPlane RTL_ALTITUDE, PX4 RTL_RETURN_ALT) and "
               "read it back; `plan` says the altitude a safe failsafe return needs")
+@click.option("--dem", type=click.Path(dir_okay=False), default=None,
+              help="a DEM (GeoTIFF, .hgt, ...) to compute the altitude of QGroundControl 'calculated above "
+              "terrain' items QGC left uncomputed (param7 null), as QGC does: terrain + the item's Altitude")
 def upload(plan: str, url: str, baud: int | None, target_system: int | None, verify: bool,
            signing_key: str | None, allow_unsigned: bool, via: str, timeout_s: float, heartbeat_s: float,
-           home_tolerance_m: float, allow_missing_terrain: bool, rtl_altitude_m: float | None) -> None:
+           home_tolerance_m: float, allow_missing_terrain: bool, rtl_altitude_m: float | None,
+           dem: str | None) -> None:
     """Upload PLAN (.plan or .waypoints) to the autopilot at --connect and prove it arrived.
 
     Before sending: the vehicle's home altitude is compared with the plan's, and every terrain-frame
@@ -63,6 +77,9 @@ def upload(plan: str, url: str, baud: int | None, target_system: int | None, ver
     if read_mission is None:
         raise MissionFileError(f"{plan}: reading mission files is not available in this build")
     mission = read_mission(plan)
+    if dem is not None:
+        for note in fill_from_dem(mission, dem):
+            click.echo(f"note: {note}", err=True)
     result = do_upload(mission, url, baud=baud, target_system=target_system, verify=verify,
                        signing_key=signing_key, allow_unsigned=allow_unsigned, via=via, timeout_s=timeout_s,
                        heartbeat_timeout_s=heartbeat_s, home_tolerance_m=home_tolerance_m,

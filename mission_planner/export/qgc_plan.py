@@ -43,6 +43,7 @@ QGC_DEFAULT_HOVER_SPEED_MS = 5.0
 ALT_MODE_MIXED = 0
 ALT_MODE_RELATIVE = 1
 ALT_MODE_ABSOLUTE = 2
+ALT_MODE_CALC_ABOVE_TERRAIN = 3  # QGC computes the AMSL altitude from its terrain and sends frame 0
 ALT_MODE_TERRAIN_FRAME = 4
 ALT_MODE_OF_FRAME = {
     FRAME_GLOBAL: ALT_MODE_ABSOLUTE, FRAME_GLOBAL_INT: ALT_MODE_ABSOLUTE,
@@ -94,6 +95,32 @@ def amsl_altitude(item: MissionItem, home: tuple[float, float, float] | None) ->
     if mode == ALT_MODE_TERRAIN_FRAME and _is_number(known) and math.isfinite(known):
         return float(known)
     return None
+
+
+def fill_calculated_above_terrain(mission, ground_at, source: str) -> list[str]:
+    """QGC's "calculated above terrain" items (AltitudeMode 3) whose AMSL altitude QGC never computed
+    (param7 null: it had no terrain there) get it from a DEM, as QGC does from its own terrain
+    (`SimpleMissionItem::_terrainAltChanged`: AMSL = terrain + Altitude, sent in frame 0):
+    `ground_at(lat, lon)` → the DEM's height (NaN outside it). Changes `mission` in place; returns a note
+    per item filled. An item the DEM does not cover is an error naming it."""
+    notes = []
+    for k, item in enumerate(mission.items):
+        known = item.z is not None and math.isfinite(item.z)
+        if item.extra.get("AltitudeMode") != ALT_MODE_CALC_ABOVE_TERRAIN or known:
+            continue
+        above = item.extra.get("Altitude")
+        if not (_is_number(above) and math.isfinite(above)):
+            raise MissionFileError(f"mission item {k}: 'calculated above terrain' without an Altitude to compute from")
+        ground = float(ground_at(item.x, item.y))
+        if not math.isfinite(ground):
+            raise MissionFileError(f"mission item {k}: 'calculated above terrain' at {item.x:.6f}, {item.y:.6f}, "
+                                   f"outside the DEM {source} (or on a void): its altitude cannot be computed")
+        item.z = ground + float(above)
+        item.frame = 0
+        item.extra["AMSLAltAboveTerrain"] = item.z
+        notes.append(f"mission item {k}: 'calculated above terrain' {float(above):g} m over the DEM's "
+                     f"{ground:.1f} m → {item.z:.1f} m AMSL (frame 0), as QGroundControl computes it")
+    return notes
 
 
 def is_item_passthrough(entry: tuple[int, dict[str, Any]]) -> bool:

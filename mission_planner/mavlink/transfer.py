@@ -155,7 +155,8 @@ def _refuse_what_ardupilot_refuses(lists: dict[int, list[WireItem]]) -> None:
                 name = MAV.enums["MAV_CMD"][w.command].name if w.command in MAV.enums["MAV_CMD"] else str(w.command)
                 where = f"mission item {seq - 1} (seq {seq})" if mtype == MISSION_TYPE_MISSION else \
                     f"{MISSION_TYPE_NAMES[mtype]} item {seq}"
-                hint = ("let QGroundControl compute the 'calculated above terrain' altitude, or give one"
+                hint = ("upload --dem computes a 'calculated above terrain' altitude from a DEM, as QGroundControl "
+                        "does; or give one"
                         if "altitude" in why else "give the parameter a value in the plan")
                 raise MissionFileError(f"{where}, {name}: {why}; ArduPilot would refuse it mid-upload, so nothing "
                                        f"was sent ({hint})")

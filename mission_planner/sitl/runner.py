@@ -99,6 +99,37 @@ def px4_etc(binary: Path) -> Path:
     return path
 
 
+# What `fly` has PX4's logger record (interval ms; 0: every update): what `validate` reads
+# (`logs.readers._read_ulg`: position, attitude, arming and mode, mission progress) and what explains a
+# flight (setpoints, TECS, the estimator's local position, home, landing, failsafes), instead of the
+# default profile's hundreds of topics (a 15-minute SIH flight logged 1.9 GB). PX4's logger takes a
+# topic list from <storage>/etc/logging/logger_topics.txt in place of SDLOG_PROFILE when that file
+# exists (`LoggedTopics::initialize_logged_topics`, `add_topics_from_file`: "<topic> [<interval>
+# [<instance>]]" per line).
+PX4_LOGGED_TOPICS = {
+    "vehicle_global_position": 100, "vehicle_gps_position": 200, "vehicle_attitude": 100,
+    "vehicle_status": 200, "mission_result": 0, "vehicle_local_position": 200,
+    "position_setpoint_triplet": 500, "tecs_status": 200, "vehicle_land_detected": 0, "home_position": 0,
+    "failsafe_flags": 1000, "airspeed_validated": 500, "vehicle_command": 0, "vehicle_command_ack": 0,
+}
+
+
+def px4_etc_with_logging(etc: Path, workdir: Path) -> Path:
+    """A copy of PX4's `etc` for one run: its entries linked, plus logging/logger_topics.txt
+    (PX4_LOGGED_TOPICS). PX4 links the rootfs's `etc` to the folder given with -d, so the build's own
+    `etc` is never written."""
+    own = workdir / "etc"
+    own.mkdir(exist_ok=True)
+    for entry in etc.iterdir():
+        if entry.name != "logging" and not (own / entry.name).exists():
+            (own / entry.name).symlink_to(entry.resolve())
+    (own / "logging").mkdir(exist_ok=True)
+    lines = ["# written by mission-planner fly: what validate reads, at these intervals (ms)"]
+    lines += [f"{topic} {interval}" for topic, interval in PX4_LOGGED_TOPICS.items()]
+    (own / "logging" / "logger_topics.txt").write_text("\n".join(lines) + "\n")
+    return own
+
+
 # --- home -----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Home:
@@ -235,7 +266,7 @@ class SitlProcess:
             cmd = [str(self.binary), "--model", "plane", "--speedup", "1", "--defaults",
                    f"{defaults},{self.param_file}", "--home", self.home.arg(), "-I0"]
             return cmd, {}
-        etc = px4_etc(self.binary)
+        etc = px4_etc_with_logging(px4_etc(self.binary), self.workdir)
         self.param_file = self.params.write(self.workdir / "vehicle.params")
         env = {"PX4_SIMULATOR": "sihsim", "PX4_SIM_MODEL": "sihsim_airplane", "PX4_SYS_AUTOSTART": "10041",
                "PX4_HOME_LAT": f"{self.home.lat:.7f}", "PX4_HOME_LON": f"{self.home.lon:.7f}",
