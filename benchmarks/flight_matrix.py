@@ -95,9 +95,43 @@ def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
     row["reached"] = f"{len(v.get('waypoints_reached', []))}/{len(v.get('waypoints_expected', []))}"
     row["verdict"] = v.get("verdict")
     row["reasons"] = v.get("reasons", [])
-    p, f = row.get("predicted_min_clearance_m"), row["flown_min_clearance_m"]
-    row["diff_m"] = None if p is None or f is None else round(f - p, 1)
+    _predicted_legs(row, scenario, plan, legs)
     return row
+
+
+def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict]) -> None:
+    """The predicted track of the mission as this checkout's proof makes it (`check_mission`), leg by leg
+    beside the flown legs (validate's, seq a → b against the prediction's leg ending at stop b): the
+    minimum over the waypoint legs both have, their difference, and the spread of the per-leg differences."""
+    import statistics
+
+    from mission_planner.checks import check_mission
+    from mission_planner.export import read_mission
+    from mission_planner.flight import FlightModel
+    from mission_planner.scenario import load_scenario
+
+    scen, mission = load_scenario(scenario), read_mission(plan)
+    parm = plan.parent / "flight" / "vehicle.parm"  # what fly set on the SITL: predict with it
+    params = {ln.split()[0]: float(ln.split()[1]) for ln in parm.read_text().splitlines()
+              if ln.strip() and not ln.startswith("#")} if parm.exists() else None
+    model = FlightModel.for_mission(scen, mission)
+    model.autopilot_params = params
+    report = check_mission(scen, mission, model, failsafe=False)
+    if report.predicted is None:
+        return
+    row["predicted_min_clearance_m"] = report.predicted["min_clearance_m"]
+    predicted = {r["leg"]: r["min_clearance_m"] for r in report.predicted["legs"] if r["min_clearance_m"] is not None}
+    flown = {leg["to_seq"]: leg["min_clearance_m"] for leg in flown_legs if leg.get("min_clearance_m") is not None}
+    both = sorted(set(predicted) & set(flown))
+    if not both:
+        return
+    row["predicted_legs_min_m"] = round(min(predicted[k] for k in both), 1)
+    row["flown_legs_min_m"] = round(min(flown[k] for k in both), 1)
+    row["diff_m"] = round(row["flown_legs_min_m"] - row["predicted_legs_min_m"], 1)
+    per_leg = [abs(flown[k] - predicted[k]) for k in both]
+    row["legs_compared"] = len(both)
+    row["leg_abs_diff_median_m"] = round(statistics.median(per_leg), 1)
+    row["leg_abs_diff_max_m"] = round(max(per_leg), 1)
 
 
 def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:
@@ -124,14 +158,15 @@ def _fmt(v, nd=1):
 
 
 def table(rows: list[dict]) -> list[str]:
-    lines = ["| mission | firmware | proof min clearance m | predicted m | flown min clearance m | "
-             "flown − predicted m | flown, cruise legs m | max cross-track m | reached | verdict |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mission | firmware | proof min clearance m | predicted, waypoint legs m | flown, waypoint legs m | "
+             "flown − predicted m | per-leg abs diff median / max m | flown min clearance m | max cross-track m | "
+             "reached | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        spread = "—" if r.get("leg_abs_diff_median_m") is None else \
+            f"{r['leg_abs_diff_median_m']:.1f} / {r['leg_abs_diff_max_m']:.1f}"
         lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('proof_min_clearance_m'))} | "
-                     f"{_fmt(r.get('predicted_min_clearance_m'))} | "
-                     f"{_fmt(r.get('flown_min_clearance_m'))} | {_fmt(r.get('diff_m'))} | "
-                     f"{_fmt(r.get('flown_cruise_min_clearance_m'))} | "
+                     f"{_fmt(r.get('predicted_legs_min_m'))} | {_fmt(r.get('flown_legs_min_m'))} | "
+                     f"{_fmt(r.get('diff_m'))} | {spread} | {_fmt(r.get('flown_min_clearance_m'))} | "
                      f"{_fmt(r.get('max_cross_track_m'), 0)} | {r.get('reached', '—')} | {r.get('verdict')} |")
     return lines
 
@@ -145,7 +180,13 @@ def summary(rows: list[dict]) -> list[str]:
     out = [f"flights: {len(rows)}, flown and validated: {len(flown)}",
            f"every item reached: {len(done)}/{len(flown)} (target: all)",
            f"flown clearance >= min_clearance_m: {len(limit)}/{len(flown)} (target: all)",
-           f"|flown - predicted| <= {TARGET_DIFF_M:g} m: {len(close)}/{len(flown)} (target: all)"]
+           f"|flown - predicted| <= {TARGET_DIFF_M:g} m on the waypoint legs: {len(close)}/{len(flown)} (target: all)"]
+    spread = [r for r in flown if r.get("leg_abs_diff_median_m") is not None]
+    if spread:
+        legs = sum(r["legs_compared"] for r in spread)
+        out.append(f"per leg, |flown - predicted| minimum clearance: median of the flights' medians "
+                   f"{sorted(r['leg_abs_diff_median_m'] for r in spread)[len(spread) // 2]:.1f} m, largest "
+                   f"{max(r['leg_abs_diff_max_m'] for r in spread):.1f} m over {legs} legs")
     if diffs:
         out.append(f"flown - predicted: min {diffs[0]:+.1f} m, median {diffs[len(diffs) // 2]:+.1f} m, "
                    f"max {diffs[-1]:+.1f} m")

@@ -312,7 +312,8 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     altitude slopes and TECS limits) judged against min_clearance_m, one "tracking" violation per leg
     that comes lower; the last descent into a NAV_LAND below min_clearance_m is terminal (its floor is
     the geometric model's, judged there). Returns the report's `predicted` section, or None where the
-    firmware's tracking is not modelled (PX4) or the route leaves the DEM."""
+    firmware's tracking is not modelled (PX4) or the route leaves the DEM. Per waypoint: its planned and
+    predicted altitude where it is reached, their difference, and the leg's predicted minimum clearance."""
     from mission_planner import tracking
     from mission_planner.flight import leading_run_below
 
@@ -320,8 +321,8 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
         return None
     v = scenario.vehicle
     terrain = scenario.terrain
-    track = tracking.simulate(stops, tracking.Autopilot.of(v),
-                              lambda x, y: terrain.elevation(x, y, strict=False))
+    ap = tracking.Autopilot.of(v, model.autopilot_params)
+    track = tracking.simulate(stops, ap, lambda x, y: terrain.elevation(x, y, strict=False))
     if not len(track.t_s):
         return None
     ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)
@@ -357,10 +358,11 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
         if s.kind in ("home", "takeoff", "rtl") or not math.isfinite(track.reached_s[k]) or track.reached_s[k] <= 0:
             continue
         i = min(int(np.searchsorted(track.t_s, track.reached_s[k])), len(track.t_s) - 1)
+        on = judged & (leg == k)
         rows.append({"leg": k, "label": _label(labels, k).strip(" ()") or str(k),
                      "planned_m": round(float(s.xyz[2]), 1), "predicted_m": round(float(track.xyz[i, 2]), 1),
-                     "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1)})
-    ap = tracking.Autopilot.of(v)
+                     "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1),
+                     "min_clearance_m": _num(clearance[on].min()) if on.any() else None})
     return {"model": f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
                      f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s",
             **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}

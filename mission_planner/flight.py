@@ -103,6 +103,9 @@ class FlightModel:
     launch_heading_deg: float | None = None  # None: the bearing to the first waypoint after the takeoff
     rtl_altitude_m: float | None = None  # above home; None: the firmware's default
     vertical_error_m: float = 10.0
+    # The autopilot's parameters where known (ArduPlane names: TECS_CLMB_MAX, WP_RADIUS, NAVL1_PERIOD...):
+    # the predicted track (`tracking`) flies with them instead of those the scenario's vehicle derives.
+    autopilot_params: dict[str, float] | None = None
 
     @property
     def rtl_m(self) -> float:

@@ -46,8 +46,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 G = 9.80665
-# The share of the TECS rate limits a leg may ask for. ArduPlane SITL held 0.93–0.98 of TECS_CLMB_MAX on
-# full-rate climbs (docs/flights.md); planning below the lowest leaves the energy loop room to catch up.
+# The share of the TECS rate limits the aircraft holds in a saturated climb or descent: ArduPlane SITL
+# held 0.93–0.98 of TECS_CLMB_MAX (10th percentile 0.93, docs/flights.md); the prediction takes the low end.
+HELD_RATE_SHARE = 0.93
+# The share of the TECS rate limits a leg may ask for: below what is held, so that the energy loop has
+# room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
 DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 5 Hz resolves its dynamics)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
@@ -80,7 +83,7 @@ class Autopilot:
     climb_slope_hgt_m: float = 25.0  # CLIMB_SLOPE_HGT
     hdem_tconst_s: float = 3.0  # TECS_HDEM_TCONST
     time_const_s: float = 5.0  # TECS_TIME_CONST
-    climb_fraction: float = 0.95  # of the rate limits, what the aircraft holds (SITL flights)
+    climb_fraction: float = HELD_RATE_SHARE  # of the rate limits, what the aircraft holds (SITL flights)
     speed_factor: float = 1.0  # true airspeed over EAS·EAS2TAS(ISA): a warmer day, TECS's speed drift
 
     PARAMS = {"AIRSPEED_CRUISE": "airspeed_ms", "TECS_CLMB_MAX": "climb_max_ms", "TECS_SINK_MAX": "sink_max_ms",

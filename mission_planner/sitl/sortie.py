@@ -49,6 +49,7 @@ from mission_planner.mission import (
 from mission_planner.sitl.params import derive_params
 from mission_planner.sitl.runner import SitlProcess, home_for, require_binary
 from mission_planner.sitl.terrain_server import TerrainServer
+from mission_planner.tracking import HELD_RATE_SHARE
 
 MAV = mavutil.mavlink
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
@@ -121,9 +122,9 @@ def mission_warnings(mission: Mission, firmware: str) -> list[str]:
 
 
 # The share of its climb-rate limit (TECS_CLMB_MAX / FW_T_CLMB_MAX) an aircraft holds where the height
-# demand asks for the limit: 0.93 is the 10th percentile of ArduPlane SITL's saturated climbs
-# (docs/flights.md), where legs asking for more ended tens of metres below the planned line.
-HELD_CLIMB_SHARE = 0.93
+# demand asks for the limit (`tracking.HELD_RATE_SHARE`: the 10th percentile of ArduPlane SITL's saturated
+# climbs, docs/flights.md), where legs asking for more ended tens of metres below the planned line.
+HELD_CLIMB_SHARE = HELD_RATE_SHARE
 CLIMB_PARAMS = {"ardupilot": ("TECS_CLMB_MAX", "AIRSPEED_CRUISE"), "px4": ("FW_T_CLMB_MAX", "FW_AIRSPD_TRIM")}
 
 
