@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -37,6 +38,26 @@ class SegmentMetrics:
     under: np.ndarray  # dividing points at or below the terrain (u_i)
     slope_bad: np.ndarray  # 1 where the flight-path angle is outside [φ_min, φ_max] (b_i)
     turn_bad: np.ndarray  # 1 where the heading change at W_i exceeds θ_max (a_i)
+
+
+MIN_PARTICLES_PER_JOB = 8  # below this a thread's start-up costs more than it saves
+_POOLS: dict[int, Any] = {}
+
+
+def _chunks(m: int, jobs: int) -> list[tuple[int, int]]:
+    """Contiguous particle ranges for `jobs` threads (fewer where the swarm is small)."""
+    n = max(1, min(int(jobs), m // MIN_PARTICLES_PER_JOB))
+    edges = [round(i * m / n) for i in range(n + 1)]
+    return [(edges[i], edges[i + 1]) for i in range(n)]
+
+
+def _pool(n: int):
+    """One thread pool per size, kept for the process."""
+    if n not in _POOLS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="swarm")
+    return _POOLS[n]
 
 
 class Problem:
@@ -79,6 +100,7 @@ class Problem:
         cmap, rmap, mx0, my0, mstep, z = scenario.terrain.kernel_args
         self.terrain_args = (cmap, rmap, mx0, my0, mstep, np.ascontiguousarray(z, dtype=np.float32))
         self._tgrid = threat_grid(self.threats)
+        self.jobs = 1  # threads measuring the swarm (`plan --jobs`); the figures do not depend on it
 
     # --- routes -----------------------------------------------------------------------------------
     def full(self, routes: np.ndarray) -> np.ndarray:
@@ -110,14 +132,24 @@ class Problem:
         turn = np.empty((m, max(npts - 2, 0)))
         if known is None:
             known = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))
-        mask, k_inside, k_under = known
-        _segment_kernel(pts, self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
-                        self.phi_max, self.max_turn_rad, *self.terrain_args, np.ascontiguousarray(mask, dtype=np.bool_),
-                        np.ascontiguousarray(k_inside, dtype=np.float64),
-                        np.ascontiguousarray(k_under, dtype=np.float64), length, alt, inside, under, slope, turn)
-        if len(self.zones):
-            swarm_penetration(pts, self.turn_radius_m, *self.zones.args(), np.ascontiguousarray(mask, dtype=np.bool_),
-                              inside)
+        mask = np.ascontiguousarray(known[0], dtype=np.bool_)
+        k_inside = np.ascontiguousarray(known[1], dtype=np.float64)
+        k_under = np.ascontiguousarray(known[2], dtype=np.float64)
+
+        def measure(a: int, b: int) -> None:
+            # Particles a..b: each route is measured on its own, so a split gives the same figures.
+            part = (slice(a, b),) if mask.shape[0] else (slice(0, 0),)
+            _segment_kernel(pts[a:b], self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
+                            self.phi_max, self.max_turn_rad, *self.terrain_args, mask[part], k_inside[part],
+                            k_under[part], length[a:b], alt[a:b], inside[a:b], under[a:b], slope[a:b], turn[a:b])
+            if len(self.zones):
+                swarm_penetration(pts[a:b], self.turn_radius_m, *self.zones.args(), mask[part], inside[a:b])
+
+        chunks = _chunks(m, self.jobs)
+        if len(chunks) == 1:
+            measure(0, m)
+        else:  # the kernels release the GIL (nogil): threads over particles
+            list(_pool(len(chunks)).map(lambda ab: measure(*ab), chunks))
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:

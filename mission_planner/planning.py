@@ -242,7 +242,7 @@ def user_rally_items(scenario) -> list:
     return [rally_item(lat, lon, alt) for lat, lon, alt in scenario.rally]
 
 
-def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False, last=None):
+def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = False, last=None, jobs: int = 1):
     """The optimiser on each leg between consecutive goals ([[goals]]; one leg without them), each with
     the scenario's [planner] settings and seed + leg index. Returns (result, points S..T with the goals
     in them, indices of the intermediate goals, dividing points, collision clearance). `home_leg` plans
@@ -266,6 +266,7 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
             scenario, start=np.asarray(stops[k], float), goal=np.asarray(stops[k + 1], float), via=np.zeros((0, 3)),
             planner=dataclasses.replace(pl, seed=pl.seed + k))
         problem = build_problem(leg, paper_collision)
+        problem.jobs = jobs
         c, d = problem.clearance_m, problem.divisions
         clearance = c if clearance is None else min(clearance, c)
         divisions_used = d if divisions_used is None else max(divisions_used, d)
@@ -323,11 +324,12 @@ def goal_stops(scenario, points: np.ndarray, goal_idx: list[int]) -> dict[int, t
 
 def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: str,
                paper_collision: bool = False, callback=None, repair: bool = True, fence: bool = False,
-               fence_threats: bool = False) -> PlanResult:
+               fence_threats: bool = False, jobs: int = 1) -> PlanResult:
     """Plan, build and prove a mission for `scenario` with its [planner] settings (see the module):
     optimise each leg, thin the route, choose the takeoff, build the mission and prove it as flown
     (repairing low legs), make the failsafe return safe, report. `fence` writes the scenario's no-fly
-    zones as the mission's geofence (and `fence_threats` the threats as circles); see `fence_scenario`."""
+    zones as the mission's geofence (and `fence_threats` the threats as circles); see `fence_scenario`.
+    `jobs` threads measure the swarm (the route does not depend on it)."""
     from mission_planner.export.builder import DEFAULT_ENDING
     from mission_planner.flight import FlightModel
 
@@ -338,7 +340,7 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     # With [[goals]], an RTL ending comes home over a planned last leg (not the whole route flown back).
     home_leg = len(np.asarray(scenario.via).reshape(-1, 3)) > 0 and (ending or DEFAULT_ENDING.get(firmware)) == "rtl"
     result, points, goal_idx, divisions_used, clearance = _optimise_legs(
-        scenario, paper_collision, callback, home_leg, None if landing is None else landing.centre)
+        scenario, paper_collision, callback, home_leg, None if landing is None else landing.centre, jobs)
     if not np.all(np.isfinite(points)):
         raise MissionPlannerError("the optimizer returned a non-finite route")
     notes: list[str] = [f"terrain: {n}" for n in scenario.terrain.dem.notes]

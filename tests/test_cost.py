@@ -292,3 +292,28 @@ def test_a_violation_raises_only_the_groups_that_see_it(flat) -> None:
     for k in (2, 3, 4):
         assert gc[0, k] == pytest.approx(window_cost(p, route, max(k + 1 - 2, 0), min(k + 1 + 2, 8)))
     assert math.isclose(p.group_costs(route[None], 1)[0, 0], p.evaluate(route[None])[0][0])
+
+
+def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem):
+    """plan --jobs N: threads over particles (the kernels release the GIL) give bit-identical segment
+    figures for every split, with and without reused segments, and the same DCA*PSO route."""
+    from mission_planner.optimizers import run_optimizer
+
+    sc = make_scenario(flat_dem, threats=[{"lat": 45.11, "lon": 15.05, "alt_amsl_m": 200.0, "radius_m": 800.0}])
+    problem = Problem(sc, n_waypoints=6)
+    rng = np.random.default_rng(7)
+    routes = problem.lower + rng.random((53, 6, 3)) * (problem.upper - problem.lower)
+    base = problem.metrics(routes)
+    mask = rng.random((53, 7)) < 0.5
+    reused = problem.metrics(routes, (mask, base.inside, base.under))
+    for jobs in (2, 3, 6):
+        problem.jobs = jobs
+        for got, want in ((problem.metrics(routes), base), (problem.metrics(routes, (mask, base.inside, base.under)),
+                                                            reused)):
+            for name in ("length", "altitude", "inside", "under", "slope_bad", "turn_bad"):
+                assert np.array_equal(getattr(got, name), getattr(want, name)), (jobs, name)
+    runs = []
+    for jobs in (1, 4):
+        problem.jobs = jobs
+        runs.append(run_optimizer("dcastar-pso", problem, seed=3, iterations=15, particles=40))
+    assert np.array_equal(runs[0].route, runs[1].route) and runs[0].cost == runs[1].cost

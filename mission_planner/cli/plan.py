@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -68,10 +69,12 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               "MAVLink fence has no floor or ceiling, so they are then avoided at every altitude.")
 @click.option("--fence-from-threats", is_flag=True,
               help="Also fence each threat as an exclusion circle of its radius (avoided at every altitude).")
+@click.option("--jobs", type=click.IntRange(1, 1024), default=None,
+              help="Threads measuring the swarm (default: every core). The route is the same for any number.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
-         fence_from_threats, progress):
+         fence_from_threats, jobs, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -91,7 +94,8 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     with _progress_bar(scenario.planner, sys.stderr.isatty() if progress is None else progress) as callback:
         planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
                              altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
-                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats)
+                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats,
+                             jobs=jobs or os.cpu_count() or 1)
     mission, report = planned.mission, planned.report
     report["mission"].update({"file": str(output), "format": fmt})
     written = False
