@@ -33,7 +33,8 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=timeout)
 
 
-def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path) -> dict:
+def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path,
+            takeoff_heading: float | None = None) -> dict:
     """Plan, fly and validate one mission; the row of the table."""
     name = f"{scenario.stem}-s{seed}-{frame}-{ending}-{sitl}"
     work = out / name
@@ -43,8 +44,9 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
            "firmware": firmware}
     plan, report = work / "mission.plan", work / "plan.json"
     started = time.monotonic()
+    heading = [] if takeoff_heading is None else ["--takeoff-heading", takeoff_heading]
     res = _cli("plan", scenario, "-o", plan, "--seed", seed, "--altitude-frame", frame, "--ending", ending,
-               "--firmware", firmware, "--report", report, "--no-progress", timeout=600)
+               "--firmware", firmware, "--report", report, "--no-progress", *heading, timeout=600)
     rep = json.loads(report.read_text()) if report.exists() else {}
     row.update(_planned(rep))
     if res.returncode != 0:
@@ -201,6 +203,8 @@ def main() -> None:
     ap.add_argument("--endings", nargs="+", default=["rtl"], choices=["rtl", "land", "loiter"])
     ap.add_argument("--sitl", default="arduplane", choices=["arduplane", "px4"])
     ap.add_argument("--speedup", type=float, default=20.0)
+    ap.add_argument("--takeoff-heading", type=float, default=None,
+                    help="plan --takeoff-heading (default with --sitl px4: 0, since PX4 SIH starts facing north)")
     ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
     ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
     ap.add_argument("--rejudge", action="store_true", help="fly nothing: validate the flights already in --out")
@@ -220,7 +224,9 @@ def main() -> None:
                 for ending in args.endings:
                     if args.sitl == "px4" and frame == "terrain":
                         continue  # PX4 has no terrain frame
-                    row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out)
+                    heading = args.takeoff_heading if args.takeoff_heading is not None else \
+                        (0.0 if args.sitl == "px4" else None)
+                    row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out, heading)
                     rows.append(row)
                     with results.open("a") as fh:
                         fh.write(json.dumps(row) + "\n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -150,3 +151,20 @@ def test_px4_logs_what_validate_reads_without_touching_the_build(tmp_path):
     assert used and used <= set(listed)
     assert all(interval == 0 or interval >= 100 for interval in listed.values())
     assert sorted(p.name for p in (build / "etc").iterdir()) == before
+
+
+def test_fly_warns_where_px4_sih_would_launch_off_the_planned_heading():
+    """PX4 SIH starts facing north: a takeoff placed toward 232° is warned about, one toward 5° is not."""
+    from mission_planner.geodesy import offset_latlon
+    from mission_planner.mission import NAV_TAKEOFF
+    from mission_planner.sitl.sortie import sih_heading_warning
+
+    def with_takeoff(bearing: float) -> Mission:
+        lat, lon = offset_latlon(36.6, -84.38, 400 * math.sin(math.radians(bearing)),
+                                 400 * math.cos(math.radians(bearing)))
+        return Mission(items=[MissionItem(NAV_TAKEOFF, 3, (15.0, 0, 0, 0), lat, lon, 80.0)], home=(36.6, -84.38, 471.0))
+
+    warning = sih_heading_warning(with_takeoff(232.0), 36.6, -84.38)
+    assert warning and "toward 232°" in warning and "takeoff_heading_deg = 0" in warning
+    assert sih_heading_warning(with_takeoff(5.0), 36.6, -84.38) is None
+    assert sih_heading_warning(with_takeoff(352.0), 36.6, -84.38) is None

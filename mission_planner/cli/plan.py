@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from mission_planner.cli.options import OutputFile
+from mission_planner.cli.options import FiniteRange, OutputFile
 
 
 def _parse_params(values: tuple[str, ...]) -> dict:
@@ -69,12 +69,15 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               "MAVLink fence has no floor or ceiling, so they are then avoided at every altitude.")
 @click.option("--fence-from-threats", is_flag=True,
               help="Also fence each threat as an exclusion circle of its radius (avoided at every altitude).")
+@click.option("--takeoff-heading", "takeoff_heading_deg", type=FiniteRange(min=0.0, max=360.0), default=None,
+              help="Launch heading, degrees true ([mission] takeoff_heading_deg): the takeoff climbs out on it "
+              "(PX4 SIH always starts facing north: 0 flies there as proven).")
 @click.option("--jobs", type=click.IntRange(1, 1024), default=None,
               help="Threads measuring the swarm (default: every core). The route is the same for any number.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
-         fence_from_threats, jobs, progress):
+         fence_from_threats, takeoff_heading_deg, jobs, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -90,6 +93,11 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     if (fence or fence_from_threats) and fmt != "plan":
         raise click.BadParameter(f"a {fmt} file holds no geofence; write a .plan (or upload the mission)",
                                  param_hint="--fence")
+    if takeoff_heading_deg is not None:
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, mission=dataclasses.replace(
+            scenario.mission, takeoff_heading_deg=float(takeoff_heading_deg) % 360.0))
     ms = scenario.mission
     with _progress_bar(scenario.planner, sys.stderr.isatty() if progress is None else progress) as callback:
         planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,

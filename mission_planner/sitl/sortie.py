@@ -121,6 +121,30 @@ def mission_warnings(mission: Mission, firmware: str) -> list[str]:
     return out
 
 
+SIH_TOLERANCE_DEG = 15.0
+
+
+def sih_heading_warning(mission: Mission, home_lat: float, home_lon: float) -> str | None:
+    """PX4 SIH always starts facing north (`Sih::init_variables`: an identity attitude; no parameter sets
+    it), and PX4 climbs out toward the NAV_TAKEOFF position (`FixedWingModeManager::
+    control_auto_takeoff`): a takeoff placed on another bearing is flown with a turn near the ground that
+    the proof's straight climb-out did not model. The warning, or None."""
+    for it in mission.items:
+        if it.command != NAV_TAKEOFF or not (math.isfinite(it.x) and math.isfinite(it.y)) or (it.x == 0 and it.y == 0):
+            continue
+        east, north = east_north_m((home_lat, home_lon), (it.x, it.y))
+        if math.hypot(east, north) < 10.0:
+            return None
+        bearing = math.degrees(math.atan2(east, north)) % 360.0
+        off = min(bearing, 360.0 - bearing)
+        if off <= SIH_TOLERANCE_DEG:
+            return None
+        return (f"PX4 SIH starts facing north, and this mission's takeoff climbs toward {bearing:.0f}°: it will "
+                "turn near the ground where the proof modelled a straight climb-out; plan with [mission] "
+                "takeoff_heading_deg = 0 to fly it in SIH as proven")
+    return None
+
+
 # The share of its climb-rate limit (TECS_CLMB_MAX / FW_T_CLMB_MAX) an aircraft holds where the height
 # demand asks for the limit (`tracking.HELD_RATE_SHARE`: the 10th percentile of ArduPlane SITL's saturated
 # climbs, docs/flights.md), where legs asking for more ended tens of metres below the planned line.
@@ -220,7 +244,10 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
                                   f"{want} (mission-planner plan --firmware {want})")
     binary = require_binary(sitl)
     home = home_for(scenario, mission)
-    for warning in mission_warnings(mission, want):
+    warnings = mission_warnings(mission, want)
+    if sitl == "px4":
+        warnings += [w for w in [sih_heading_warning(mission, home.lat, home.lon)] if w]
+    for warning in warnings:
         echo(f"warning: {warning}")
     params = derive_params(scenario.vehicle, sitl)
     if sitl == "arduplane" and any(i.command == DO_LAND_START for i in mission.items):
