@@ -310,8 +310,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
 def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[str, Any] | None:
     """The autopilot's predicted track (`tracking.simulate`: ArduPlane's L1 guidance, waypoint switching,
     altitude slopes and TECS limits) judged against min_clearance_m, one "tracking" violation per leg
-    that comes lower; the last descent into a NAV_LAND below min_clearance_m is terminal (its floor is
-    the geometric model's, judged there). Returns the report's `predicted` section, or None where the
+    that comes lower than min_clearance_m + PREDICTION_TOLERANCE_M; the last descent into a NAV_LAND below
+    that is terminal (the geometric model judges it against its terminal floor). Returns the report's `predicted` section, or None where the
     firmware's tracking is not modelled (PX4) or the route leaves the DEM. Per waypoint: its planned and
     predicted altitude where it is reached, their difference, and the leg's predicted minimum clearance."""
     from mission_planner import tracking
@@ -330,22 +330,28 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     nlegs = len([s for s in stops if s.kind != "rtl"]) - 1
     leg = np.where(track.target < 0, nlegs + 1, track.target)
     judged = np.isfinite(clearance)
+    floor = float(v.min_clearance_m) + tracking.PREDICTION_TOLERANCE_M
     lands = [k for k, s in enumerate(stops) if s.kind == "land"]
     for k in lands:
         idx = np.flatnonzero(leg == k)
-        if idx.size:
-            tail = idx[::-1][: leading_run_below(clearance[idx[::-1]], float(v.min_clearance_m))]
+        if idx.size:  # the descent to touchdown, from where it last was at the floor (the geometric model
+            # judges it against its terminal floor)
+            tail = idx[::-1][: leading_run_below(clearance[idx[::-1]], floor)]
             judged[tail] = False
-    floor = float(v.min_clearance_m)
+
+    def what(k) -> str:
+        return f"leg {k}{_leg_label(labels, int(k))}" if k <= nlegs else "the return to launch"
+
     for k in np.unique(leg[judged]):
         idx = np.flatnonzero(judged & (leg == k))
         j = int(idx[np.argmin(clearance[idx])])
         if clearance[j] < floor - CLEARANCE_TOLERANCE_M:
             where = lla(*track.xyz[j, :2])
-            what = f"leg {k}{_leg_label(labels, int(k))}" if k <= nlegs else "the return to launch"
             add("tracking", int(k), float(clearance[j]), floor,
-                f"{what} as ArduPlane flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
-                f"ground at {_latlon_text(where)}, below min_clearance_m {floor:g}", where)
+                f"{what(k)} as ArduPlane flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
+                f"ground at {_latlon_text(where)}, below min_clearance_m {v.min_clearance_m:g} + the prediction's "
+                f"{tracking.PREDICTION_TOLERANCE_M:g} m tolerance", where)
+    _judge_tracked_airspace(scenario, track.xyz, leg, what, add, lla)
     best = {"min_clearance_m": None, "min_clearance_lat": None, "min_clearance_lon": None,
             "min_clearance_leg": None}
     if judged.any():
@@ -366,6 +372,41 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     return {"model": f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
                      f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s",
             **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}
+
+
+def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla) -> None:
+    """Threat spheres and no-fly / keep-in zones against the predicted track (it swings wider than the turn
+    arcs at corners): one "tracking" violation per leg that enters them, with the metres inside."""
+    from mission_planner.airspace import ZoneArrays, penetration
+
+    if len(xyz) < 2:
+        return
+    step = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
+    seg_leg = leg[1:]
+    inside = np.zeros(len(step))
+    names: list[set[str]] = [set() for _ in range(len(step))]
+    threats = np.asarray(scenario.threats, float).reshape(-1, 4)
+    tnames = list(getattr(scenario, "threat_names", []) or [])
+    mid = 0.5 * (xyz[1:] + xyz[:-1])
+    for t, (cx, cy, cz, r) in enumerate(threats):
+        hit = np.linalg.norm(mid - (cx, cy, cz), axis=1) < r
+        inside += np.where(hit, step, 0.0)
+        for i in np.flatnonzero(hit):
+            names[i].add(f"threat {tnames[t] if t < len(tnames) and tnames[t] else t}")
+    for z in list(getattr(scenario, "zones", []) or []):
+        p = penetration(xyz, ZoneArrays.of([z]))
+        inside += p
+        for i in np.flatnonzero(p > 1e-6):
+            names[i].add(z.label())
+    for k in np.unique(seg_leg[inside > 1e-6]):
+        sel = np.flatnonzero((seg_leg == k) & (inside > 1e-6))
+        total = float(inside[sel].sum())
+        if total < 0.5:
+            continue
+        where = lla(*mid[sel[np.argmax(inside[sel])], :2])
+        hit_names = ", ".join(sorted(set().union(*(names[i] for i in sel))))
+        add("tracking", int(k), total, 0.0, f"{what(k)} as ArduPlane flies it (predicted track) flies {total:.0f} m "
+            f"inside {hit_names}", where)
 
 
 def _judge_turns(pts, corner, theta_deg, v, labels, add, lla) -> None:

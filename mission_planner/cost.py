@@ -69,18 +69,22 @@ class Problem:
     """
 
     def __init__(self, scenario, n_waypoints: int | None = None, divisions: int | None = None,
-                 clearance_m: float = 0.0):
+                 clearance_m: float = 0.0, threat_margin_m: float = 0.0):
         self.scenario = scenario
         self.n_waypoints = int(n_waypoints or scenario.planner.waypoints)
         self.divisions = int(divisions or scenario.planner.divisions)
         self.clearance_m = float(clearance_m)
         self.start = np.asarray(scenario.start, dtype=np.float64)
         self.goal = np.asarray(scenario.goal, dtype=np.float64)
-        self.threats = np.ascontiguousarray(scenario.threats, dtype=np.float64).reshape(-1, 4)
+        self.threats = np.ascontiguousarray(scenario.threats, dtype=np.float64).reshape(-1, 4).copy()
         # No-fly / keep-in zones (airspace.py) share the threat term: metres inside them count as metres
         # inside a threat, normalised by the zones' sizes as the spheres are by their diameters.
         self.zones = ZoneArrays.of(list(getattr(scenario, "zones", []) or []))
         norm = float(2.0 * self.threats[:, 3].sum()) + self.zones.norm
+        # `threat_margin_m` widens every sphere (not its normalisation): room for the track the autopilot
+        # flies around the polyline (`planning.build_problem`).
+        self.threat_margin_m = float(threat_margin_m)
+        self.threats[:, 3] += self.threat_margin_m
         self.threat_norm = norm if norm > 0 else 1.0
         v = scenario.vehicle
         self.max_turn_rad = math.radians(v.max_turn_deg)

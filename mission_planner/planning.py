@@ -40,22 +40,37 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
     """(clearance above the ground, dividing points per segment) for the cost's collision term.
 
     The paper tests Nd dividing points per segment against the ground itself. A mission must keep
-    min_clearance_m at DEM resolution along every leg (the proof), so by default the cost tests enough
-    dividing points for a leg three times the mean leg at DEM resolution, against the ground plus
-    1.25 × min_clearance_m (the margin absorbs what falls between the points and the turn arcs).
+    min_clearance_m along every metre of the path the autopilot flies (the proof), so by default the cost
+    tests enough dividing points for a leg three times the mean leg at DEM resolution (s ≤ one DEM cell
+    apart), against the ground plus min_clearance_m plus a margin derived from what the dividing points
+    cannot see:
 
-    The 1.25 is empirical, not derived. Two derivations were planned against it on the examples
-    (seeds 1–12/18, feasible after the proof): the DEM's chord deviation between dividing points plus a
-    turn's corner cut, G₉₉·(s_max/2 + R(sec(θ/2) − 1)), lost case I (8/18 against 17/18) by pushing
-    routes up into takeoff and return failures; the chord term alone, G₉₉·s/2, did as well overall
-    (33 against 34 of 42) but proves clearances nearer the limit while SITL flies 4–9 m below the proven
-    path (docs/flights.md). The margin waits for a tracking model of the autopilot in the proof."""
+    - **between two points**: along a chord the clearance is the line minus the bilinear ground; the
+      line is straight, so the clearance dips below its value at two points s apart only where the
+      ground bends between them, by at most ΔG·s/4 for a change of slope ΔG (a kink midway). ΔG is the
+      DEM's 99th percentile of slope change from one post to the next
+      (`Terrain.slope_change_percentile`), s the DEM's resolution;
+    - **the autopilot's lag**: TECS follows a height demand that ramps at the leg's climb rate through
+      its first-order filter (TECS_HDEM_TCONST, 3 s, `tracking`), so the aircraft flies up to
+      τ·V·tan φ below a straight climb at the steepest allowed slope φ (`Vehicle.climb_limit_deg`, at the
+      true airspeed V at the ceiling).
+
+    Turn arcs and whatever else the predicted track shows are judged by the proof and repaired, not
+    margined. Measured on the six examples (plan, then the proof with the predicted track; seeds 1–8):
+    32 feasible missions of 48 with this margin, 33 with the former empirical 1.25 × min_clearance_m
+    (docs/design.md)."""
     pl = scenario.planner
     if paper_collision:
         return 0.0, pl.divisions
+    from mission_planner.tracking import Autopilot
+
+    v = scenario.vehicle
+    terrain = scenario.terrain
     mean_leg = float(math.dist(scenario.start, scenario.goal)) / (pl.waypoints + 1)
-    return (1.25 * scenario.vehicle.min_clearance_m,
-            max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / scenario.terrain.resolution_m))))
+    nd = max(pl.divisions, min(200, math.ceil(3.0 * mean_leg / terrain.resolution_m)))
+    between = terrain.slope_change_percentile(99.0) * float(terrain.resolution_m) / 4.0
+    lag = Autopilot().hdem_tconst_s * v.true_airspeed_ms * math.tan(math.radians(v.climb_limit_deg))
+    return float(v.min_clearance_m) + between + lag, nd
 
 
 def build_problem(scenario, paper_collision: bool = False, n_waypoints: int | None = None,
@@ -76,7 +91,12 @@ def build_problem(scenario, paper_collision: bool = False, n_waypoints: int | No
                                  divisions=int(divisions or pl.divisions))
         scenario = dataclasses.replace(scenario, planner=pl)
     clearance, nd = collision_settings(scenario, paper_collision)
-    return Problem(scenario, divisions=nd, clearance_m=clearance)
+    # The autopilot's track leaves the polyline by about the acceptance radius: ArduPlane turns up to
+    # WP_RADIUS before a waypoint (`AP_L1_Control::turn_distance`) and its L1 track swings about as far
+    # outside after it (30–35 m largest cross-track per leg in SITL, docs/flights.md): the mission's
+    # problem keeps that much more room around every threat sphere.
+    margin = 0.0 if paper_collision else float(scenario.vehicle.acceptance_radius_m)
+    return Problem(scenario, divisions=nd, clearance_m=clearance, threat_margin_m=margin)
 
 
 def drop_close_waypoints(points, min_distance_m: float, protected=()):

@@ -261,8 +261,9 @@ def test_fence_out_of_the_plan(tmp_path):
     ok = CliRunner().invoke(main, ["check", str(JACKSBORO), str(out)])
     assert ok.exit_code == 0, ok.output
     # ... and a fence moved onto the route is a no_fly violation, exit 1.
-    plan["geoFence"]["circles"][0]["circle"]["center"] = [36.56, -84.245]
-    plan["geoFence"]["circles"][0]["circle"]["radius"] = 3000
+    on_route = [it for it in plan["mission"]["items"] if it.get("command") == 16][3]  # a waypoint of the route
+    plan["geoFence"]["circles"][0]["circle"]["center"] = [on_route["params"][4], on_route["params"][5]]
+    plan["geoFence"]["circles"][0]["circle"]["radius"] = 500
     moved = tmp_path / "moved.plan"
     moved.write_text(json.dumps(plan))
     bad = CliRunner().invoke(main, ["check", str(JACKSBORO), str(moved), "--json"])

@@ -190,14 +190,14 @@ def test_scenario_with_copernicus_auto_plans_end_to_end(server, tmp_path):
     example = Path(__file__).parents[1] / "examples" / "white_mountains_auto.toml"
     env = {"MISSION_PLANNER_CACHE": str(tmp_path / "cache"), "MISSION_PLANNER_MIRROR_COPERNICUS": server.url}
     r = run("plan", str(example), "-o", str(tmp_path / "wm.plan"), "--report", str(tmp_path / "r.json"),
-            "--iterations", "15", env=env)
+            "--iterations", "25", env=env)
     assert r.exit_code == 0, r.output
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["terrain"]["altitude_datum"] == "egm2008" and "EGM2008" in report["terrain"]["altitude_datum_note"]
     assert any("fetched copernicus tile N44W072" in n for n in report["terrain"]["notes"])
     assert (tmp_path / "wm.plan").exists() and server.gets(COP_NAME) == 1
     # Offline, from the cache: the same route, no request.
-    r2 = run("--offline", "plan", str(example), "-o", str(tmp_path / "wm2.plan"), "--iterations", "15", env=env)
+    r2 = run("--offline", "plan", str(example), "-o", str(tmp_path / "wm2.plan"), "--iterations", "25", env=env)
     assert r2.exit_code == 0, r2.output
     assert server.gets(COP_NAME) == 1
     assert json.loads((tmp_path / "wm.plan").read_text())["mission"] == json.loads(

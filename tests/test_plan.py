@@ -116,16 +116,16 @@ def test_plan_flags_override_scenario(tmp_path):
 
 
 def test_infeasible_route_is_not_written_without_allow(tmp_path):
-    # One iteration of a tiny swarm cannot clear the ridges: the checker refuses the route (seed 2 leaves
-    # every waypoint above the ground, so --allow-infeasible can still build the mission).
-    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
-                             "astar=false", "--no-repair")
+    # One iteration of a tiny swarm cannot clear the ridges: the checker refuses the route (seed 3 with four
+    # waypoints leaves every one above the ground, so --allow-infeasible can still build the mission).
+    res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--waypoints", "4", "--seed", "3",
+                             "--param", "astar=false", "--no-repair")
     assert res.exit_code == 1
     assert "violation" in res.output
     assert not out.exists()
     assert json.loads(report.read_text())["feasible"] is False
-    res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "2", "--param",
-                          "astar=false", "--allow-infeasible", "--no-repair")
+    res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--waypoints", "4", "--seed", "3",
+                          "--param", "astar=false", "--allow-infeasible", "--no-repair")
     assert res2.exit_code == 1 and out2.exists()
 
 

@@ -35,8 +35,9 @@ SWEEP_JSON = "sweep.json"
 SUITES = ("paper", "quick")
 PROBLEM_STATEMENT = ("Problem solved: the paper's (SPEC.md §2–4), built by `planning.build_problem(paper_collision="
                      "True)`: the collision term tests Nd dividing points per segment against the ground itself. "
-                     "`plan` solves the mission's problem instead (the ground plus 1.25 × min_clearance_m at DEM "
-                     "resolution) and proves the route as flown; these tables compare optimisers, not missions.")
+                     "`plan` solves the mission's problem instead (the ground plus min_clearance_m and a derived "
+                     "margin at DEM resolution) and proves the route as flown; these tables compare optimisers, "
+                     "not missions.")
 # Table 3 and Table 5 algorithms in the paper's row order (SPEC.md §7).
 TABLE3_ALGORITHMS = ("de", "dcastar-pso", "pso", "qpso", "aiwpso", "psopc")
 # Table 5 names Nd = 5 for DCA*PSO; every algorithm gets the same problem (Nd = 5) so that F compares.

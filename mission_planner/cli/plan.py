@@ -57,8 +57,8 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               help="Write the mission even when the fixed-wing checker finds violations (exit 1 still).")
 @click.option("--paper-collision", is_flag=True,
               help="Test only Nd dividing points per segment against the ground itself, as the paper does "
-                   "(default: dividing points at DEM resolution against ground + 1.25 x min_clearance_m, so "
-                   "that the route passes the checker).")
+                   "(default: dividing points at DEM resolution against ground + min_clearance_m + a margin "
+                   "derived from the DEM's bends and TECS's lag, so that the route passes the proof).")
 @click.option("--repair/--no-repair", default=True, show_default=True,
               help="Raise the waypoints of legs the proof finds too low by their deficit, and prove again.")
 @click.option("--no-fly", "no_fly", multiple=True, type=click.Path(dir_okay=False, exists=True), metavar="FILE",

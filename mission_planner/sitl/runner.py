@@ -126,7 +126,9 @@ def px4_etc_with_logging(etc: Path, workdir: Path) -> Path:
     (own / "logging").mkdir(exist_ok=True)
     lines = ["# written by mission-planner fly: what validate reads, at these intervals (ms)"]
     lines += [f"{topic} {interval}" for topic, interval in PX4_LOGGED_TOPICS.items()]
-    (own / "logging" / "logger_topics.txt").write_text("\n".join(lines) + "\n")
+    from mission_planner.export.atomic import atomic_write_text
+
+    atomic_write_text(own / "logging" / "logger_topics.txt", "\n".join(lines) + "\n")
     return own
 
 

@@ -153,6 +153,24 @@ class Terrain:
         sample_kernel(x, y, *self.kernel_args, out)
         return out
 
+    def slope_change_percentile(self, q: float = 99.0) -> float:
+        """The q-th percentile over the DEM's interior posts of the change of slope at the post, the larger
+        of along its row and its column (|z[i+1] − 2 z[i] + z[i−1]| / resolution): how sharply the bilinear
+        surface bends from one cell to the next. Cached per q."""
+        cache = self.__dict__.setdefault("_slope_change", {})
+        if q not in cache:
+            z = np.asarray(self._z, dtype=np.float64)
+            if min(z.shape) < 3:
+                cache[q] = 0.0
+                return 0.0
+            r = float(self.resolution_m)
+            dx = np.abs(z[1:-1, 2:] - 2 * z[1:-1, 1:-1] + z[1:-1, :-2]) / r
+            dy = np.abs(z[2:, 1:-1] - 2 * z[1:-1, 1:-1] + z[:-2, 1:-1]) / r
+            values = np.fmax(dx, dy).ravel()
+            values = values[np.isfinite(values)]
+            cache[q] = float(np.percentile(values, q)) if values.size else 0.0
+        return cache[q]
+
     @property
     def kernel_args(self) -> tuple:
         """What compiled kernels pass to `ground_at` (map, its origin and step, the DEM posts)."""
