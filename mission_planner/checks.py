@@ -309,11 +309,12 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
 
 def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[str, Any] | None:
     """The autopilot's predicted track (`tracking.simulate`: ArduPlane's L1 guidance, waypoint switching,
-    altitude slopes and TECS limits) judged against min_clearance_m, one "tracking" violation per leg
-    that comes lower than min_clearance_m + PREDICTION_TOLERANCE_M; the last descent into a NAV_LAND below
-    that is terminal (the geometric model judges it against its terminal floor). Returns the report's `predicted` section, or None where the
-    firmware's tracking is not modelled (PX4) or the route leaves the DEM. Per waypoint: its planned and
-    predicted altitude where it is reached, their difference, and the leg's predicted minimum clearance."""
+    altitude slopes and TECS limits) judged: one "tracking" violation per leg that comes lower than
+    min_clearance_m + PREDICTION_TOLERANCE_M, or enters a threat or zone; the last descent into a NAV_LAND
+    below that floor is terminal (the geometric model judges it against its terminal floor). Returns the
+    report's `predicted` section, or None where the firmware's tracking is not modelled (PX4) or the route
+    leaves the DEM. Per waypoint: its planned and predicted altitude where it is reached, their
+    difference, and the leg's predicted minimum clearance."""
     from mission_planner import tracking
     from mission_planner.flight import leading_run_below
 
