@@ -49,10 +49,10 @@ G = 9.80665
 # The share of the TECS rate limits the aircraft holds in a saturated climb or descent: ArduPlane SITL
 # held 0.93–0.98 of TECS_CLMB_MAX (10th percentile 0.93, docs/flights.md); the prediction takes the low end.
 HELD_RATE_SHARE = 0.93
-# How much lower than predicted the flown track may come: the largest flown − predicted minimum clearance
-# seen over 21 ArduPlane SITL flights is −4.4 m (docs/flights.md); the proof asks the predicted track for
-# min_clearance_m plus this.
-PREDICTION_TOLERANCE_M = 5.0
+# How much lower than predicted the flown track may come: the largest shortfall of the flown minimum
+# clearance below the predicted one over the ArduPlane SITL flights of docs/flights.md is 5.3 m (round 3;
+# round 2's was 4.4 m and gave 5 m); the proof asks the predicted track for min_clearance_m plus this.
+PREDICTION_TOLERANCE_M = 6.0
 # The share of the TECS rate limits a leg may ask for: below what is held, so that the energy loop has
 # room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
