@@ -56,9 +56,9 @@ def collision_settings(scenario, paper_collision: bool) -> tuple[float, int]:
       true airspeed V at the ceiling).
 
     Turn arcs and whatever else the predicted track shows are judged by the proof and repaired, not
-    margined. Measured on the six examples (plan, then the proof with the predicted track; seeds 1–8):
-    32 feasible missions of 48 with this margin, 33 with the former empirical 1.25 × min_clearance_m
-    (docs/design.md)."""
+    margined. Measured on the six examples, seeds 1–8 (plan, then the proof with the predicted track and
+    its tolerance, threats widened in both): 39 feasible missions of 48 with this margin, 25 with the
+    former empirical 1.25 × min_clearance_m (docs/design.md)."""
     pl = scenario.planner
     if paper_collision:
         return 0.0, pl.divisions
