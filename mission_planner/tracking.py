@@ -56,7 +56,7 @@ PREDICTION_TOLERANCE_M = 6.0
 # The share of the TECS rate limits a leg may ask for: below what is held, so that the energy loop has
 # room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
-DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 5 Hz resolves its dynamics)
+DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 0.2 s is within ~1 m of 0.05 s)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
 LOITER_EXIT_DEG = 10.0
 TERRAIN_LOOKAHEAD_M = 2000.0  # TERRAIN_LOOKAHD
