@@ -255,6 +255,10 @@ def _bearing(ax, ay, bx, by) -> float:
     return math.atan2(by - ay, bx - ax)
 
 
+_CACHE: dict = {}
+_CACHE_SIZE = 8
+
+
 def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, float] | None = None,
              first: int | None = None, max_time_s: float | None = None) -> Track:
     """Fly `stops` (`flight.Stop`, as `checks.mission_route` makes them) through ArduPlane's guidance.
@@ -262,7 +266,24 @@ def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, 
     The track starts at the takeoff's end (the stop after home) on the launch course, or at `start`
     (x, y, z, heading in radians from east, counter-clockwise) flying toward stop `first`. `ground_at`
     (x, y) → DEM height, for terrain-frame items. It ends at a NAV_LAND's point, or one circle at home
-    after an RTL, or after the last stop."""
+    after an RTL, or after the last stop. Without terrain-frame stops the track does not depend on the
+    ground: the last few are kept and a repeated mission is not flown again (the returned Track is
+    shared; treat it as read-only)."""
+    key = None
+    if all(s.agl_m is None for s in stops):
+        key = (tuple((s.kind, np.asarray(s.xyz, float).tobytes(), float(s.radius_m)) for s in stops),
+               tuple(getattr(ap, f) for f in ap.__dataclass_fields__), start, first, max_time_s)
+        if key in _CACHE:
+            return _CACHE[key]
+    track = _simulate(stops, ap, ground_at, start, first, max_time_s)
+    if key is not None:
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = track
+    return track
+
+
+def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Track:
     kinds = [s.kind for s in stops]
     pts = [np.asarray(s.xyz, float) for s in stops]
     home_z = float(pts[0][2])
