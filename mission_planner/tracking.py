@@ -44,6 +44,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 G = 9.80665
 # The share of the TECS rate limits the aircraft holds in a saturated climb or descent: ArduPlane SITL
@@ -251,6 +252,100 @@ class _Sim:
         self.rows.append((self.t, self.x, self.y, self.z, aim))
 
 
+@njit(cache=True, nogil=True)
+def _eas2tas_nb(alt):  # pragma: no cover - compiled; `eas2tas`
+    t = 288.15 - 0.0065 * max(-500.0, min(alt, 11000.0))
+    rho = 101325.0 * (t / 288.15) ** 5.25588 / (287.053 * t)
+    return math.sqrt(1.225 / rho)
+
+
+@njit(cache=True, nogil=True)
+def _line_leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, limit, k, out, n
+              ):  # pragma: no cover - compiled
+    """The inner loop of a leg to a waypoint / loiter / land point without terrain following: exactly
+    `_Sim.lat_acc_line`, `height` and `step` (st = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf; prm =
+    EAS·speed factor, L1 damping, L1 period, roll limit rad, climb max, sink max, HDEM tconst, time const,
+    held share, CLIMB_SLOPE_HGT, ALT_SLOPE_MAXHGT). Rows into out[n:]; returns the new n (−1: out full)."""
+    t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8]
+    eas, damping, period, lim, climb, sink, hdem, tconst, held, climb_hgt, maxhgt = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10])
+    kk = 4.0 * damping * damping
+    coef = min(DT_S / (DT_S + max(hdem, DT_S)), 1.0)
+    rows = out.shape[0]
+    while t < limit:
+        abx, aby = bx - ax, by - ay
+        d2 = abx * abx + aby * aby
+        p = 1.0 if d2 < 1e-3 else ((x - ax) * abx + (y - ay) * aby) / d2
+        dist = math.hypot(bx - x, by - y)
+        if loiter_r < 0.0:
+            if dist <= accept or p >= 1.0:
+                break
+        elif dist <= loiter_r * 1.05:
+            break
+        q = max(0.0, min(1.0, p))
+        target = bz - offset * (1.0 - q)
+        if offset > 0 and z - home_z < climb_hgt:
+            target = bz
+        elif offset > 0 and z - target > maxhgt and q < 1.0:
+            offset = (bz - z) / max(1.0 - q, 1e-3)
+            target = bz - offset * (1.0 - q)
+        # lat_acc_line
+        v = eas * _eas2tas_nb(z)
+        l1 = 0.3183099 * damping * period * v
+        ux_, uy_ = bx - ax, by - ay
+        nab = math.hypot(ux_, uy_)
+        lat = 0.0
+        ok = True
+        if nab < 1e-6:
+            ux_, uy_ = bx - x, by - y
+            nab = math.hypot(ux_, uy_)
+            if nab < 1e-6:
+                ok = False
+        if ok:
+            ux_, uy_ = ux_ / nab, uy_ / nab
+            vx, vy = v * math.cos(psi), v * math.sin(psi)
+            px, py = x - ax, y - ay
+            dist_a = math.hypot(px, py)
+            along = px * ux_ + py * uy_
+            if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
+                wx, wy = -px / dist_a, -py / dist_a
+                nu = math.atan2(wx * vy - wy * vx, wx * vx + wy * vy)
+            elif along > nab + v * 3:
+                qx, qy = bx - x, by - y
+                dq = max(math.hypot(qx, qy), 1e-6)
+                wx, wy = qx / dq, qy / dq
+                nu = math.atan2(wx * vy - wy * vx, wx * vx + wy * vy)
+            else:
+                xtrack = ux_ * py - uy_ * px
+                nu2 = math.atan2(ux_ * vy - uy_ * vx, ux_ * vx + uy_ * vy)
+                nu1 = math.asin(max(-0.7071, min(0.7071, xtrack / max(l1, 0.1))))
+                nu = nu1 + nu2
+            nu = max(-math.pi / 2, min(math.pi / 2, nu))
+            lat = -kk * v * v / l1 * math.sin(nu)
+        # step
+        bank_dem = max(-lim, min(lim, math.atan(lat / G)))
+        bank += (bank_dem - bank) * min(1.0, DT_S / ROLL_TAU_S)
+        psi = (psi + G * math.tan(bank) / v * DT_S + math.pi) % (2 * math.pi) - math.pi
+        # height
+        h_in = 0.5 * (target + h_in_prev)
+        h_in_prev = target
+        h_rl = min(max(h_in, h_rl - sink * DT_S), h_rl + climb * DT_S)
+        rate_dem = (h_rl - h_lpf) / hdem
+        h_lpf = h_rl * coef + (1 - coef) * h_lpf
+        vz = rate_dem + (h_lpf - z) / tconst
+        z += max(-sink * held, min(climb * held, vz)) * DT_S
+        x += v * math.cos(psi) * DT_S
+        y += v * math.sin(psi) * DT_S
+        t += DT_S
+        if n >= rows:
+            n = -1
+            break
+        out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = t, x, y, z, k
+        n += 1
+    st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8] = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf
+    return n
+
+
 def _bearing(ax, ay, bx, by) -> float:
     return math.atan2(by - ay, bx - ax)
 
@@ -332,7 +427,10 @@ def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Trac
         if kind == "land":
             accept = 0.0
         look, next_look = 0.0, sim.t
-        while sim.t < limit:
+        if not (agl_a is not None and agl_b is not None):
+            _compiled_leg(sim, a, b, offset, accept, max(stops[k].radius_m, ap.loiter_radius_m)
+                          if kind == "loiter" else -1.0, home_z, limit, k)
+        while sim.t < limit and agl_a is not None and agl_b is not None:
             abx, aby = b[0] - a[0], b[1] - a[1]
             d2 = abx * abx + aby * aby
             p = 1.0 if d2 < 1e-3 else ((sim.x - a[0]) * abx + (sim.y - a[1]) * aby) / d2
@@ -367,6 +465,25 @@ def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Trac
         notes.append(f"the simulation stopped at {limit:.0f} s before the mission's end")
     rows = np.array(sim.rows) if sim.rows else np.zeros((0, 5))
     return Track(rows[:, 0], rows[:, 1:4], rows[:, 4].astype(int), reached, notes)
+
+
+def _compiled_leg(sim: _Sim, a, b, offset: float, accept: float, loiter_r: float, home_z: float, limit: float,
+                  k: int) -> None:
+    """`_line_leg` on the simulator's state (its rows appended)."""
+    ap = sim.ap
+    st = np.array([sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf])
+    prm = np.array([ap.airspeed_ms * ap.speed_factor, ap.l1_damping, ap.l1_period_s, math.radians(ap.roll_limit_deg),
+                    ap.climb_max_ms, ap.sink_max_ms, ap.hdem_tconst_s, ap.time_const_s, ap.climb_fraction,
+                    ap.climb_slope_hgt_m, ap.alt_slope_maxhgt_m])
+    while True:
+        out = np.empty((int((limit - sim.t) / DT_S) + 8, 5))
+        n = _line_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(b[2]), float(offset),
+                      float(accept), float(loiter_r), float(home_z), float(limit), int(k), out, 0)
+        full = n < 0
+        sim.rows.extend(map(tuple, out[: out.shape[0] if full else n].tolist()))
+        sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf = (float(v) for v in st)
+        if not full:
+            return
 
 
 def _fly_loiter(sim: _Sim, centre, radius: float, nxt, k: int, limit: float) -> None:
