@@ -64,11 +64,68 @@ TERRAIN_LOOKAHEAD_M = 2000.0  # TERRAIN_LOOKAHD
 TERRAIN_SPACING_M = 100.0  # TERRAIN_SPACING  # a loiter ends when the aircraft heads at the next waypoint within this
 
 
-def eas2tas(alt_amsl_m: float) -> float:
+@njit(cache=True, nogil=True)
+def eas2tas(alt_amsl_m: float) -> float:  # pragma: no cover - compiled
     """sqrt(ρ₀/ρ) in the ISA troposphere (`AP_Baro::get_EAS2TAS` with the standard temperature)."""
     t = 288.15 - 0.0065 * max(-500.0, min(alt_amsl_m, 11000.0))
     rho = 101325.0 * (t / 288.15) ** 5.25588 / (287.053 * t)
     return math.sqrt(1.225 / rho)
+
+
+@njit(cache=True, nogil=True)
+def _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period):  # pragma: no cover - compiled
+    """`AP_L1_Control::update_waypoint` from A to B: the demanded lateral acceleration (+ left)."""
+    l1 = 0.3183099 * damping * period * v
+    abx, aby = bx - ax, by - ay
+    n = math.hypot(abx, aby)
+    if n < 1e-6:
+        abx, aby = bx - x, by - y
+        n = math.hypot(abx, aby)
+        if n < 1e-6:
+            return 0.0
+    abx, aby = abx / n, aby / n
+    vx, vy = v * math.cos(psi), v * math.sin(psi)
+    px, py = x - ax, y - ay
+    dist_a = math.hypot(px, py)
+    along = px * abx + py * aby
+    if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
+        ux, uy = -px / dist_a, -py / dist_a
+        nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
+    elif along > n + v * 3:
+        qx, qy = bx - x, by - y
+        d = max(math.hypot(qx, qy), 1e-6)
+        ux, uy = qx / d, qy / d
+        nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
+    else:
+        xtrack = abx * py - aby * px  # + left of the line
+        nu2 = math.atan2(abx * vy - aby * vx, abx * vx + aby * vy)
+        nu1 = math.asin(max(-0.7071, min(0.7071, xtrack / max(l1, 0.1))))
+        nu = nu1 + nu2
+    nu = max(-math.pi / 2, min(math.pi / 2, nu))
+    k = 4.0 * damping ** 2
+    return -k * v * v / l1 * math.sin(nu)  # ν + to the right of the velocity → turn left (+)
+
+
+@njit(cache=True, nogil=True)
+def _turn(psi, bank, lat_acc, v, lim):  # pragma: no cover - compiled
+    """The bank toward atan(a/g) within ±lim (first order, ROLL_TAU_S) and the heading it turns: (psi, bank)."""
+    bank_dem = max(-lim, min(lim, math.atan(lat_acc / G)))
+    bank += (bank_dem - bank) * min(1.0, DT_S / ROLL_TAU_S)
+    psi = (psi + G * math.tan(bank) / v * DT_S + math.pi) % (2 * math.pi) - math.pi
+    return psi, bank
+
+
+@njit(cache=True, nogil=True)
+def _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held):  # pragma: no cover - compiled
+    """`AP_TECS::_update_height_demand` and the energy loop's response, one step: (z, h_in_prev, h_rl, h_lpf)."""
+    h_in = 0.5 * (target + h_in_prev)
+    h_rl = min(max(h_in, h_rl - sink * DT_S), h_rl + climb * DT_S)
+    coef = min(DT_S / (DT_S + max(hdem, DT_S)), 1.0)
+    rate_dem = (h_rl - h_lpf) / hdem
+    h_lpf = h_rl * coef + (1 - coef) * h_lpf
+    vz = rate_dem + (h_lpf - z) / tconst
+    z += max(-sink * held, min(climb * held, vz)) * DT_S
+    return z, target, h_rl, h_lpf
 
 
 @dataclass
@@ -151,37 +208,9 @@ class _Sim:
         return 0.3183099 * self.ap.l1_damping * self.ap.l1_period_s * v
 
     def lat_acc_line(self, ax, ay, bx, by) -> float:
-        """`AP_L1_Control::update_waypoint` from A to B: the demanded lateral acceleration (+ left)."""
-        v = self.speed()
-        l1 = self.l1_dist(v)
-        abx, aby = bx - ax, by - ay
-        n = math.hypot(abx, aby)
-        if n < 1e-6:
-            abx, aby = bx - self.x, by - self.y
-            n = math.hypot(abx, aby)
-            if n < 1e-6:
-                return 0.0
-        abx, aby = abx / n, aby / n
-        vx, vy = v * math.cos(self.psi), v * math.sin(self.psi)
-        px, py = self.x - ax, self.y - ay
-        dist_a = math.hypot(px, py)
-        along = px * abx + py * aby
-        if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
-            ux, uy = -px / dist_a, -py / dist_a
-            nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
-        elif along > n + v * 3:
-            qx, qy = bx - self.x, by - self.y
-            d = max(math.hypot(qx, qy), 1e-6)
-            ux, uy = qx / d, qy / d
-            nu = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
-        else:
-            xtrack = abx * py - aby * px  # + left of the line
-            nu2 = math.atan2(abx * vy - aby * vx, abx * vx + aby * vy)
-            nu1 = math.asin(max(-0.7071, min(0.7071, xtrack / max(l1, 0.1))))
-            nu = nu1 + nu2
-        nu = max(-math.pi / 2, min(math.pi / 2, nu))
-        k = 4.0 * self.ap.l1_damping ** 2
-        return -k * v * v / l1 * math.sin(nu)  # ν + to the right of the velocity → turn left (+)
+        """`_l1_line` from where the aircraft is."""
+        return _l1_line(self.x, self.y, self.psi, self.speed(), float(ax), float(ay), float(bx), float(by),
+                        self.ap.l1_damping, self.ap.l1_period_s)
 
     def lat_acc_loiter(self, cx, cy, radius, direction) -> float:
         """`AP_L1_Control::update_loiter` around (cx, cy): direction +1 clockwise (ArduPlane's default)."""
@@ -225,25 +254,15 @@ class _Sim:
         return float(min(max(rise.max(initial=0.0), 0.0), 1000.0))
 
     def height(self, target: float) -> None:
-        """`AP_TECS::_update_height_demand` and the energy loop's response."""
+        """`_tecs` on the simulator's state."""
         ap = self.ap
-        h_in = 0.5 * (target + self.h_in_prev)
-        self.h_in_prev = target
-        up, down = ap.climb_max_ms * DT_S, ap.sink_max_ms * DT_S
-        self.h_rl = min(max(h_in, self.h_rl - down), self.h_rl + up)
-        coef = min(DT_S / (DT_S + max(ap.hdem_tconst_s, DT_S)), 1.0)
-        rate_dem = (self.h_rl - self.h_lpf) / ap.hdem_tconst_s
-        self.h_lpf = self.h_rl * coef + (1 - coef) * self.h_lpf
-        vz = rate_dem + (self.h_lpf - self.z) / ap.time_const_s
-        f = ap.climb_fraction
-        self.z += max(-ap.sink_max_ms * f, min(ap.climb_max_ms * f, vz)) * DT_S
+        self.z, self.h_in_prev, self.h_rl, self.h_lpf = _tecs(
+            float(target), self.z, self.h_in_prev, self.h_rl, self.h_lpf, ap.climb_max_ms, ap.sink_max_ms,
+            ap.hdem_tconst_s, ap.time_const_s, ap.climb_fraction)
 
     def step(self, lat_acc: float, target_z: float, aim: int) -> None:
         v = self.speed()
-        lim = math.radians(self.ap.roll_limit_deg)
-        bank_dem = max(-lim, min(lim, math.atan(lat_acc / G)))
-        self.bank += (bank_dem - self.bank) * min(1.0, DT_S / ROLL_TAU_S)
-        self.psi = _wrap(self.psi + G * math.tan(self.bank) / v * DT_S)
+        self.psi, self.bank = _turn(self.psi, self.bank, float(lat_acc), v, math.radians(self.ap.roll_limit_deg))
         self.height(target_z)
         vh = v  # the vertical speed is small beside the airspeed: the path is flown at v over the ground
         self.x += vh * math.cos(self.psi) * DT_S
@@ -253,24 +272,16 @@ class _Sim:
 
 
 @njit(cache=True, nogil=True)
-def _eas2tas_nb(alt):  # pragma: no cover - compiled; `eas2tas`
-    t = 288.15 - 0.0065 * max(-500.0, min(alt, 11000.0))
-    rho = 101325.0 * (t / 288.15) ** 5.25588 / (287.053 * t)
-    return math.sqrt(1.225 / rho)
-
-
-@njit(cache=True, nogil=True)
 def _line_leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, limit, k, out, n
               ):  # pragma: no cover - compiled
-    """The inner loop of a leg to a waypoint / loiter / land point without terrain following: exactly
-    `_Sim.lat_acc_line`, `height` and `step` (st = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf; prm =
-    EAS·speed factor, L1 damping, L1 period, roll limit rad, climb max, sink max, HDEM tconst, time const,
-    held share, CLIMB_SLOPE_HGT, ALT_SLOPE_MAXHGT). Rows into out[n:]; returns the new n (−1: out full)."""
+    """The inner loop of a leg to a waypoint / loiter / land point without terrain following: the target
+    of `_simulate`'s loop, then `_l1_line`, `_turn`, `_tecs` as `_Sim.step` (st = t, x, y, z, psi, bank,
+    h_in_prev, h_rl, h_lpf; prm = EAS·speed factor, L1 damping, L1 period, roll limit rad, climb max,
+    sink max, HDEM tconst, time const, held share, CLIMB_SLOPE_HGT, ALT_SLOPE_MAXHGT). Rows into out[n:];
+    returns the new n (−1: out full)."""
     t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8]
     eas, damping, period, lim, climb, sink, hdem, tconst, held, climb_hgt, maxhgt = (
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10])
-    kk = 4.0 * damping * damping
-    coef = min(DT_S / (DT_S + max(hdem, DT_S)), 1.0)
     rows = out.shape[0]
     while t < limit:
         abx, aby = bx - ax, by - ay
@@ -289,51 +300,10 @@ def _line_leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, lim
         elif offset > 0 and z - target > maxhgt and q < 1.0:
             offset = (bz - z) / max(1.0 - q, 1e-3)
             target = bz - offset * (1.0 - q)
-        # lat_acc_line
-        v = eas * _eas2tas_nb(z)
-        l1 = 0.3183099 * damping * period * v
-        ux_, uy_ = bx - ax, by - ay
-        nab = math.hypot(ux_, uy_)
-        lat = 0.0
-        ok = True
-        if nab < 1e-6:
-            ux_, uy_ = bx - x, by - y
-            nab = math.hypot(ux_, uy_)
-            if nab < 1e-6:
-                ok = False
-        if ok:
-            ux_, uy_ = ux_ / nab, uy_ / nab
-            vx, vy = v * math.cos(psi), v * math.sin(psi)
-            px, py = x - ax, y - ay
-            dist_a = math.hypot(px, py)
-            along = px * ux_ + py * uy_
-            if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
-                wx, wy = -px / dist_a, -py / dist_a
-                nu = math.atan2(wx * vy - wy * vx, wx * vx + wy * vy)
-            elif along > nab + v * 3:
-                qx, qy = bx - x, by - y
-                dq = max(math.hypot(qx, qy), 1e-6)
-                wx, wy = qx / dq, qy / dq
-                nu = math.atan2(wx * vy - wy * vx, wx * vx + wy * vy)
-            else:
-                xtrack = ux_ * py - uy_ * px
-                nu2 = math.atan2(ux_ * vy - uy_ * vx, ux_ * vx + uy_ * vy)
-                nu1 = math.asin(max(-0.7071, min(0.7071, xtrack / max(l1, 0.1))))
-                nu = nu1 + nu2
-            nu = max(-math.pi / 2, min(math.pi / 2, nu))
-            lat = -kk * v * v / l1 * math.sin(nu)
-        # step
-        bank_dem = max(-lim, min(lim, math.atan(lat / G)))
-        bank += (bank_dem - bank) * min(1.0, DT_S / ROLL_TAU_S)
-        psi = (psi + G * math.tan(bank) / v * DT_S + math.pi) % (2 * math.pi) - math.pi
-        # height
-        h_in = 0.5 * (target + h_in_prev)
-        h_in_prev = target
-        h_rl = min(max(h_in, h_rl - sink * DT_S), h_rl + climb * DT_S)
-        rate_dem = (h_rl - h_lpf) / hdem
-        h_lpf = h_rl * coef + (1 - coef) * h_lpf
-        vz = rate_dem + (h_lpf - z) / tconst
-        z += max(-sink * held, min(climb * held, vz)) * DT_S
+        v = eas * eas2tas(z)
+        lat = _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period)
+        psi, bank = _turn(psi, bank, lat, v, lim)
+        z, h_in_prev, h_rl, h_lpf = _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held)
         x += v * math.cos(psi) * DT_S
         y += v * math.sin(psi) * DT_S
         t += DT_S
