@@ -323,7 +323,7 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     v = scenario.vehicle
     terrain = scenario.terrain
     ap = tracking.Autopilot.of(v, model.autopilot_params)
-    track = tracking.simulate(stops, ap, lambda x, y: terrain.elevation(x, y, strict=False))
+    track = tracking.simulate(stops, ap, terrain)
     if not len(track.t_s):
         return None
     ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)

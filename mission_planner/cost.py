@@ -18,7 +18,7 @@ from numba import njit
 
 from mission_planner.airspace import ZoneArrays, swarm_penetration
 from mission_planner.geometry import sphere_interval
-from mission_planner.terrain.grid import ground_at, locate
+from mission_planner.raster import ground_at, locate
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")

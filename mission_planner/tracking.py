@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from mission_planner.raster import ground_at
+
 G = 9.80665
 # The share of the TECS rate limits the aircraft holds in a saturated climb or descent: ArduPlane SITL
 # held 0.93–0.98 of TECS_CLMB_MAX (10th percentile 0.93, docs/flights.md); the prediction takes the low end.
@@ -188,9 +190,8 @@ def _wrap(a: float) -> float:
 
 
 class _Sim:
-    def __init__(self, ap: Autopilot, ground_at, home_z: float):
+    def __init__(self, ap: Autopilot, home_z: float):
         self.ap = ap
-        self.ground_at = ground_at
         self.home_z = home_z
         self.t = 0.0
         self.x = self.y = self.z = self.psi = self.bank = 0.0
@@ -237,21 +238,6 @@ class _Sim:
         circ = direction * (pd + ctr)
         acc = cap if (err > 0 and direction * cap < direction * circ) else circ
         return -acc  # ArduPilot's + is a right turn (clockwise seen from above); here + is left
-
-    def lookahead(self, b, dist: float) -> float:
-        """`Plane::lookahead_adjustment` / `AP_Terrain::lookahead`: the rise of the DEM toward the next
-        waypoint (within TERRAIN_LOOKAHD, every TERRAIN_SPACING) above a climb at half the TECS climb
-        rate, added to a terrain-following target so that the climb starts early."""
-        n = int(min(dist, TERRAIN_LOOKAHEAD_M) // TERRAIN_SPACING_M)
-        if n <= 0:
-            return 0.0
-        v = self.speed()
-        bearing = math.atan2(b[1] - self.y, b[0] - self.x)
-        s = TERRAIN_SPACING_M * np.arange(1, n + 1)
-        ahead = np.asarray(self.ground_at(self.x + s * math.cos(bearing), self.y + s * math.sin(bearing)), float)
-        rise = ahead - float(self.ground_at(self.x, self.y)) - 0.5 * self.ap.climb_max_ms / v * s
-        rise = rise[np.isfinite(rise)]
-        return float(min(max(rise.max(initial=0.0), 0.0), 1000.0))
 
     def height(self, target: float) -> None:
         """`_tecs` on the simulator's state."""
@@ -316,6 +302,67 @@ def _line_leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, lim
     return n
 
 
+@njit(cache=True, nogil=True)
+def _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem):  # pragma: no cover - compiled
+    """`Plane::lookahead_adjustment` / `AP_Terrain::lookahead`: the rise of the DEM toward the next
+    waypoint (within TERRAIN_LOOKAHD, every TERRAIN_SPACING) above a climb at half the TECS climb rate,
+    added to a terrain-following target so that the climb starts early (0 where the DEM has no data)."""
+    n = int(min(dist, TERRAIN_LOOKAHEAD_M) // TERRAIN_SPACING_M)
+    if n <= 0:
+        return 0.0
+    bearing = math.atan2(by - y, bx - x)
+    here = ground_at(x, y, cmap, rmap, mx0, my0, mstep, dem)
+    best = 0.0
+    for i in range(1, n + 1):
+        d = TERRAIN_SPACING_M * i
+        rise = (ground_at(x + d * math.cos(bearing), y + d * math.sin(bearing), cmap, rmap, mx0, my0, mstep, dem)
+                - here - 0.5 * climb / v * d)
+        if math.isfinite(rise) and rise > best:
+            best = rise
+    return min(best, 1000.0)
+
+
+@njit(cache=True, nogil=True)
+def _terrain_leg(st, prm, ax, ay, bx, by, agl_a, agl_b, accept, loiter_r, limit, k, out, n,
+                 cmap, rmap, mx0, my0, mstep, dem):  # pragma: no cover - compiled
+    """`_line_leg` for a leg between two terrain-frame stops: the target is the DEM under the aircraft
+    plus the height above it, interpolated along the leg, plus `_lookahead` (every second, as
+    `Plane::update_alt` asks `AP_Terrain` at 1 Hz); `cmap`..`dem` are `Terrain.kernel_args`."""
+    t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8]
+    eas, damping, period, lim, climb, sink, hdem, tconst, held = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8])
+    rows = out.shape[0]
+    look, next_look = 0.0, t
+    while t < limit:
+        abx, aby = bx - ax, by - ay
+        d2 = abx * abx + aby * aby
+        p = 1.0 if d2 < 1e-3 else ((x - ax) * abx + (y - ay) * aby) / d2
+        dist = math.hypot(bx - x, by - y)
+        if loiter_r < 0.0:
+            if dist <= accept or p >= 1.0:
+                break
+        elif dist <= loiter_r * 1.05:
+            break
+        q = max(0.0, min(1.0, p))
+        v = eas * eas2tas(z)
+        if t >= next_look:
+            look, next_look = _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem), t + 1.0
+        target = ground_at(x, y, cmap, rmap, mx0, my0, mstep, dem) + agl_a + (agl_b - agl_a) * q + look
+        lat = _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period)
+        psi, bank = _turn(psi, bank, lat, v, lim)
+        z, h_in_prev, h_rl, h_lpf = _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held)
+        x += v * math.cos(psi) * DT_S
+        y += v * math.sin(psi) * DT_S
+        t += DT_S
+        if n >= rows:
+            n = -1
+            break
+        out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = t, x, y, z, k
+        n += 1
+    st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8] = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf
+    return n
+
+
 def _bearing(ax, ay, bx, by) -> float:
     return math.atan2(by - ay, bx - ax)
 
@@ -324,13 +371,13 @@ _CACHE: dict = {}
 _CACHE_SIZE = 8
 
 
-def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, float] | None = None,
+def simulate(stops, ap: Autopilot, terrain, start: tuple[float, float, float, float] | None = None,
              first: int | None = None, max_time_s: float | None = None) -> Track:
     """Fly `stops` (`flight.Stop`, as `checks.mission_route` makes them) through ArduPlane's guidance.
 
     The track starts at the takeoff's end (the stop after home) on the launch course, or at `start`
-    (x, y, z, heading in radians from east, counter-clockwise) flying toward stop `first`. `ground_at`
-    (x, y) → DEM height, for terrain-frame items. It ends at a NAV_LAND's point, or one circle at home
+    (x, y, z, heading in radians from east, counter-clockwise) flying toward stop `first`. `terrain`
+    (`terrain.Terrain`) gives the DEM under terrain-frame items. It ends at a NAV_LAND's point, or one circle at home
     after an RTL, or after the last stop. Without terrain-frame stops the track does not depend on the
     ground: the last few are kept and a repeated mission is not flown again (the returned Track is
     shared; treat it as read-only)."""
@@ -340,7 +387,7 @@ def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, 
                tuple(getattr(ap, f) for f in ap.__dataclass_fields__), start, first, max_time_s)
         if key in _CACHE:
             return _CACHE[key]
-    track = _simulate(stops, ap, ground_at, start, first, max_time_s)
+    track = _simulate(stops, ap, terrain, start, first, max_time_s)
     if key is not None:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
@@ -348,11 +395,11 @@ def simulate(stops, ap: Autopilot, ground_at, start: tuple[float, float, float, 
     return track
 
 
-def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Track:
+def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
     kinds = [s.kind for s in stops]
     pts = [np.asarray(s.xyz, float) for s in stops]
     home_z = float(pts[0][2])
-    sim = _Sim(ap, ground_at, home_z)
+    sim = _Sim(ap, home_z)
     reached = np.full(len(stops), np.nan)
     notes: list[str] = []
     if start is None:
@@ -396,32 +443,11 @@ def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Trac
         accept = accept if turn >= 90 else accept * turn / 90.0
         if kind == "land":
             accept = 0.0
-        look, next_look = 0.0, sim.t
-        if not (agl_a is not None and agl_b is not None):
-            _compiled_leg(sim, a, b, offset, accept, max(stops[k].radius_m, ap.loiter_radius_m)
-                          if kind == "loiter" else -1.0, home_z, limit, k)
-        while sim.t < limit and agl_a is not None and agl_b is not None:
-            abx, aby = b[0] - a[0], b[1] - a[1]
-            d2 = abx * abx + aby * aby
-            p = 1.0 if d2 < 1e-3 else ((sim.x - a[0]) * abx + (sim.y - a[1]) * aby) / d2
-            dist = math.hypot(b[0] - sim.x, b[1] - sim.y)
-            if kind != "loiter" and (dist <= accept or p >= 1.0):
-                break
-            if kind == "loiter" and dist <= max(stops[k].radius_m, ap.loiter_radius_m) * 1.05:
-                break
-            q = max(0.0, min(1.0, p))
-            if agl_a is not None and agl_b is not None:
-                if sim.t >= next_look:
-                    look, next_look = sim.lookahead(b, dist), sim.t + 1.0
-                target = float(sim.ground_at(sim.x, sim.y)) + agl_a + (agl_b - agl_a) * q + look
-            else:
-                target = float(b[2]) - offset * (1.0 - q)
-                if offset > 0 and sim.z - home_z < ap.climb_slope_hgt_m:
-                    target = float(b[2])
-                elif offset > 0 and sim.z - target > ap.alt_slope_maxhgt_m and q < 1.0:
-                    offset = (float(b[2]) - sim.z) / max(1.0 - q, 1e-3)  # rebuilt from where it is
-                    target = float(b[2]) - offset * (1.0 - q)
-            sim.step(sim.lat_acc_line(a[0], a[1], b[0], b[1]), target, k)
+        loiter_r = max(stops[k].radius_m, ap.loiter_radius_m) if kind == "loiter" else -1.0
+        if agl_a is not None and agl_b is not None:
+            _compiled_leg(sim, a, b, 0.0, accept, loiter_r, home_z, limit, k, (agl_a, agl_b), terrain)
+        else:
+            _compiled_leg(sim, a, b, offset, accept, loiter_r, home_z, limit, k)
         if kind == "loiter":
             _fly_loiter(sim, b, max(stops[k].radius_m, ap.loiter_radius_m),
                         pts[nxt] if nxt is not None else None, k, limit)
@@ -438,8 +464,9 @@ def _simulate(stops, ap: Autopilot, ground_at, start, first, max_time_s) -> Trac
 
 
 def _compiled_leg(sim: _Sim, a, b, offset: float, accept: float, loiter_r: float, home_z: float, limit: float,
-                  k: int) -> None:
-    """`_line_leg` on the simulator's state (its rows appended)."""
+                  k: int, agl: tuple[float, float] | None = None, terrain=None) -> None:
+    """`_line_leg` (or `_terrain_leg` where `agl` gives the heights above the DEM at both ends) on the
+    simulator's state, its rows appended."""
     ap = sim.ap
     st = np.array([sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf])
     prm = np.array([ap.airspeed_ms * ap.speed_factor, ap.l1_damping, ap.l1_period_s, math.radians(ap.roll_limit_deg),
@@ -447,8 +474,13 @@ def _compiled_leg(sim: _Sim, a, b, offset: float, accept: float, loiter_r: float
                     ap.climb_slope_hgt_m, ap.alt_slope_maxhgt_m])
     while True:
         out = np.empty((int((limit - sim.t) / DT_S) + 8, 5))
-        n = _line_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(b[2]), float(offset),
-                      float(accept), float(loiter_r), float(home_z), float(limit), int(k), out, 0)
+        if agl is None:
+            n = _line_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(b[2]), float(offset),
+                          float(accept), float(loiter_r), float(home_z), float(limit), int(k), out, 0)
+        else:
+            n = _terrain_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(agl[0]),
+                             float(agl[1]), float(accept), float(loiter_r), float(limit), int(k), out, 0,
+                             *terrain.kernel_args)
         full = n < 0
         sim.rows.extend(map(tuple, out[: out.shape[0] if full else n].tolist()))
         sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf = (float(v) for v in st)

@@ -60,9 +60,10 @@ class Counters:
 class FaultyRelay:
     """A UDP relay GCS ⇄ vehicle on loopback with injected faults (run as a context manager)."""
 
-    vehicle_port: int
+    vehicle_port: int | None  # None: the vehicle sends to `vehicle_side_port` first (a udpclient serial port)
     faults: Faults = field(default_factory=Faults)
     lifetime_s: float = 120.0
+    vehicle_side_port: int = 0  # the relay's own port towards the vehicle (0: any free one)
 
     def __post_init__(self) -> None:
         self.rng = random.Random(self.faults.seed)
@@ -72,9 +73,11 @@ class FaultyRelay:
         self._gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._gcs_sock.bind((LOOPBACK, 0))
         self._veh_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._veh_sock.bind((LOOPBACK, 0))
+        self._veh_sock.bind((LOOPBACK, self.vehicle_side_port))
+        self.vehicle_side_port = self._veh_sock.getsockname()[1]
         self.port = self._gcs_sock.getsockname()[1]
         self._gcs_addr: tuple[str, int] | None = None
+        self._veh_addr: tuple[str, int] | None = None if self.vehicle_port is None else (LOOPBACK, self.vehicle_port)
         self._queue: list[tuple[float, int, socket.socket, bytes, tuple[str, int]]] = []
         self._held: dict[int, tuple[bytes, tuple[str, int]] | None] = {0: None, 1: None}
         self._tick = 0
@@ -137,7 +140,6 @@ class FaultyRelay:
 
     def _run(self) -> None:
         end = time.monotonic() + self.lifetime_s
-        vehicle = (LOOPBACK, self.vehicle_port)
         while not self._stop.is_set() and time.monotonic() < end:
             timeout = 0.02
             if self._queue:
@@ -151,9 +153,15 @@ class FaultyRelay:
                         continue
                     if sock is self._gcs_sock:
                         self._gcs_addr = addr
+                        if self._veh_addr is None:
+                            continue  # no vehicle heard yet: nowhere to send it
                         self.to_vehicle.append(data)
-                        self._schedule(self._veh_sock, data, vehicle, 0)
-                    elif self._gcs_addr is not None:
+                        self._schedule(self._veh_sock, data, self._veh_addr, 0)
+                    else:
+                        if self.vehicle_port is None:
+                            self._veh_addr = addr
+                        if self._gcs_addr is None:
+                            continue
                         self.to_gcs.append(data)
                         self._schedule(self._gcs_sock, data, self._gcs_addr, 1)
                 now = time.monotonic()

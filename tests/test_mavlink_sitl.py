@@ -41,7 +41,7 @@ def _arduplane_start() -> str:
     binary = shlex.quote(str(_arduplane()))
     defaults = os.environ.get("ARDUPILOT_DEFAULTS")
     extra = f" --defaults {shlex.quote(defaults)}" if defaults else ""
-    return f"{binary} --model plane --speedup 1 --home -35.363261,149.165230,584,353 -I0{extra}"
+    return f"{binary} --model plane --speedup 10 --home -35.363261,149.165230,584,353 -I0{extra}"
 
 
 def _run_in_netns(start_sitl: str, client: str, tmp_path: Path, timeout_s: float = 240) -> str:

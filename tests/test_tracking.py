@@ -43,7 +43,7 @@ def test_predicted_track_matches_a_real_arduplane_sitl_flight():
     t0 = reached[1]  # the takeoff (seq 1) completed: the track starts there, on the logged course
     i0 = int(np.searchsorted(log.t_s, t0))
     psi = math.atan2(xyz[i0 + 5, 1] - xyz[i0 - 5, 1], xyz[i0 + 5, 0] - xyz[i0 - 5, 0])
-    track = tracking.simulate(stops, ap, lambda x, y: float(sc.terrain.elevation(x, y, strict=False)),
+    track = tracking.simulate(stops, ap, sc.terrain,
                               start=(*xyz[i0], psi), first=2)
     waypoints = [k for k, s in enumerate(stops) if s.kind == "waypoint"]
     assert len(waypoints) == 6 and all(k in reached for k in waypoints)

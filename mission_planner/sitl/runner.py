@@ -265,7 +265,7 @@ class SitlProcess:
         if self.firmware == "arduplane":
             defaults = arduplane_defaults(self.binary)
             self.param_file = self.params.write(self.workdir / "vehicle.parm")
-            cmd = [str(self.binary), "--model", "plane", "--speedup", "1", "--defaults",
+            cmd = [str(self.binary), "--model", "plane", "--speedup", f"{self.speedup:g}", "--defaults",
                    f"{defaults},{self.param_file}", "--home", self.home.arg(), "-I0"]
             return cmd, {}
         etc = px4_etc_with_logging(px4_etc(self.binary), self.workdir)

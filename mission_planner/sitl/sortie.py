@@ -11,8 +11,9 @@
    mission with terrain-frame (10/11) items is not put in AUTO until TERRAIN_REPORT says nothing is
    pending and TERRAIN_CHECK finds terrain under every such item.
 4. Arm, retried within a bound, every new pre-arm STATUSTEXT shown. ArduPlane: armed in its start
-   mode, SIM_SPEEDUP raised, then AUTO (custom mode 10). PX4: AUTO.MISSION first (DO_SET_MODE base 1,
-   main 4, sub 4), then arm; its speed factor is fixed at start.
+   mode, then AUTO (custom mode 10). PX4: AUTO.MISSION first (DO_SET_MODE base 1, main 4, sub 4), then
+   arm. Both run at `speedup` from boot (ArduPlane `--speedup`, PX4 PX4_SIM_SPEED_FACTOR): booting at
+   real time took ~25 s of every ArduPlane flight for the EKF and GPS to settle.
 5. MISSION_ITEM_REACHED drives a progress bar; the flight ends when the last item that reports (the
    trailing RTL / LOITER_UNLIM never does) is reached, when the vehicle disarms, or at the timeout.
 6. A SITL is then force-disarmed (closing its DataFlash / ULog), stopped, and its `.BIN` / `.ulg`
@@ -268,7 +269,7 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
     params.write(out_dir / ("vehicle.parm" if sitl == "arduplane" else "vehicle.params"))
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=f"mission-planner-{sitl}-") as work:
-        proc = SitlProcess(sitl, binary, home, Path(work), params, speedup=speedup if sitl == "px4" else 1.0)
+        proc = SitlProcess(sitl, binary, home, Path(work), params, speedup=speedup)
         report = FlightReport(proc.main_url, want, sitl, asdict(home), len(mission.items), 0,
                               params=dict(params.values))
         link = None
@@ -471,10 +472,6 @@ def _follow(link: Vehicle, mission: Mission, report: FlightReport, sitl: SitlPro
     t_arm = time.monotonic()
     _arm(link, report, min(arm_timeout_s, max(1.0, deadline - time.monotonic())), echo, sitl)
     report.timings_s["arm"] = round(time.monotonic() - t_arm, 1)
-    if sitl is not None and link.is_ardupilot and speedup != 1.0:
-        got = link.set_param("SIM_SPEEDUP", speedup)
-        if got is None:
-            report.notes.append(f"SIM_SPEEDUP {speedup:g} was not acknowledged")
     if link.is_ardupilot:
         _set_auto(link)
     t_auto = time.monotonic()
