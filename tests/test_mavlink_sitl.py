@@ -291,3 +291,59 @@ def test_arduplane_sitl_refuses_terrain_frame_without_data_and_another_home(tmp_
     out = _run_in_netns(_arduplane_start(), ARDUPILOT_PREFLIGHT_CLIENT, tmp_path)
     assert "ARDUPILOT-PREFLIGHT-OK" in out
 
+
+
+RELAYED_CLIENT = """
+    import sys, time
+    sys.path.insert(0, TESTS)
+    from mavlink_relay import Faults, FaultyRelay
+    from mission_planner.mavlink import upload
+    from mission_planner.mavlink.vehicle import open_vehicle
+    from mission_planner.mission import Mission, MissionItem
+
+    def frame(data):
+        if len(data) > 10 and data[0] == 0xFD:
+            return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(8, b"\\0")
+        return None, b""
+
+    dropped, stray = [], []
+    def final_ack(direction, data):
+        msgid, p = frame(data)
+        if direction == 1 and msgid == 47 and p[2] == 0 and p[3] == 0 and not dropped:  # ACCEPTED, mission
+            dropped.append(time.monotonic())
+            return True
+        return False
+    def watch(direction, data):
+        msgid, p = frame(data)
+        if direction == 1 and msgid == 47 and p[2] != 0:
+            stray.append(p[2])  # the vehicle answered something with an error
+        return data
+
+    items = [MissionItem(22, 6, (15.0, 0, 0, 0), 0, 0, 50.0)]
+    items += [MissionItem(16, 6, (0, 0, 0, 0), -35.357 + 1e-3 * i, 149.1643, 100.0 + i + 0.37) for i in range(20)]
+    mission = Mission(items=items, home=(-35.363261, 149.165230, 584.0), firmware="ardupilot")
+    with FaultyRelay(None, Faults(drop_if=final_ack, tamper=watch), vehicle_side_port=14560, lifetime_s=200) as relay:
+        link = open_vehicle(relay.url, heartbeat_timeout_s=90)
+        t = time.monotonic()
+        while time.monotonic() - t < 120:
+            gps = link.conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=1)
+            if gps is not None and gps.fix_type >= 3:
+                break
+        link.close()
+        res = upload(mission, relay.url, heartbeat_timeout_s=30, timeout_s=60, home_tolerance_m=None)
+    assert res.verified and len(dropped) == 1, (res, dropped)
+    assert any("final MISSION_ACK never came" in n for n in res.notes), res.notes
+    assert stray == [], stray  # no item was sent after the last: ArduPilot would answer MAV_MISSION_ERROR
+    print("LOST-FINAL-ACK-OK")
+"""
+
+
+@pytest.mark.skipif(_arduplane() is None, reason="ArduPilot SITL not installed: set ARDUPILOT_SITL or put "
+                                                  "arduplane on PATH")
+def test_arduplane_sitl_lost_final_ack_is_stored_not_refused(tmp_path):
+    """ArduPlane's serial port as UDP through the relay, its final MISSION_ACK dropped: a client that resent
+    the last item got MAV_MISSION_ERROR ("not receiving", GCS_MAVLINK::handle_mission_item) and reported a
+    refusal of a mission the vehicle had stored. Now nothing follows the last item; a download decides."""
+    start = _arduplane_start() + " --serial0 tcp:0 --serial2 udpclient:127.0.0.1:14560"
+    out = _run_in_netns(start, RELAYED_CLIENT.replace("TESTS", repr(str(REPO / "tests"))), tmp_path)
+    assert "LOST-FINAL-ACK-OK" in out

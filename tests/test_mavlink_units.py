@@ -1,4 +1,4 @@
-"""MAVLink pieces without a peer: connection strings, keys, item encoding, verify rules, checksum."""
+"""MAVLink pieces without a peer: connection strings, keys, item encoding, verify rules, PX4 events."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from conftest import require_shared
 from mission_planner.errors import MavlinkError, MissionPlannerError
 from mission_planner.mavlink import compare_items, load_signing_key, parse_url
 from mission_planner.mavlink.wire import (
-    ardupilot_checksum,
     decode_message,
     encode_item,
     px4_event_id,
@@ -114,34 +113,40 @@ def test_ardupilot_quirks_are_normalised_and_nothing_else():
     assert compare_items(fence, fence_back, ardupilot=False, mission_type=1)
 
 
-def _crc_table_impl(data: bytes, crc: int = 0) -> int:
-    """ArduPilot's crc_crc32 written out from its definition (reflected 0xEDB88320, no xors)."""
-    table = []
-    for n in range(256):
-        c = n
-        for _ in range(8):
-            c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
-        table.append(c)
-    for b in data:
-        crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8)
-    return crc
-
-
-def test_ardupilot_checksum_matches_its_crc_definition():
-    import struct
-
-    items = _items()
-    data = b"".join(struct.pack("<BHBffffiif", w.frame, w.command, w.autocontinue, w.param1, w.param2, w.param3,
-                                w.param4, w.x, w.y, w.z) for w in items[1:])
-    assert ardupilot_checksum(items) == _crc_table_impl(data)
-    assert ardupilot_checksum(items) != ardupilot_checksum(items[:-1])
-    assert ardupilot_checksum(items[:1]) == 0xFFFFFFFF  # only home: 0 is sent as UINT32_MAX
-
-
 def test_px4_event_id_is_fnv1a_with_autopilot_component():
     # FNV-1a of "" is the offset basis; the autopilot component sits in the top byte.
     assert px4_event_id("") == (1 << 24) | (0x811C9DC5 & 0xFFFFFF)
     assert px4_event_id("navigator_mis_land_missing") >> 24 == 1
+
+
+def _px4_events_metadata():
+    """PX4's events metadata (all_events.json) of the installed PX4 SITL build, else skip."""
+    import json
+
+    from mission_planner.sitl.runner import find_binary
+
+    binary = find_binary("px4")
+    path = binary.resolve().parents[1] / "events" / "all_events.json" if binary is not None else None
+    if path is None or not path.exists():
+        pytest.skip("PX4 SITL build with its events metadata not installed: set PX4_SITL or put px4 on PATH")
+    return json.loads(path.read_text())["components"]["1"]["event_groups"]["default"]["events"]
+
+
+def test_px4_refusal_table_is_the_installed_px4s():
+    """Every navigator refusal of a mission or fence PX4 declares is in the table, under its id and with its
+    text, and nothing else (the table had names PX4 no longer has and lacked current ones)."""
+    from mission_planner.mavlink.wire import PX4_MISSION_REFUSALS, PX4_REFUSAL_BY_ID, Px4Event
+
+    events = _px4_events_metadata()
+    theirs = {e["name"]: ((1 << 24) | int(eid), e["message"]) for eid, e in events.items()
+              if e["name"].startswith(("navigator_mis_", "feasibility_mis_", "navigator_geofence_invalid"))}
+    assert set(PX4_MISSION_REFUSALS) == set(theirs)
+    for name, (event_id, text) in theirs.items():
+        assert px4_event_id(name) == event_id and PX4_MISSION_REFUSALS[name] == text, name
+    for name in ("navigator_mis_glide_slope_too_steep", "navigator_mis_invalid_land", "navigator_mis_land_before_rtl",
+                 "navigator_mis_takeoff_or_land_missing"):
+        event = Px4Event(px4_event_id(name), 7, 3)
+        assert event.event_id in PX4_REFUSAL_BY_ID and name in event.describe()
 
 
 def test_real_arduplane_download_verifies_against_its_upload():

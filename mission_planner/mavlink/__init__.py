@@ -14,9 +14,9 @@ from mission_planner.mavlink.transfer import (
     download,
     upload,
 )
-from mission_planner.mavlink.wire import ardupilot_checksum, compare_items
+from mission_planner.mavlink.wire import compare_items
 
 __all__ = [
-    "ConnectionSpec", "DownloadResult", "TransferCancelled", "UploadResult", "ardupilot_checksum", "clear",
+    "ConnectionSpec", "DownloadResult", "TransferCancelled", "UploadResult", "clear",
     "compare_items", "download", "load_signing_key", "parse_url", "upload",
 ]

@@ -1,8 +1,26 @@
 """The MAVLink mission protocol, GCS side: upload, download and clear one mission type.
 
-Every wait has a per-message timeout after which the last message is sent again, a retry limit,
-and the whole operation a deadline; a transfer that loses its final ACK is started again from
-MISSION_COUNT, never reported as done.
+Written from the protocol (mavlink.io "Mission Protocol") and from how the vehicles behave in their
+sources:
+
+- Every wait has a per-message timeout after which the last message is sent again, and the whole
+  operation one deadline: there is no fixed number of restarts that ends before it.
+- Once every item has been sent, nothing is sent again on our own: the vehicle asks for what it lacks.
+  ArduPilot, having stored the last item, answers any further item with MAV_MISSION_ERROR
+  (`GCS_MAVLINK::handle_mission_item`: "not receiving"); PX4 re-acknowledges it
+  (`MavlinkMissionManager::handle_mission_item_both`, state IDLE); QGroundControl never resends after
+  the last item (`PlanManager`). When the final MISSION_ACK is lost, or an ERROR comes after the last
+  item (the answer to a duplicate of it), the end is ambiguous: the vehicle's list is downloaded and
+  compared, and only an exact match counts as stored (`UploadOutcome.ack_lost`, said in the notes).
+- A restart from MISSION_COUNT in the middle of a transfer is preceded by MISSION_ACK
+  OPERATION_CANCELLED: PX4 answers a COUNT while it is receiving with "Busy" (MAV_MISSION_ERROR,
+  `handle_mission_count`) and every COUNT or item resets its 5 s protocol timeout
+  (MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT); a cancel puts it back to idle (`handle_mission_ack`).
+  ArduPilot lets the same GCS restart at any time (`MissionItemProtocol::cancel_upload`). A "Busy"
+  answer to a COUNT is waited out (cancel, then silence past PX4's timeout) before it is a refusal.
+- Duplicates and reordering are ignored by sequence: only the item asked for next is taken.
+- A download that stalls is asked again, and resumes from the items already received when the vehicle
+  reports the same count and opaque_id (the same plan).
 """
 
 from __future__ import annotations
@@ -24,8 +42,11 @@ from mission_planner.mavlink.wire import (
 )
 
 ACCEPTED = 0
+ERROR = 1
 INVALID_SEQUENCE = 13
 OPERATION_CANCELLED = 15
+PX4_PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (mavlink_mission.h)
+BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as a refusal
 
 
 @dataclass
@@ -114,9 +135,12 @@ class MissionClient:
         retransmissions = 0
         last_reason = ""
         attempt = -1
+        busy = 0
         while True:  # from MISSION_COUNT again until the deadline: no fixed count of restarts
             attempt += 1
             sent: set[int] = set()
+            if attempt > 0:
+                self._send_ack(OPERATION_CANCELLED, mission_type)  # PX4 is idle again only after this
             self._send_count(n, mission_type)
             resend = lambda: self._send_count(n, mission_type)  # noqa: E731 - the "last message"
             last_activity = time.monotonic()
@@ -139,8 +163,9 @@ class MissionClient:
                                     return UploadOutcome(ACCEPTED, 0, n, retransmissions, attempt,
                                                          time.monotonic(), ack_lost=True)
                                 break  # start again from MISSION_COUNT
-                            retransmissions += 1
-                            resend()
+                            if len(sent) < n:  # after the last item, only the vehicle's requests are answered
+                                retransmissions += 1
+                                resend()
                             last_activity = time.monotonic()
                         continue
                     kind = msg.get_type()
@@ -162,11 +187,28 @@ class MissionClient:
                             return UploadOutcome(code, opaque_id(msg), n, retransmissions, attempt,
                                                  time.monotonic())
                         continue  # an ACK of some earlier transfer, not of this one
-                    if code == INVALID_SEQUENCE and len(sent) < n:
+                    if code == INVALID_SEQUENCE:
                         continue  # ArduPilot's answer to a duplicated item; it keeps asking
                     if code == OPERATION_CANCELLED:
                         last_reason = f" (vehicle cancelled: {result_name(code)})"
                         break  # the vehicle timed out on us; start again
+                    if code == ERROR and len(sent) == n:
+                        # ArduPilot's answer to a duplicate of the last item once it has stored the list:
+                        # ambiguous, so the vehicle's list decides.
+                        if self._holds(items, mission_type, deadline):
+                            return UploadOutcome(ACCEPTED, 0, n, retransmissions, attempt, time.monotonic(),
+                                                 ack_lost=True)
+                        raise VehicleRefused(f"{what} upload refused by the vehicle: {result_name(code)} after "
+                                             f"the last of {n} items, and it does not hold them",
+                                             reason=result_name(code).lower())
+                    if code == ERROR and not sent and busy < BUSY_WAITS:
+                        # PX4's "Busy": still receiving an earlier attempt. Cancel and stay silent past its
+                        # protocol timeout, then start again.
+                        busy += 1
+                        last_reason = " (the vehicle answered MISSION_COUNT with Busy)"
+                        self._send_ack(OPERATION_CANCELLED, mission_type)
+                        self._quiet(min(deadline, time.monotonic() + PX4_PROTOCOL_TIMEOUT_S + 0.5))
+                        break
                     raise VehicleRefused(f"{what} upload refused by the vehicle: {result_name(code)} "
                                          f"after sending {len(sent)} of {n} items", reason=result_name(code).lower())
             except KeyboardInterrupt:
@@ -176,6 +218,11 @@ class MissionClient:
             if not last_reason or "stopped answering" in last_reason:
                 last_reason = (" (the vehicle stopped answering after "
                                f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
+
+    def _quiet(self, until: float) -> None:
+        """Read (and drop) what comes until `until`, sending nothing but heartbeats."""
+        while time.monotonic() < until:
+            self._next(until, until - time.monotonic())
 
     def _holds(self, items: list[WireItem], mission_type: int, deadline: float) -> bool:
         """Download `mission_type` and compare it with `items` (as `compare_items` allows for the

@@ -28,7 +28,6 @@ from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
     PX4_REFUSAL_BY_ID,
     WireItem,
-    ardupilot_checksum,
     ardupilot_refusal,
     compare_items,
 )
@@ -90,7 +89,7 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
     skips), terrain data at every terrain-frame item (unless `allow_missing_terrain`), and the RTL
     altitude set and read back where `rtl_altitude_m` is given. Raises MavlinkError (exit 1) unless
     the vehicle accepted every list, the download matches item by item, any opaque_id checksum
-    agrees, and no refusal was seen on STATUSTEXT / PX4 events.
+    agrees (the ACK's against the download's), and no refusal was seen on STATUSTEXT / PX4 events.
     """
     timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     if via == "mavsdk":
@@ -197,15 +196,13 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
                 shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
                 raise VehicleRefused(f"{what} verify failed: the vehicle ACKed all {len(sent[mtype])} items but "
                                      f"holds a different {what}: {shown}", reason="verify_mismatch")
+            # opaque_id is opaque (MAVLink: it identifies the plan and changes when the plan does; PX4 sends a
+            # CRC32 of its own, ArduPilot 4.7 none): the only valid comparison is the upload's ACK against
+            # the COUNT of the download that follows it, where both are given.
             ack_id = ack_ids[mtype]
             if ack_id and count_id and ack_id != count_id:
                 raise VehicleRefused(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} differs from "
                                      f"the downloaded plan's 0x{count_id:08x}", reason="verify_mismatch")
-            if ack_id and link.is_ardupilot:
-                expected = ardupilot_checksum(back, mtype)
-                if expected != ack_id:
-                    raise VehicleRefused(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} is not the "
-                                         f"checksum 0x{expected:08x} of the items downloaded", reason="verify_mismatch")
     # A vehicle may accept the transfer and refuse the plan a moment later (PX4 navigator, ArduPilot).
     while time.monotonic() < (first_ack or 0) + refusal_wait_s:
         client._next(time.monotonic() + 0.1, 0.1)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import struct
-import zlib
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -201,21 +200,6 @@ def _ardupilot_stored(name: str, sent: Any, got: Any) -> bool:
     return False
 
 
-def ardupilot_checksum(received: list[WireItem], mission_type: int = MISSION_TYPE_MISSION) -> int:
-    """ArduPilot's mission opaque_id: CRC32 (its crc_crc32, seed 0, no final xor) over each item's
-    frame, command, autocontinue, param1-4, x, y, z as stored, little-endian; home (item 0) excluded
-    for missions; 0 is sent as 0xFFFFFFFF.
-    """
-    crc = 0
-    first = 1 if mission_type == MISSION_TYPE_MISSION else 0
-    for w in received[first:]:
-        data = struct.pack("<BHBffffiif", w.frame, w.command, w.autocontinue, w.param1, w.param2, w.param3,
-                           w.param4, w.x, w.y, w.z)
-        # zlib's CRC32 pre- and post-inverts; ArduPilot's does neither.
-        crc = zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
-    return crc or 0xFFFFFFFF
-
-
 def raw_payload(msg: Any, length: int) -> bytes:
     """A message's payload bytes as sent, zero-extended to `length` (MAVLink 2 trims trailing zeros).
 
@@ -240,28 +224,45 @@ def opaque_id(msg: Any) -> int:
 
 
 # PX4 events (message 410, EVENT): id = 1 << 24 | FNV-1a(name) & 0xFFFFFF. Navigator's refusals of a
-# mission, by name, with the text PX4 gives them.
+# mission or fence, by name, with the text PX4 gives them: every event of PX4 (UM-iRaL/PX4-Autopilot-2026
+# 02e73e3b) `src/modules/navigator/MissionFeasibility/FeasibilityChecker.cpp` and
+# `mission_feasibility_checker.cpp` (mission), `geofence.cpp` (fence), as its events metadata
+# (build/.../events/all_events.json) lists them. Each makes the mission invalid (the check returns
+# false); tests/test_mavlink_units.py compares this table with the PX4 source where one is installed.
 PX4_MISSION_REFUSALS = {
-    "navigator_mis_land_missing": "Mission rejected: landing waypoint/pattern required",
-    "navigator_mis_multiple_land": "Mission rejected: more than one land start commands",
-    "navigator_mis_land_without_start": "Mission rejected: land start item before land item",
-    "navigator_mis_takeoff_too_low": "Mission rejected: takeoff altitude too low",
-    "navigator_mis_takeoff_missing": "Mission rejected: takeoff waypoint required",
-    "navigator_mis_takeoff_not_first": "Mission rejected: takeoff not first waypoint item",
-    "navigator_mis_unsup_cmd": "Mission rejected: unsupported command",
-    "navigator_mis_no_home_rel_alt": "Mission rejected: no home position, a waypoint uses relative altitude",
-    "navigator_mis_starts_w_landing": "Mission rejected: starts with landing",
-    "navigator_mis_geofence_violation": "Geofence violation for a waypoint",
-    "navigator_mis_geofence_path_violation": "Geofence breach on the path to a waypoint",
-    "navigator_mis_geofence_no_home": "Geofence requires a valid home position",
-    "navigator_mis_first_wp_too_far": "Mission rejected: first waypoint too far away",
-    "navigator_mis_wp_dist_too_far": "Mission rejected: distance between waypoints too far",
-    "navigator_mis_sd_failure": "Mission rejected: cannot access mission storage",
-    "navigator_mis_act_index": "Actuator number out of bounds",
-    "navigator_mis_act_range": "Actuator value out of bounds",
-    "navigator_mis_no_pos_lock": "Not yet ready for mission, no position lock",
-    "navigator_mis_land_approach_too_short": "Mission rejected: landing approach too short",
-    "navigator_mis_land_angle_too_steep": "Mission rejected: landing glide slope too steep",
+    "feasibility_mis_in_air_landing_req": 'Mission rejected: Landing waypoint/pattern required',
+    "navigator_geofence_invalid_against_cur_pos": "Geofence invalid, doesn't contain current vehicle position",
+    "navigator_geofence_invalid_against_home": "Geofence invalid, doesn't contain Home position",
+    "navigator_mis_add_land_or_rm_to": 'Mission rejected: Add Landing item or remove Takeoff',
+    "navigator_mis_add_to_or_rm_land": 'Mission rejected: Add Takeoff item or remove Landing',
+    "navigator_mis_approach_wp_below_land": 'Mission rejected: the approach waypoint must be above the landing point',
+    "navigator_mis_correct_glide_slope":
+        'Reduce the glide slope, lower the entrance altitude {1} meters, or increase the landing approach distance '
+        '{2} meters',
+    "navigator_mis_first_wp_far": 'First waypoint far away from Home: {1m} Correct mission loaded?',
+    "navigator_mis_geofence_no_home": 'Geofence requires a valid home position',
+    "navigator_mis_geofence_no_home2": 'Geofence requires a valid home position',
+    "navigator_mis_geofence_violation": 'Geofence violation for waypoint {1}',
+    "navigator_mis_glide_slope_too_steep":
+        'Mission rejected: the landing glide slope is steeper than the vehicle setting of {1}.{2} degrees',
+    "navigator_mis_invalid_land": 'Mission rejected: invalid land start',
+    "navigator_mis_land_before_rtl": 'Mission rejected: land start item before RTL item is not possible',
+    "navigator_mis_land_missing": 'Mission rejected: Landing waypoint/pattern required',
+    "navigator_mis_land_wp_inside_orbit_radius": 'Mission rejected: the landing point must be outside the orbit radius',
+    "navigator_mis_multiple_land": 'Mission rejected: more than one land start commands',
+    "navigator_mis_no_home_rel_alt": 'Mission rejected: No home position, waypoint {1} uses relative altitude',
+    "navigator_mis_no_pos_lock": 'Not yet ready for mission, no position lock',
+    "navigator_mis_starts_w_landing": 'Mission rejected: starts with landing',
+    "navigator_mis_starts_w_landing2": 'Mission rejected: starts with landing',
+    "navigator_mis_takeoff_missing": 'Mission rejected: Takeoff waypoint required',
+    "navigator_mis_takeoff_not_first": 'Mission rejected: takeoff is not the first waypoint item',
+    "navigator_mis_takeoff_or_land_missing": 'Mission rejected: Takeoff or Landing item missing',
+    "navigator_mis_takeoff_too_low": 'Mission rejected: takeoff altitude too low! Minimum: {1:.1m_v}',
+    "navigator_mis_unsup_cmd": 'Mission rejected: item {1}: unsupported command: {2}',
+    "navigator_mis_unsupported_landing_approach_wp":
+        'Mission rejected: unsupported landing approach entrance waypoint type. Only ORBIT_TO_ALT or WAYPOINT allowed',
+    "navigator_mis_vtol_items": 'Mission rejected: Mission contains VTOL items but vehicle is not a VTOL',
+    "navigator_mis_wp_gate_too_close": 'Distance between waypoint and gate too close: {1:.3m} (minimum: {2:.3m})',
 }
 
 
