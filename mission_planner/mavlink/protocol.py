@@ -93,6 +93,9 @@ class MissionClient:
         self.item_resend_s = max(item_resend_s, item_timeout_s)
         self.retries = retries
         self.notices = notices if notices is not None else Notices()
+        # A vehicle seen to serve a download only in order (MAVSDK's server ignores a request past the item
+        # it expects next: SendOutgoingMission::process_mission_request_int) is asked from item 0 at once.
+        self.in_order_only = False
 
     # -- helpers ---------------------------------------------------------------------------------
     def _mine(self, msg: Any, mission_type: int) -> bool:
@@ -301,7 +304,7 @@ class MissionClient:
                     count, plan_id = msg.count, opaque_id(msg)
                     if known != (count, plan_id):
                         received.clear()  # another plan (or the first pass): from item 0
-                    cursor = len(received)
+                    cursor = 0 if self.in_order_only else len(received)
                     resumed = cursor > 0
                     if count and cursor < count:
                         resend = self._request_item_fn(cursor, mission_type)
@@ -329,8 +332,11 @@ class MissionClient:
                     # ArduPilot and PX4 answer a request for any item; MAVSDK's server serves items in
                     # order only ("mission_request_int: sequence incorrect"): ask again from item 0.
                     cursor, resumed = 0, False
+                    self.in_order_only = True
                     resend = self._request_item_fn(0, mission_type)
-                if misses > self.retries:
+                if misses > (self.retries if count is None else min(self.retries, 3)):
+                    # MAVSDK's server gives up on a download after ~5 repeats or timeouts of one item and then
+                    # ignores every request: 2 s without progress is a stalled pass, asked again at once.
                     return None, plan_id, len(received), count
                 resend()
                 last_activity = time.monotonic()

@@ -24,6 +24,9 @@ class UploadResult:
     restarts: int = 0
     opaque_ids: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    # where elapsed_s went: "connect" (until the autopilot's first HEARTBEAT, which comes at 1 Hz),
+    # "preflight", "transfer" (MISSION_COUNT to the last MISSION_ACK, all lists), "verify" (the downloads)
+    timings_s: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> str:
         """One line for the user."""

@@ -111,10 +111,13 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
     key = _key(signing_key)
     start = time.monotonic()
     link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
+    connected = time.monotonic()
     try:
         notes = preflight(link, mission, home_tolerance_m, allow_missing_terrain, rtl_altitude_m)
+        checked = time.monotonic()
         result = _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
         result.notes[:0] = notes
+        result.timings_s = {"connect": connected - start, "preflight": checked - connected, **result.timings_s}
         return result
     finally:
         link.close()
@@ -175,6 +178,7 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
     lists = {mtype: wire_items(mission, mtype, link.is_ardupilot) for mtype in types}
     if link.is_ardupilot:
         _refuse_what_ardupilot_refuses(lists)
+    t_transfer = time.monotonic()
     for mtype in types:
         items = lists[mtype]
         outcome = client.upload(items, mtype, max(0.1, deadline - time.monotonic()))
@@ -186,6 +190,8 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
             lost.append(f"{MISSION_TYPE_NAMES[mtype]}: the final MISSION_ACK never came; downloaded and compared, "
                         f"the vehicle holds exactly the {len(items)} items sent")
     notes: list[str] = list(lost)
+    t_verify = time.monotonic()
+    timings = {"transfer": t_verify - t_transfer}
     if verify:
         for mtype in types:
             back, count_id = client.download(mtype, max(0.1, deadline - time.monotonic()))
@@ -203,6 +209,7 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
             if ack_id and count_id and ack_id != count_id:
                 raise VehicleRefused(f"{what} verify failed: MISSION_ACK opaque_id 0x{ack_id:08x} differs from "
                                      f"the downloaded plan's 0x{count_id:08x}", reason="verify_mismatch")
+        timings["verify"] = time.monotonic() - t_verify
     # A vehicle may accept the transfer and refuse the plan a moment later (PX4 navigator, ArduPilot).
     while time.monotonic() < (first_ack or 0) + refusal_wait_s:
         client._next(time.monotonic() + 0.1, 0.1)
@@ -214,7 +221,7 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
     counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}
     return UploadResult(link.spec.url, link.firmware_name, (link.target_system, link.target_component), counts,
                         verify, "pymavlink", time.monotonic() - start, retrans, restarts,
-                        {MISSION_TYPE_NAMES[t]: v for t, v in ack_ids.items() if v}, notes)
+                        {MISSION_TYPE_NAMES[t]: v for t, v in ack_ids.items() if v}, notes, timings)
 
 
 def download(url: str, *, baud: int | None = None, target_system: int | None = None,

@@ -82,6 +82,7 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
 
     start = time.monotonic()
     spec, sdk, system, firmware = _open(url, baud, target_system, heartbeat_timeout_s)
+    connected = time.monotonic()
     try:
         raw = MissionRaw(system)
         ardupilot = firmware == "ardupilot"
@@ -98,6 +99,8 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
                     "items; MAVSDK does not report how far it got)", reason=f"mavsdk_{name.lower()}") from None
             if time.monotonic() - start > timeout_s:
                 raise LinkError(f"upload via MAVSDK took longer than {timeout_s:g} s")
+        transferred = time.monotonic()
+        timings = {"connect": connected - start, "transfer": transferred - connected}
         if verify:
             for mtype in types:
                 try:
@@ -110,9 +113,10 @@ def upload_mavsdk(mission: Mission, url: str, *, baud: int | None = None, target
                 if problems:
                     raise VehicleRefused(f"{MISSION_TYPE_NAMES[mtype]} verify failed: " + "; ".join(problems[:5]),
                                          reason="verify_mismatch")
+            timings["verify"] = time.monotonic() - transferred
         counts = {MISSION_TYPE_NAMES[t]: len(mission.of_type(t)) for t in types}
         return UploadResult(spec.url, firmware, (system.get_system_id(), 1), counts, verify, "mavsdk",
-                            time.monotonic() - start)
+                            time.monotonic() - start, timings_s=timings)
     except KeyboardInterrupt:
         raise TransferCancelled("upload via MAVSDK interrupted (Ctrl-C); MAVSDK cancels its transfer") from None
     finally:
