@@ -229,25 +229,25 @@ class SitlTarget:
 # -- clients ----------------------------------------------------------------------------------------------
 def run_client(client: str, op: str, url: str, mission: Mission, mavproxy: str | None, workdir: Path,
                deadline_s: float = DEADLINE_S):
-    """(said done, what a download returned or None, seconds)."""
+    """(said done, what a download returned or None, seconds, the client's error or "")."""
     from mission_planner.mavlink import clear, download, upload
 
     t = time.monotonic()
     try:
         if client == "mavproxy":
-            return _mavproxy_load(mavproxy, url, mission, workdir), None, time.monotonic() - t
+            return _mavproxy_load(mavproxy, url, mission, workdir), None, time.monotonic() - t, ""
         via = "mavsdk" if client == "mavsdk" else "pymavlink"
         if op in ("upload", "verify"):
             upload(mission, url, verify=op == "verify", via=via, timeout_s=deadline_s, refusal_wait_s=0.0,
                    home_tolerance_m=None, heartbeat_timeout_s=10)
-            return True, None, time.monotonic() - t
+            return True, None, time.monotonic() - t, ""
         if op == "download":
             got = download(url, via=via, timeout_s=deadline_s, heartbeat_timeout_s=10, mission_types=(0,))
-            return True, got.mission.items, time.monotonic() - t
+            return True, got.mission.items, time.monotonic() - t, ""
         clear(url, timeout_s=deadline_s, heartbeat_timeout_s=10)
-        return True, None, time.monotonic() - t
-    except (MissionPlannerError, TimeoutError):
-        return False, None, time.monotonic() - t
+        return True, None, time.monotonic() - t, ""
+    except (MissionPlannerError, TimeoutError) as exc:
+        return False, None, time.monotonic() - t, str(exc)[:300]
 
 
 def _mavproxy_load(mavproxy: str | None, url: str, mission: Mission, workdir: Path) -> bool:
@@ -284,6 +284,7 @@ class Outcome:
     said_done: bool
     truth: bool
     seconds: float
+    detail: str = ""
 
     @property
     def verdict(self) -> str:
@@ -307,7 +308,7 @@ def run_case(target, client: str, op: str, fault: str, seed: int, items: int, ru
             t = time.monotonic()
             while relay._veh_addr is None and time.monotonic() - t < 5:
                 time.sleep(0.05)
-        said, got, seconds = run_client(client, op, relay.url, mission, mavproxy, workdir, deadline)
+        said, got, seconds, detail = run_client(client, op, relay.url, mission, mavproxy, workdir, deadline)
     time.sleep(0.2)
     held = target.holds()
     if op in ("upload", "verify"):
@@ -319,7 +320,25 @@ def run_case(target, client: str, op: str, fault: str, seed: int, items: int, ru
             truth = False  # a download that failed is a failure, never "false"
     else:
         truth = target.clears() > cleared_before if isinstance(target, MavsdkTarget) else not held
-    return Outcome(said, truth, seconds)
+    return Outcome(said, truth, seconds, detail)
+
+
+def print_table(paths: list[Path]) -> None:
+    """One Markdown row per vehicle × fault × operation × client of the runs in `paths`."""
+    groups: dict[tuple, list[dict]] = {}
+    for path in paths:
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                key = (row["vehicle"], row["fault"], row["op"], row["client"], row["items"])
+                groups.setdefault(key, []).append(row)
+    print("| vehicle | fault | operation | client | items | seeds | success | false success | false failure | "
+          "failure | median s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for (vehicle, fault, op, client, items), rows in groups.items():
+        n = {v: sum(r["verdict"] == v for r in rows) for v in ("success", "false success", "false failure", "failure")}
+        med = statistics.median(float(r["seconds"]) for r in rows)
+        print(f"| {vehicle} | {fault} | {op} | {client} | {items} | {len(rows)} | {n['success']} | "
+              f"{n['false success']} | {n['false failure']} | {n['failure']} | {med:.2f} |")
 
 
 def main() -> None:
@@ -333,7 +352,12 @@ def main() -> None:
     parser.add_argument("--clients", default="ours", help="ours, mavsdk, mavproxy (comma-separated)")
     parser.add_argument("--mavproxy", default=shutil.which("mavproxy.py"))
     parser.add_argument("--out", type=Path, help="CSV of every run")
+    parser.add_argument("--table", type=Path, nargs="+", metavar="CSV",
+                        help="print the Markdown table of earlier runs' CSVs (docs/transfer.md) and stop")
     args = parser.parse_args()
+    if args.table:
+        print_table(args.table)
+        return
     if args.vehicle != "mavsdk":
         from mission_planner.sitl.runner import in_private_netns
         if not in_private_netns():  # SITL only ever in a private network namespace
@@ -343,6 +367,8 @@ def main() -> None:
     target = MavsdkTarget() if args.vehicle == "mavsdk" else SitlTarget(args.vehicle, workdir)
     rows = []
     run = 0
+    out = open(args.out, "w", newline="") if args.out else None  # written row by row: a stopped run keeps them
+    writer = None
     try:
         print(f"{'fault':12s} {'op':9s} {'client':9s} {'ok':>4s} {'false ok':>8s} {'false fail':>10s} {'fail':>5s} "
               f"{'median s':>9s}", flush=True)
@@ -357,7 +383,14 @@ def main() -> None:
                         o = run_case(target, client, op, fault, seed, args.items, run, args.mavproxy, workdir)
                         outcomes.append(o)
                         rows.append({"vehicle": args.vehicle, "fault": fault, "op": op, "client": client, "seed": seed,
-                                     "items": args.items, "verdict": o.verdict, "seconds": round(o.seconds, 3)})
+                                     "items": args.items, "verdict": o.verdict, "seconds": round(o.seconds, 3),
+                                     "detail": o.detail})
+                        if out is not None:
+                            if writer is None:
+                                writer = csv.DictWriter(out, fieldnames=list(rows[0]))
+                                writer.writeheader()
+                            writer.writerow(rows[-1])
+                            out.flush()
                     count = {v: sum(o.verdict == v for o in outcomes)
                              for v in ("success", "false success", "false failure", "failure")}
                     med = statistics.median(o.seconds for o in outcomes)
@@ -365,12 +398,8 @@ def main() -> None:
                           f"{count['false failure']:10d} {count['failure']:5d} {med:9.2f}", flush=True)
     finally:
         target.close()
-        if args.out:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            with open(args.out, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["vehicle"])
-                w.writeheader()
-                w.writerows(rows)
+        if out is not None:
+            out.close()
         shutil.rmtree(workdir, ignore_errors=True)
 
 

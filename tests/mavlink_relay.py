@@ -42,6 +42,7 @@ class Faults:
     seed: int = 1
     tamper: Callable[[int, bytes], bytes] | None = None  # (direction 0 = to vehicle, datagram) → datagram
     drop_if: Callable[[int, bytes], bool] | None = None  # targeted drops: (direction, datagram) → drop it
+    duplicate_if: Callable[[int, bytes], bool] | None = None  # targeted duplicates, likewise
 
 
 @dataclass
@@ -121,7 +122,8 @@ class FaultyRelay:
             return
         if f.tamper is not None:
             data = f.tamper(direction, data)
-        copies = 2 if self.rng.random() < f.duplicate else 1
+        targeted = f.duplicate_if is not None and f.duplicate_if(direction, data)
+        copies = 2 if self.rng.random() < f.duplicate or targeted else 1
         c.duplicated += copies - 1
         if self.rng.random() < f.reorder and self._held[direction] is None:
             self._held[direction] = (data, addr)

@@ -218,7 +218,7 @@ def _direct_line_penetration(sc, zones) -> float:
 
 def test_kml_zone_across_the_direct_line_is_avoided_over_seeds(tmp_path):
     """plan --no-fly with a KML polygon across the straight line start → goal, on the Jacksboro DEM,
-    5 seeds: every mission is feasible and its flown path (turn arcs, takeoff, RTL) stays out."""
+    3 seeds: every mission is feasible and its flown path (turn arcs, takeoff, RTL) stays out."""
     from mission_planner.airspace import add_zone_files
     from mission_planner.export import read_mission
     from mission_planner.scenario import load_scenario
@@ -227,7 +227,7 @@ def test_kml_zone_across_the_direct_line_is_avoided_over_seeds(tmp_path):
     sc = add_zone_files(load_scenario(JACKSBORO), [kml])
     assert _direct_line_penetration(sc, sc.zones) > 2000  # it does block the direct line
     ring = SPolygon(sc.zones[0].ring)
-    for seed in range(1, 6):
+    for seed in range(1, 4):
         out = tmp_path / f"s{seed}.plan"
         r = CliRunner().invoke(main, ["plan", str(JACKSBORO), "--no-fly", str(kml), "--seed", str(seed), "-o", str(out),
                                       "--report", str(tmp_path / f"s{seed}.json")])

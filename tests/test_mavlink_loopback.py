@@ -262,19 +262,20 @@ def test_upload_computes_calculated_above_terrain_altitudes_from_a_dem(vehicle, 
 
 
 def test_fault_matrix_slice_targeted_drops_never_mislead():
-    """The benchmark's own machinery (benchmarks/fault_matrix.py), two relay seeds: the final ACK lost, and
-    the vehicle's requests for one item withheld for 3 s (MAVSDK's server gives up on it; the client must
-    start again) — upload + verify said done exactly when the vehicle holds the mission, every time."""
+    """The benchmark's own machinery (benchmarks/fault_matrix.py), two relay seeds: the vehicle's requests for
+    one item withheld for 3 s (MAVSDK's server gives up on it; the client must start again) — upload +
+    verify said done exactly when the vehicle holds the mission, every time. (The lost final ACK: below, and
+    on ArduPlane SITL in test_mavlink_sitl.py.)"""
     import subprocess
     import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run([sys.executable, str(root / "benchmarks" / "fault_matrix.py"), "--seeds", "2", "--items", "8",
-                           "--faults", "final_ack,nth_request", "--ops", "verify"], capture_output=True, text=True,
+                           "--faults", "nth_request", "--ops", "verify"], capture_output=True, text=True,
                           timeout=170)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    rows = [line.split() for line in done.stdout.splitlines() if line.startswith(("final_ack", "nth_request"))]
-    assert len(rows) == 2, done.stdout[-2000:]
+    rows = [line.split() for line in done.stdout.splitlines() if line.startswith("nth_request")]
+    assert len(rows) == 1, done.stdout[-2000:]
     for fault, op, client, ok, false_ok, false_fail, fail, _median in rows:
         assert (op, client, ok, false_ok, false_fail, fail) == ("verify", "ours", "2", "0", "0", "0"), (fault, rows)

@@ -303,7 +303,7 @@ RELAYED_CLIENT = """
 
     def frame(data):
         if len(data) > 10 and data[0] == 0xFD:
-            return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(8, b"\\0")
+            return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(40, b"\\0")
         return None, b""
 
     dropped, stray = [], []
@@ -334,6 +334,17 @@ RELAYED_CLIENT = """
     assert res.verified and len(dropped) == 1, (res, dropped)
     assert any("final MISSION_ACK never came" in n for n in res.notes), res.notes
     assert stray == [], stray  # no item was sent after the last: ArduPilot would answer MAV_MISSION_ERROR
+    # The last item duplicated on the way: ArduPilot stores the first copy and answers the second with
+    # MAV_MISSION_ERROR, which reaches the verify download; that is not a refusal of the download.
+    last = len(items)  # seq of the last item (home is seq 0)
+    def last_item(direction, data):
+        msgid, p = frame(data)
+        return direction == 0 and msgid == 73 and int.from_bytes(p[28:30], "little") == last  # MISSION_ITEM_INT.seq
+    mission.items[-1] = MissionItem(16, 6, (0, 0, 0, 0), -35.3, 149.1643, 160.25)
+    faults = Faults(duplicate_if=last_item, tamper=watch)
+    with FaultyRelay(None, faults, vehicle_side_port=14560, lifetime_s=60) as relay:
+        res = upload(mission, relay.url, heartbeat_timeout_s=30, timeout_s=60, home_tolerance_m=None)
+    assert res.verified and 1 in stray, (res, stray)  # the ERROR came, and was taken for what it is
     print("LOST-FINAL-ACK-OK")
 """
 
@@ -343,7 +354,9 @@ RELAYED_CLIENT = """
 def test_arduplane_sitl_lost_final_ack_is_stored_not_refused(tmp_path):
     """ArduPlane's serial port as UDP through the relay, its final MISSION_ACK dropped: a client that resent
     the last item got MAV_MISSION_ERROR ("not receiving", GCS_MAVLINK::handle_mission_item) and reported a
-    refusal of a mission the vehicle had stored. Now nothing follows the last item; a download decides."""
+    refusal of a mission the vehicle had stored. Now nothing follows the last item; a download decides. And
+    the last item duplicated on the way: ArduPilot's MAV_MISSION_ERROR to the copy reached the verify
+    download, which reported itself refused (seen in the fault matrix at 20 % loss); now it is ignored."""
     start = _arduplane_start() + " --serial0 tcp:0 --serial2 udpclient:127.0.0.1:14560"
     out = _run_in_netns(start, RELAYED_CLIENT.replace("TESTS", repr(str(REPO / "tests"))), tmp_path)
     assert "LOST-FINAL-ACK-OK" in out

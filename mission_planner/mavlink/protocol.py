@@ -46,6 +46,7 @@ ERROR = 1
 INVALID_SEQUENCE = 13
 OPERATION_CANCELLED = 15
 PX4_PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (mavlink_mission.h)
+STRAY_ANSWER_S = 10.0  # an ERROR this soon after our own upload may answer one of its duplicates
 BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as a refusal
 
 
@@ -96,6 +97,7 @@ class MissionClient:
         # A vehicle seen to serve a download only in order (MAVSDK's server ignores a request past the item
         # it expects next: SendOutgoingMission::process_mission_request_int) is asked from item 0 at once.
         self.in_order_only = False
+        self._uploaded_at: dict[int, float] = {}  # when this client's last upload of each type ended
 
     # -- helpers ---------------------------------------------------------------------------------
     def _mine(self, msg: Any, mission_type: int) -> bool:
@@ -131,6 +133,12 @@ class MissionClient:
     # -- upload ----------------------------------------------------------------------------------
     def upload(self, items: list[WireItem], mission_type: int, timeout_s: float) -> UploadOutcome:
         """Send `items` as `mission_type`; returns on MAV_MISSION_ACCEPTED, raises MavlinkError otherwise."""
+        try:
+            return self._upload(items, mission_type, timeout_s)
+        finally:
+            self._uploaded_at[mission_type] = time.monotonic()
+
+    def _upload(self, items: list[WireItem], mission_type: int, timeout_s: float) -> UploadOutcome:
         what = MISSION_TYPE_NAMES[mission_type]
         n = len(items)
         deadline = time.monotonic() + timeout_s
@@ -322,8 +330,12 @@ class MissionClient:
                             resend()
                         last_activity, misses = time.monotonic(), 0
                         continue
-                if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
-                    # (those two can be late answers to an earlier upload's duplicates: ignored)
+                late = time.monotonic() - self._uploaded_at.get(mission_type, -1e9) < STRAY_ANSWER_S
+                if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED) \
+                        and not (late and msg.type == ERROR):
+                    # Those, and an ERROR soon after our upload, are late answers to the upload's duplicates
+                    # (ArduPilot answers a duplicate of the last item, once stored, with MAV_MISSION_ERROR;
+                    # seen in the fault matrix as a verify download "refused"): ignored.
                     raise VehicleRefused(f"{what} download refused by the vehicle: {result_name(msg.type)} "
                                          f"after {len(received)} of {count if count is not None else '?'} items")
             if time.monotonic() - last_activity >= self.item_timeout_s:
