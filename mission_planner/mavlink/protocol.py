@@ -18,6 +18,11 @@ sources:
   (MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT); a cancel puts it back to idle (`handle_mission_ack`).
   ArduPilot lets the same GCS restart at any time (`MissionItemProtocol::cancel_upload`). A "Busy"
   answer to a COUNT is waited out (cancel, then silence past PX4's timeout) before it is a refusal.
+- A MAV_MISSION_ERROR to an item while items are still going out is ArduPilot's "not receiving" (it timed
+  out on us, or a late duplicate arrived after the end): started again from COUNT, at most
+  ERROR_RESTARTS times, then a refusal. An ERROR soon after our own upload is the answer to one of its
+  duplicates and never fails the verify download that follows.
+- MISSION_CLEAR_ALL is sent again until an ACK or the deadline; without an ACK a download decides.
 - Duplicates and reordering are ignored by sequence: only the item asked for next is taken.
 - A download that stalls is asked again, and resumes from the items already received when the vehicle
   reports the same count and opaque_id (the same plan).
@@ -48,6 +53,7 @@ OPERATION_CANCELLED = 15
 PX4_PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (mavlink_mission.h)
 STRAY_ANSWER_S = 10.0  # an ERROR this soon after our own upload may answer one of its duplicates
 BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as a refusal
+ERROR_RESTARTS = 3  # MAV_MISSION_ERROR answers to items started again from before it is a refusal
 
 
 @dataclass
@@ -146,7 +152,7 @@ class MissionClient:
         retransmissions = 0
         last_reason = ""
         attempt = -1
-        busy = 0
+        busy = errors = 0
         while True:  # from MISSION_COUNT again until the deadline: no fixed count of restarts
             attempt += 1
             sent: set[int] = set()
@@ -209,9 +215,13 @@ class MissionClient:
                         if self._holds(items, mission_type, deadline):
                             return UploadOutcome(ACCEPTED, 0, n, retransmissions, attempt, time.monotonic(),
                                                  ack_lost=True)
-                        raise VehicleRefused(f"{what} upload refused by the vehicle: {result_name(code)} after "
-                                             f"the last of {n} items, and it does not hold them",
-                                             reason=result_name(code).lower())
+                    if code == ERROR and sent and errors < ERROR_RESTARTS:
+                        # ArduPilot answers an item with MAV_MISSION_ERROR when it is not receiving
+                        # (GCS_MAVLINK::handle_mission_item): it timed out on us, or took a late duplicate
+                        # after the end. Not a refusal of the plan: start again, a few times at most.
+                        errors += 1
+                        last_reason = f" (the vehicle answered {result_name(code)}: not receiving)"
+                        break
                     if code == ERROR and not sent and busy < BUSY_WAITS:
                         # PX4's "Busy": still receiving an earlier attempt. Cancel and stay silent past its
                         # protocol timeout, then start again.
@@ -243,8 +253,9 @@ class MissionClient:
         left = deadline - time.monotonic()
         if left < 1.0:
             return False
+        self._uploaded_at[mission_type] = time.monotonic()  # an ERROR to a duplicate of ours may still come
         try:
-            back, _ = self.download(mission_type, min(left, 30.0))
+            back, _ = self.download(mission_type, left)
         except TransferCancelled:
             raise
         except MavlinkError:
@@ -358,25 +369,35 @@ class MissionClient:
         return lambda: self.link.conn.mav.mission_request_int_send(ts, tc, seq, mission_type)
 
     # -- clear -----------------------------------------------------------------------------------
-    def clear(self, mission_type: int, timeout_s: float) -> None:
-        """MISSION_CLEAR_ALL for `mission_type`, retried until the vehicle ACKs it."""
+    def clear(self, mission_type: int, timeout_s: float) -> str | None:
+        """MISSION_CLEAR_ALL for `mission_type`, sent again until the vehicle ACKs it or the deadline. Without
+        an ACK the vehicle's list decides: empty → cleared (returns a note saying so), else LinkError."""
         what = MISSION_TYPE_NAMES[mission_type]
         deadline = time.monotonic() + timeout_s
         mav = self.link.conn.mav
-        for _ in range(self.retries + 1):
+        tries = 0
+        while time.monotonic() < deadline - min(5.0, timeout_s / 3) or tries == 0:
+            tries += 1
             mav.mission_clear_all_send(self.link.target_system, self.link.target_component, mission_type)
-            wait_until = time.monotonic() + self.item_timeout_s
+            wait_until = time.monotonic() + self.item_timeout_s * min(tries, 4)
             while time.monotonic() < min(wait_until, deadline):
                 msg = self._next(deadline, wait_until - time.monotonic())
                 if msg is None or msg.get_type() != "MISSION_ACK" or not self._mine(msg, mission_type):
                     continue
                 if msg.type == ACCEPTED:
-                    return
+                    return None
                 raise VehicleRefused(f"{what} clear refused by the vehicle: {result_name(msg.type)}",
                                      reason=result_name(msg.type).lower())
-            if time.monotonic() >= deadline:
-                break
-        raise LinkError(f"{what} clear: no MISSION_ACK from the vehicle")
+        try:
+            left, _ = self.download(mission_type, max(1.0, deadline - time.monotonic()))
+        except TransferCancelled:
+            raise
+        except MavlinkError:
+            left = None
+        if left == []:
+            return f"no MISSION_ACK came to MISSION_CLEAR_ALL ({tries} sent); downloaded, the vehicle holds none"
+        raise LinkError(f"{what} clear: no MISSION_ACK from the vehicle to {tries} MISSION_CLEAR_ALL"
+                        + ("" if left is None else f", and it still holds {len(left)} items"))
 
 
 def mav_result_name(code: int) -> str:

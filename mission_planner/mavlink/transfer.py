@@ -268,15 +268,17 @@ def clear(url: str, *, baud: int | None = None, target_system: int | None = None
           allow_unsigned: bool = False,
           mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION,), timeout_s: float = 30.0,
           heartbeat_timeout_s: float = 10.0, item_timeout_s: float = 0.5, retries: int = 5) -> list[str]:
-    """MISSION_CLEAR_ALL for each of `mission_types`; returns the names cleared."""
+    """MISSION_CLEAR_ALL for each of `mission_types`; returns the names cleared (with how, where no ACK came)."""
     timeout_s, heartbeat_timeout_s = bounded_waits(timeout_s, heartbeat_timeout_s)
     start = time.monotonic()
     link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, _key(signing_key),
                      allow_unsigned)
     try:
         client = MissionClient(link, item_timeout_s, retries)
+        cleared = []
         for mtype in mission_types:
-            client.clear(mtype, max(0.1, start + timeout_s - time.monotonic()))
-        return [MISSION_TYPE_NAMES[t] for t in mission_types]
+            note = client.clear(mtype, max(0.1, start + timeout_s - time.monotonic()))
+            cleared.append(MISSION_TYPE_NAMES[mtype] + (f" ({note})" if note else ""))
+        return cleared
     finally:
         link.close()
