@@ -25,7 +25,9 @@ sources:
 - MISSION_CLEAR_ALL is sent again until an ACK or the deadline; without an ACK a download decides.
 - Duplicates and reordering are ignored by sequence: only the item asked for next is taken.
 - A download that stalls is asked again, and resumes from the items already received when the vehicle
-  reports the same count and opaque_id (the same plan).
+  reports the same count and opaque_id (the same plan). ArduPilot answers a request for any item; PX4
+  serves only the next item or a repeat of the last and aborts its transfer with MAV_MISSION_ERROR on any
+  other (a late duplicate of our request): a new pass from item 0, at most DOWNLOAD_ABORTS times.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ PX4_PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (mavlin
 STRAY_ANSWER_S = 10.0  # an ERROR this soon after our own upload may answer one of its duplicates
 BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as a refusal
 ERROR_RESTARTS = 3  # MAV_MISSION_ERROR answers to items started again from before it is a refusal
+DOWNLOAD_ABORTS = 10  # downloads PX4 aborts with MAV_MISSION_ERROR started again before it is a refusal
 
 
 @dataclass
@@ -104,6 +107,7 @@ class MissionClient:
         # it expects next: SendOutgoingMission::process_mission_request_int) is asked from item 0 at once.
         self.in_order_only = False
         self._uploaded_at: dict[int, float] = {}  # when this client's last upload of each type ended
+        self._aborts = 0  # downloads the vehicle aborted with MAV_MISSION_ERROR (PX4), started again
 
     # -- helpers ---------------------------------------------------------------------------------
     def _mine(self, msg: Any, mission_type: int) -> bool:
@@ -237,7 +241,7 @@ class MissionClient:
                 raise TransferCancelled(f"{what} upload cancelled (Ctrl-C) after sending {len(sent)} of {n} "
                                         "items; told the vehicle MAV_MISSION_OPERATION_CANCELLED") from None
             if not last_reason or "stopped answering" in last_reason:
-                last_reason = (" (the vehicle stopped answering after "
+                last_reason = (f" (in the last of {attempt + 1} attempts the vehicle stopped answering after "
                                f"{'MISSION_COUNT' if not sent else f'item {max(sent)}'})")
 
     def _quiet(self, until: float) -> None:
@@ -342,6 +346,14 @@ class MissionClient:
                         last_activity, misses = time.monotonic(), 0
                         continue
                 late = time.monotonic() - self._uploaded_at.get(mission_type, -1e9) < STRAY_ANSWER_S
+                if kind == "MISSION_ACK" and msg.type == ERROR and count is not None and not late \
+                        and self._aborts < DOWNLOAD_ABORTS:
+                    # PX4 serves only the item it expects next or a repeat of the last one; any other request
+                    # (a late duplicate of ours) aborts its transfer with MAV_MISSION_ERROR and it goes idle
+                    # (MavlinkMissionManager::handle_mission_request_both). A new pass, from item 0.
+                    self._aborts += 1
+                    self.in_order_only = True
+                    return None, plan_id, len(received), count
                 if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED) \
                         and not (late and msg.type == ERROR):
                     # Those, and an ERROR soon after our upload, are late answers to the upload's duplicates
@@ -352,8 +364,8 @@ class MissionClient:
             if time.monotonic() - last_activity >= self.item_timeout_s:
                 misses += 1
                 if resumed and misses >= 2:
-                    # ArduPilot and PX4 answer a request for any item; MAVSDK's server serves items in
-                    # order only ("mission_request_int: sequence incorrect"): ask again from item 0.
+                    # ArduPilot answers a request for any item; MAVSDK's server serves items in order only
+                    # ("mission_request_int: sequence incorrect"): ask again from item 0.
                     cursor, resumed = 0, False
                     self.in_order_only = True
                     resend = self._request_item_fn(0, mission_type)
