@@ -13,7 +13,7 @@ UDP through the relay; `arduplane` / `px4` found as `mission-planner fly` finds 
 
 Each run puts a `FaultyRelay` (tests/mavlink_relay.py: seeded loss, duplication, reordering, delay,
 jitter, a cut, targeted drops) between the client and the vehicle, runs one operation with the CLI's
-120 s deadline (20 s on a cut link, which can only fail; MAVProxy is waited for 60 s), and then asks
+120 s deadline (20 s on a cut link, which can only fail; MAVProxy is waited for 30 s), and then asks
 the vehicle itself what it holds (MAVSDK: the mission its server stored or the clear it saw; SITL: a
 download over a second, clean link). A run is a *success* when the client said
 done and the vehicle agrees, a *false success* when the client said done and the vehicle does not hold
@@ -23,8 +23,8 @@ Prints one row per fault × operation × client and writes them as CSV (`--out`)
 
 Clients: `ours` (mission_planner's pymavlink client), `mavsdk` (MAVSDK's own mission_raw upload /
 download: `--via mavsdk`), `mavproxy` (MAVProxy's `wp load`, upload only: a separate installation,
-`--mavproxy PATH` or `mavproxy.py` on PATH; it says "Loaded N waypoints" when it has sent the last
-item, which is what it reports as done).
+`--mavproxy PATH` or `mavproxy.py` on PATH; it says "Sent all N waypoints" when it has sent the last
+item, before any ACK, and that is what it reports as done).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from mission_planner.mission import Mission, MissionItem  # noqa: E402
 
 DEADLINE_S = 120.0  # upload's and download's own default (--timeout)
 CUT_DEADLINE_S = 20.0  # a cut link can only fail: it is given less
-MAVPROXY_WAIT_S = 60.0  # MAVProxy has no deadline of its own; a load not said done by then is a failure
+MAVPROXY_WAIT_S = 30.0  # MAVProxy has no deadline of its own; a load not said done by then is a failure
 MISSION_ACK, MISSION_COUNT, MISSION_REQUEST, MISSION_REQUEST_INT = 47, 44, 40, 51
 
 
@@ -259,16 +259,22 @@ def _mavproxy_load(mavproxy: str | None, url: str, mission: Mission, workdir: Pa
     path = workdir / "mission.waypoints"
     write_mission(mission, path, "waypoints")
     n = len(mission.items) + 1
-    proc = subprocess.Popen([mavproxy, f"--master={url}", "--non-interactive", "--cmd", f"wp load {path}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=workdir)
+    # `wp load` is typed once MAVProxy has met the vehicle: given with --cmd at start it is sent before the
+    # heartbeat and the list is dropped when the vehicle appears ("Request for bad ... (max 0)").
+    proc = subprocess.Popen([mavproxy, f"--master={url}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=workdir)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
     reader.start()
-    said = False
+    said = typed = False
     t = time.monotonic()
     try:
         while time.monotonic() - t < MAVPROXY_WAIT_S and not said:
-            said = any(line.startswith(f"Loaded {n} waypoint") and " in " in line for line in list(lines))
+            if not typed and any("Detected vehicle" in line for line in list(lines)):
+                proc.stdin.write(f"wp load {path}\n")
+                proc.stdin.flush()
+                typed = True
+            said = any(f"Sent all {n} waypoints" in line for line in list(lines))  # what it reports as done
             time.sleep(0.05)
         if said:
             time.sleep(1.0)  # let its last datagrams through before it goes
