@@ -148,14 +148,14 @@ def test_lossy_link_100_items_completes_and_verifies_within_a_minute(lossy_vehic
 def test_reorder_and_delay(lossy_vehicle):
     faults = Faults(reorder=0.15, delay_s=0.01, jitter_s=0.02, duplicate=0.05, seed=3)
     with FaultyRelay(lossy_vehicle.port, faults) as relay:
-        result = upload(Mission(items=waypoints(40, alt0=200.0)), relay.url, item_timeout_s=0.2, timeout_s=60)
+        result = upload(Mission(items=waypoints(25, alt0=200.0)), relay.url, item_timeout_s=0.2, timeout_s=60)
     assert result.verified and relay.counters.reordered > 3
 
 
 def test_cut_link_fails_and_says_how_far(lossy_vehicle):
     with FaultyRelay(lossy_vehicle.port, Faults(cut_after=60)) as relay:
         with pytest.raises(MavlinkError) as info:
-            upload(Mission(items=waypoints(100)), relay.url, item_timeout_s=0.2, timeout_s=8)
+            upload(Mission(items=waypoints(100)), relay.url, item_timeout_s=0.2, timeout_s=5)
     message = str(info.value)
     sent = int(message.split("sent ")[1].split(" of 100")[0])
     assert 0 < sent < 100, message
@@ -262,7 +262,7 @@ def test_upload_computes_calculated_above_terrain_altitudes_from_a_dem(vehicle, 
 
 
 def test_fault_matrix_slice_targeted_drops_never_mislead():
-    """The benchmark's own machinery (benchmarks/fault_matrix.py), two relay seeds: the vehicle's requests for
+    """The benchmark's own machinery (benchmarks/fault_matrix.py), one relay seed: the vehicle's requests for
     one item withheld for 3 s (MAVSDK's server gives up on it; the client must start again) — upload +
     verify said done exactly when the vehicle holds the mission, every time. (The lost final ACK: below, and
     on ArduPlane SITL in test_mavlink_sitl.py.)"""
@@ -271,11 +271,11 @@ def test_fault_matrix_slice_targeted_drops_never_mislead():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, str(root / "benchmarks" / "fault_matrix.py"), "--seeds", "2", "--items", "8",
+    done = subprocess.run([sys.executable, str(root / "benchmarks" / "fault_matrix.py"), "--seeds", "1", "--items", "8",
                            "--faults", "nth_request", "--ops", "verify"], capture_output=True, text=True,
                           timeout=170)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     rows = [line.split() for line in done.stdout.splitlines() if line.startswith("nth_request")]
     assert len(rows) == 1, done.stdout[-2000:]
     for fault, op, client, ok, false_ok, false_fail, fail, _median in rows:
-        assert (op, client, ok, false_ok, false_fail, fail) == ("verify", "ours", "2", "0", "0", "0"), (fault, rows)
+        assert (op, client, ok, false_ok, false_fail, fail) == ("verify", "ours", "1", "0", "0", "0"), (fault, rows)

@@ -103,7 +103,7 @@ def test_fly_terrain_frame_mission_served_from_the_dem(arduplane, short_scenario
     """Waypoints above the terrain (frame 10): fly serves the DEM and waits for TERRAIN_REPORT before AUTO."""
     from mission_planner.export import read_mission
 
-    plan = _plan(short_scenario, tmp_path / "terrain.plan", "--altitude-frame", "terrain")
+    plan = _plan(short_scenario, tmp_path / "terrain.plan", "--altitude-frame", "terrain", "--ending", "loiter")
     mission = read_mission(plan)
     # ArduPlane completes a terrain-frame NAV_TAKEOFF at once on the runway: the exporter writes the
     # takeoff relative to home and the waypoints above the terrain.
