@@ -279,3 +279,18 @@ def test_fault_matrix_slice_targeted_drops_never_mislead():
     assert len(rows) == 1, done.stdout[-2000:]
     for fault, op, client, ok, false_ok, false_fail, fail, _median in rows:
         assert (op, client, ok, false_ok, false_fail, fail) == ("verify", "ours", "1", "0", "0", "0"), (fault, rows)
+
+
+def test_clear_with_every_ack_lost_is_settled_by_the_vehicles_list():
+    """MISSION_CLEAR_ALL whose every MISSION_ACK is lost: not "no MISSION_ACK" (a false failure, as PX4 SITL
+    showed in the fault matrix) — the vehicle's list is downloaded and found empty, and the result says so."""
+    v = MavsdkVehicle()
+    try:
+        time.sleep(1.2)
+        upload(Mission(items=waypoints(5, alt0=400.0)), v.url, refusal_wait_s=0.0)
+        with FaultyRelay(v.port, Faults(drop_if=_is_mission_ack)) as relay:
+            cleared = clear(relay.url, timeout_s=6)
+        assert v.cleared >= 1 and relay.counters.dropped >= 1
+        assert cleared[0].startswith("mission (no MISSION_ACK came") and "holds none" in cleared[0], cleared
+    finally:
+        v.close()
