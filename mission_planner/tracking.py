@@ -258,51 +258,6 @@ class _Sim:
 
 
 @njit(cache=True, nogil=True)
-def _line_leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, limit, k, out, n
-              ):  # pragma: no cover - compiled
-    """The inner loop of a leg to a waypoint / loiter / land point without terrain following: the target
-    of `_simulate`'s loop, then `_l1_line`, `_turn`, `_tecs` as `_Sim.step` (st = t, x, y, z, psi, bank,
-    h_in_prev, h_rl, h_lpf; prm = EAS·speed factor, L1 damping, L1 period, roll limit rad, climb max,
-    sink max, HDEM tconst, time const, held share, CLIMB_SLOPE_HGT, ALT_SLOPE_MAXHGT). Rows into out[n:];
-    returns the new n (−1: out full)."""
-    t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8]
-    eas, damping, period, lim, climb, sink, hdem, tconst, held, climb_hgt, maxhgt = (
-        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10])
-    rows = out.shape[0]
-    while t < limit:
-        abx, aby = bx - ax, by - ay
-        d2 = abx * abx + aby * aby
-        p = 1.0 if d2 < 1e-3 else ((x - ax) * abx + (y - ay) * aby) / d2
-        dist = math.hypot(bx - x, by - y)
-        if loiter_r < 0.0:
-            if dist <= accept or p >= 1.0:
-                break
-        elif dist <= loiter_r * 1.05:
-            break
-        q = max(0.0, min(1.0, p))
-        target = bz - offset * (1.0 - q)
-        if offset > 0 and z - home_z < climb_hgt:
-            target = bz
-        elif offset > 0 and z - target > maxhgt and q < 1.0:
-            offset = (bz - z) / max(1.0 - q, 1e-3)
-            target = bz - offset * (1.0 - q)
-        v = eas * eas2tas(z)
-        lat = _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period)
-        psi, bank = _turn(psi, bank, lat, v, lim)
-        z, h_in_prev, h_rl, h_lpf = _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held)
-        x += v * math.cos(psi) * DT_S
-        y += v * math.sin(psi) * DT_S
-        t += DT_S
-        if n >= rows:
-            n = -1
-            break
-        out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = t, x, y, z, k
-        n += 1
-    st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8] = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf
-    return n
-
-
-@njit(cache=True, nogil=True)
 def _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem):  # pragma: no cover - compiled
     """`Plane::lookahead_adjustment` / `AP_Terrain::lookahead`: the rise of the DEM toward the next
     waypoint (within TERRAIN_LOOKAHD, every TERRAIN_SPACING) above a climb at half the TECS climb rate,
@@ -323,14 +278,19 @@ def _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem): 
 
 
 @njit(cache=True, nogil=True)
-def _terrain_leg(st, prm, ax, ay, bx, by, agl_a, agl_b, accept, loiter_r, limit, k, out, n,
-                 cmap, rmap, mx0, my0, mstep, dem):  # pragma: no cover - compiled
-    """`_line_leg` for a leg between two terrain-frame stops: the target is the DEM under the aircraft
-    plus the height above it, interpolated along the leg, plus `_lookahead` (every second, as
-    `Plane::update_alt` asks `AP_Terrain` at 1 Hz); `cmap`..`dem` are `Terrain.kernel_args`."""
+def _leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, limit, k, out, n, following, agl_a, agl_b,
+         cmap, rmap, mx0, my0, mstep, dem):  # pragma: no cover - compiled
+    """The inner loop of a leg to a waypoint / loiter / land point: its target height, then `_l1_line`,
+    `_turn`, `_tecs` as `_Sim.step` (st = t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf; prm = EAS·speed
+    factor, L1 damping, L1 period, roll limit rad, climb max, sink max, HDEM tconst, time const, held
+    share, CLIMB_SLOPE_HGT, ALT_SLOPE_MAXHGT). Without terrain `following` the target is the glide slope
+    to `bz` (`offset` below it at the start); between two terrain-frame stops it is the DEM under the
+    aircraft plus the height above it (`agl_a` → `agl_b` along the leg) plus `_lookahead`, asked every
+    second as `Plane::update_alt` asks `AP_Terrain` at 1 Hz (`cmap`..`dem` are `Terrain.kernel_args`).
+    Rows into out[n:]; returns the new n (−1: out full)."""
     t, x, y, z, psi, bank, h_in_prev, h_rl, h_lpf = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8]
-    eas, damping, period, lim, climb, sink, hdem, tconst, held = (
-        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8])
+    eas, damping, period, lim, climb, sink, hdem, tconst, held, climb_hgt, maxhgt = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10])
     rows = out.shape[0]
     look, next_look = 0.0, t
     while t < limit:
@@ -345,9 +305,17 @@ def _terrain_leg(st, prm, ax, ay, bx, by, agl_a, agl_b, accept, loiter_r, limit,
             break
         q = max(0.0, min(1.0, p))
         v = eas * eas2tas(z)
-        if t >= next_look:
-            look, next_look = _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem), t + 1.0
-        target = ground_at(x, y, cmap, rmap, mx0, my0, mstep, dem) + agl_a + (agl_b - agl_a) * q + look
+        if following:
+            if t >= next_look:
+                look, next_look = _lookahead(x, y, bx, by, dist, v, climb, cmap, rmap, mx0, my0, mstep, dem), t + 1.0
+            target = ground_at(x, y, cmap, rmap, mx0, my0, mstep, dem) + agl_a + (agl_b - agl_a) * q + look
+        else:
+            target = bz - offset * (1.0 - q)
+            if offset > 0 and z - home_z < climb_hgt:
+                target = bz
+            elif offset > 0 and z - target > maxhgt and q < 1.0:
+                offset = (bz - z) / max(1.0 - q, 1e-3)  # rebuilt from where it is
+                target = bz - offset * (1.0 - q)
         lat = _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period)
         psi, bank = _turn(psi, bank, lat, v, lim)
         z, h_in_prev, h_rl, h_lpf = _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held)
@@ -444,13 +412,11 @@ def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
         if kind == "land":
             accept = 0.0
         loiter_r = max(stops[k].radius_m, ap.loiter_radius_m) if kind == "loiter" else -1.0
-        if agl_a is not None and agl_b is not None:
-            _compiled_leg(sim, a, b, 0.0, accept, loiter_r, home_z, limit, k, (agl_a, agl_b), terrain)
-        else:
-            _compiled_leg(sim, a, b, offset, accept, loiter_r, home_z, limit, k)
+        following = agl_a is not None and agl_b is not None
+        _compiled_leg(sim, a, b, 0.0 if following else offset, accept, loiter_r, home_z, limit, k, terrain,
+                      (agl_a, agl_b) if following else None)
         if kind == "loiter":
-            _fly_loiter(sim, b, max(stops[k].radius_m, ap.loiter_radius_m),
-                        pts[nxt] if nxt is not None else None, k, limit)
+            _fly_loiter(sim, b, loiter_r, pts[nxt] if nxt is not None else None, k, limit)
         reached[k] = sim.t
         if kind == "land":
             break
@@ -464,23 +430,20 @@ def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
 
 
 def _compiled_leg(sim: _Sim, a, b, offset: float, accept: float, loiter_r: float, home_z: float, limit: float,
-                  k: int, agl: tuple[float, float] | None = None, terrain=None) -> None:
-    """`_line_leg` (or `_terrain_leg` where `agl` gives the heights above the DEM at both ends) on the
-    simulator's state, its rows appended."""
+                  k: int, terrain, agl: tuple[float, float] | None = None) -> None:
+    """`_leg` on the simulator's state (its rows appended); `agl`, the heights above the DEM at both
+    ends, makes it a terrain-following leg."""
     ap = sim.ap
     st = np.array([sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf])
     prm = np.array([ap.airspeed_ms * ap.speed_factor, ap.l1_damping, ap.l1_period_s, math.radians(ap.roll_limit_deg),
                     ap.climb_max_ms, ap.sink_max_ms, ap.hdem_tconst_s, ap.time_const_s, ap.climb_fraction,
                     ap.climb_slope_hgt_m, ap.alt_slope_maxhgt_m])
+    agl_a, agl_b = agl if agl is not None else (0.0, 0.0)
     while True:
         out = np.empty((int((limit - sim.t) / DT_S) + 8, 5))
-        if agl is None:
-            n = _line_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(b[2]), float(offset),
-                          float(accept), float(loiter_r), float(home_z), float(limit), int(k), out, 0)
-        else:
-            n = _terrain_leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(agl[0]),
-                             float(agl[1]), float(accept), float(loiter_r), float(limit), int(k), out, 0,
-                             *terrain.kernel_args)
+        n = _leg(st, prm, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(b[2]), float(offset),
+                 float(accept), float(loiter_r), float(home_z), float(limit), int(k), out, 0, agl is not None,
+                 float(agl_a), float(agl_b), *terrain.kernel_args)
         full = n < 0
         sim.rows.extend(map(tuple, out[: out.shape[0] if full else n].tolist()))
         sim.t, sim.x, sim.y, sim.z, sim.psi, sim.bank, sim.h_in_prev, sim.h_rl, sim.h_lpf = (float(v) for v in st)
