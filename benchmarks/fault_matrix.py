@@ -46,7 +46,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from mavlink_relay import Faults, FaultyRelay, MavsdkVehicle  # noqa: E402
+from mavlink_relay import Faults, FaultyRelay, MavsdkVehicle, frame  # noqa: E402
 
 from mission_planner.errors import MissionPlannerError  # noqa: E402
 from mission_planner.mission import Mission, MissionItem  # noqa: E402
@@ -55,14 +55,6 @@ DEADLINE_S = 120.0  # upload's and download's own default (--timeout)
 CUT_DEADLINE_S = 20.0  # a cut link can only fail: it is given less
 MAVPROXY_WAIT_S = 30.0  # MAVProxy has no deadline of its own; a load not said done by then is a failure
 MISSION_ACK, MISSION_COUNT, MISSION_REQUEST, MISSION_REQUEST_INT = 47, 44, 40, 51
-
-
-def _frame(data: bytes) -> tuple[int | None, bytes]:
-    if len(data) > 10 and data[0] == 0xFD:
-        return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(8, b"\0")
-    if len(data) > 6 and data[0] == 0xFE:
-        return data[5], data[6:6 + data[1]].ljust(8, b"\0")
-    return None, b""
 
 
 def _once(test):
@@ -83,7 +75,7 @@ def _withheld_request(seq: int, seconds: float):
     first: list[float] = []
 
     def drop(direction: int, data: bytes) -> bool:
-        msgid, p = _frame(data)
+        msgid, p = frame(data)
         if msgid in (MISSION_REQUEST, MISSION_REQUEST_INT) and int.from_bytes(p[0:2], "little") == seq:
             first.append(first[0] if first else time.monotonic())
             return time.monotonic() - first[0] < seconds
@@ -109,9 +101,9 @@ def faults_for(name: str, seed: int, items: int) -> Faults:
     if name == "cut":
         return Faults(cut_after=rng.randint(10, 2 * items), seed=seed)
     if name == "final_ack":  # the first MISSION_ACK of the operation, either way
-        return Faults(drop_if=_once(lambda d, data: _frame(data)[0] == MISSION_ACK), seed=seed)
+        return Faults(drop_if=_once(lambda d, data: frame(data)[0] == MISSION_ACK), seed=seed)
     if name == "first_count":
-        return Faults(drop_if=_once(lambda d, data: _frame(data)[0] == MISSION_COUNT), seed=seed)
+        return Faults(drop_if=_once(lambda d, data: frame(data)[0] == MISSION_COUNT), seed=seed)
     if name == "nth_request":
         return Faults(drop_if=_withheld_request(rng.randint(1, items - 1), 3.0), seed=seed)
     raise SystemExit(f"--faults: unknown fault {name!r}")

@@ -22,6 +22,16 @@ from dataclasses import dataclass, field
 LOOPBACK = "127.0.0.1"
 
 
+def frame(data: bytes, pad: int = 64) -> tuple[int | None, bytes]:
+    """(message id, payload zero-extended to `pad` bytes: MAVLink 2 trims trailing zeros) of one MAVLink 1
+    or 2 datagram, or (None, b"") for anything else."""
+    if len(data) > 10 and data[0] == 0xFD:
+        return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(pad, b"\0")
+    if len(data) > 6 and data[0] == 0xFE:
+        return data[5], data[6:6 + data[1]].ljust(pad, b"\0")
+    return None, b""
+
+
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -14,7 +14,7 @@ import threading
 import time
 
 import pytest
-from mavlink_relay import Faults, FaultyRelay, MavsdkVehicle
+from mavlink_relay import Faults, FaultyRelay, MavsdkVehicle, frame
 
 from mission_planner.errors import LinkError, MavlinkError, VehicleRefused
 from mission_planner.mavlink import TransferCancelled, clear, download, upload
@@ -201,8 +201,8 @@ def test_ctrl_c_cancels_with_mission_ack(lossy_vehicle):
 
 
 def _is_mission_ack(direction: int, data: bytes) -> bool:
-    """A MISSION_ACK (id 47) from the vehicle (MAVLink 2 frame)."""
-    return direction == 1 and len(data) > 10 and data[0] == 0xFD and int.from_bytes(data[7:10], "little") == 47
+    """A MISSION_ACK (id 47) from the vehicle."""
+    return direction == 1 and frame(data)[0] == 47
 
 
 def test_lost_final_ack_is_not_a_false_failure():

@@ -296,15 +296,10 @@ def test_arduplane_sitl_refuses_terrain_frame_without_data_and_another_home(tmp_
 RELAYED_CLIENT = """
     import sys, time
     sys.path.insert(0, TESTS)
-    from mavlink_relay import Faults, FaultyRelay
+    from mavlink_relay import Faults, FaultyRelay, frame
     from mission_planner.mavlink import upload
     from mission_planner.mavlink.vehicle import open_vehicle
     from mission_planner.mission import Mission, MissionItem
-
-    def frame(data):
-        if len(data) > 10 and data[0] == 0xFD:
-            return int.from_bytes(data[7:10], "little"), data[10:10 + data[1]].ljust(40, b"\\0")
-        return None, b""
 
     dropped, stray = [], []
     def final_ack(direction, data):

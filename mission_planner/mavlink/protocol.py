@@ -258,14 +258,19 @@ class MissionClient:
         if left < 1.0:
             return False
         self._uploaded_at[mission_type] = time.monotonic()  # an ERROR to a duplicate of ours may still come
+        back = self._held(mission_type, left)
+        return back is not None and not compare_items(items, back, ardupilot=self.link.is_ardupilot,
+                                                      mission_type=mission_type, px4=self.link.is_px4)
+
+    def _held(self, mission_type: int, timeout_s: float) -> list[WireItem] | None:
+        """What the vehicle holds of `mission_type` when an ACK was lost, or None where the download
+        failed (Ctrl-C still cancels)."""
         try:
-            back, _ = self.download(mission_type, left)
+            return self.download(mission_type, timeout_s)[0]
         except TransferCancelled:
             raise
         except MavlinkError:
-            return False
-        return not compare_items(items, back, ardupilot=self.link.is_ardupilot, mission_type=mission_type,
-                                 px4=self.link.is_px4)
+            return None
 
     def _is_upload_reply(self, msg: Any, mission_type: int) -> bool:
         return (msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
@@ -345,22 +350,22 @@ class MissionClient:
                             resend()
                         last_activity, misses = time.monotonic(), 0
                         continue
-                late = time.monotonic() - self._uploaded_at.get(mission_type, -1e9) < STRAY_ANSWER_S
-                if kind == "MISSION_ACK" and msg.type == ERROR and count is not None and not late \
-                        and self._aborts < DOWNLOAD_ABORTS:
-                    # PX4 serves only the item it expects next or a repeat of the last one; any other request
-                    # (a late duplicate of ours) aborts its transfer with MAV_MISSION_ERROR and it goes idle
-                    # (MavlinkMissionManager::handle_mission_request_both). A new pass, from item 0.
-                    self._aborts += 1
-                    self.in_order_only = True
-                    return None, plan_id, len(received), count
-                if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED) \
-                        and not (late and msg.type == ERROR):
-                    # Those, and an ERROR soon after our upload, are late answers to the upload's duplicates
-                    # (ArduPilot answers a duplicate of the last item, once stored, with MAV_MISSION_ERROR;
-                    # seen in the fault matrix as a verify download "refused"): ignored.
-                    raise VehicleRefused(f"{what} download refused by the vehicle: {result_name(msg.type)} "
-                                         f"after {len(received)} of {count if count is not None else '?'} items")
+                if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
+                    # (those can be late answers to an earlier upload's duplicates: ignored)
+                    late = time.monotonic() - self._uploaded_at.get(mission_type, -1e9) < STRAY_ANSWER_S
+                    if msg.type == ERROR and late:
+                        pass  # likewise an ERROR soon after our upload: ArduPilot's answer to a duplicate of
+                        # the stored last item (seen in the fault matrix as a verify download "refused")
+                    elif msg.type == ERROR and count is not None and self._aborts < DOWNLOAD_ABORTS:
+                        # PX4 serves only the item it expects next or a repeat of the last one; any other
+                        # request (a late duplicate of ours) aborts its transfer with MAV_MISSION_ERROR and it
+                        # goes idle (MavlinkMissionManager::handle_mission_request_both). A new pass, from 0.
+                        self._aborts += 1
+                        self.in_order_only = True
+                        return None, plan_id, len(received), count
+                    else:
+                        raise VehicleRefused(f"{what} download refused by the vehicle: {result_name(msg.type)} after "
+                                             f"{len(received)} of {count if count is not None else '?'} items")
             if time.monotonic() - last_activity >= self.item_timeout_s:
                 misses += 1
                 if resumed and misses >= 2:
@@ -400,12 +405,7 @@ class MissionClient:
                     return None
                 raise VehicleRefused(f"{what} clear refused by the vehicle: {result_name(msg.type)}",
                                      reason=result_name(msg.type).lower())
-        try:
-            left, _ = self.download(mission_type, max(1.0, deadline - time.monotonic()))
-        except TransferCancelled:
-            raise
-        except MavlinkError:
-            left = None
+        left = self._held(mission_type, max(1.0, deadline - time.monotonic()))
         if left == []:
             return f"no MISSION_ACK came to MISSION_CLEAR_ALL ({tries} sent); downloaded, the vehicle holds none"
         raise LinkError(f"{what} clear: no MISSION_ACK from the vehicle to {tries} MISSION_CLEAR_ALL"
