@@ -32,6 +32,7 @@ sources:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -56,6 +57,7 @@ PX4_PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (mavlin
 STRAY_ANSWER_S = 10.0  # an ERROR this soon after our own upload may answer one of its duplicates
 BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as a refusal
 ERROR_RESTARTS = 3  # MAV_MISSION_ERROR answers to items started again from before it is a refusal
+DOWNLOAD_STALL_S = 2.0  # a download pass without progress this long is asked again
 DOWNLOAD_ABORTS = 10  # downloads PX4 aborts with MAV_MISSION_ERROR started again before it is a refusal
 
 
@@ -318,6 +320,7 @@ class MissionClient:
         last_activity = time.monotonic()
         misses = 0
         cursor = 0  # the item asked for next
+        stall_misses = math.ceil(DOWNLOAD_STALL_S / self.item_timeout_s) - 1  # misses that make DOWNLOAD_STALL_S
         resumed = False
         while True:
             if count is not None and len(received) == count:
@@ -374,7 +377,7 @@ class MissionClient:
                     cursor, resumed = 0, False
                     self.in_order_only = True
                     resend = self._request_item_fn(0, mission_type)
-                if misses > (self.retries if count is None else min(self.retries, 3)):
+                if misses > (self.retries if count is None else max(min(self.retries, 3), stall_misses)):
                     # MAVSDK's server gives up on a download after ~5 repeats or timeouts of one item and then
                     # ignores every request: 2 s without progress is a stalled pass, asked again at once.
                     return None, plan_id, len(received), count
