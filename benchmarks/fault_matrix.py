@@ -114,13 +114,22 @@ FAULTS = ["clean", "loss10", "loss20dup5", "loss30dup5", "reorder", "delay", "cu
 OPS = ["upload", "verify", "download", "clear"]
 
 
-def mission_for(run: int, items: int, firmware: str) -> Mission:
-    """A mission unique to this run (so that a stale one on the vehicle never matches)."""
+def mission_for(run: int, items: int, firmware: str, full: bool = False) -> Mission:
+    """A mission unique to this run (so that a stale one on the vehicle never matches); with `full`, also a
+    geofence (an inclusion polygon around it, 4 vertices) and 3 rally points, each unique to the run too."""
     alt = 100.0 + (run % 997) * 0.37
     its = [MissionItem(16, 3, (0.0, 0.0, 0.0, 0.0), 47.397742 + i * 1e-4, 8.545594 + i * 2e-5, alt + i)
            for i in range(items)]
     home = (47.397742, 8.545594, 488.0) if firmware == "ardupilot" else None
-    return Mission(items=its, home=home, firmware=firmware)
+    mission = Mission(items=its, home=home, firmware=firmware)
+    if full:
+        d = 0.02 + (run % 97) * 1e-5
+        mission.fence = [MissionItem(5001, 5, (4.0, 0, 0, 0), 47.397742 + a * d, 8.545594 + b * d, 0.0)
+                         for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        # (whole metres: ArduPilot keeps a rally altitude as an int16 of metres, which verify allows for)
+        mission.rally = [MissionItem(5100, 6, (0, 0, 0, 0), 47.3978 + k * 1e-3 + d * 1e-2, 8.5456 - k * 1e-3,
+                                     60.0 + k + run % 20) for k in range(3)]
+    return mission
 
 
 def same_items(a: list[MissionItem], b: list[MissionItem]) -> bool:
@@ -128,6 +137,11 @@ def same_items(a: list[MissionItem], b: list[MissionItem]) -> bool:
     return len(a) == len(b) and all(
         x.command == y.command and round(x.x, 6) == round(y.x, 6) and round(x.y, 6) == round(y.y, 6)
         and abs(x.z - y.z) <= 0.011 for x, y in zip(a, b, strict=True))
+
+
+def same_plan(a: Mission, b: Mission, types: tuple[int, ...]) -> bool:
+    """The same items of every type in `types` (0 mission, 1 fence, 2 rally)."""
+    return all(same_items(a.of_type(t), b.of_type(t)) for t in types)
 
 
 # -- vehicles ---------------------------------------------------------------------------------------------
@@ -142,17 +156,19 @@ class MavsdkTarget:
         self.port = self.v.port
         self.relay_kwargs = {"vehicle_port": self.port}
 
-    def holds(self) -> list[MissionItem] | None:
+    def holds(self, types: tuple[int, ...] = (0,)) -> Mission | None:
+        if types != (0,):
+            raise SystemExit("--plan full: MAVSDK's MissionRawServer holds missions only; use a SITL vehicle")
         if not self.v.incoming or self.v.incoming[-1][0] != "SUCCESS":
             return None
-        return [MissionItem(r.command, r.frame, (r.param1, r.param2, r.param3, r.param4), r.x / 1e7, r.y / 1e7, r.z)
-                for r in self.v.incoming[-1][1]]
+        return Mission(items=[MissionItem(r.command, r.frame, (r.param1, r.param2, r.param3, r.param4), r.x / 1e7,
+                                          r.y / 1e7, r.z) for r in self.v.incoming[-1][1]])
 
     def load(self, mission: Mission) -> None:
         from mission_planner.mavlink import upload
         upload(mission, self.v.url, refusal_wait_s=0.0, home_tolerance_m=None)
 
-    def clears(self) -> int:
+    def clears(self, types: tuple[int, ...] = (0,)) -> int:
         return self.v.cleared
 
     def close(self) -> None:
@@ -196,17 +212,17 @@ class SitlTarget:
         link.close()
         self.cleared = 0
 
-    def holds(self) -> list[MissionItem] | None:
+    def holds(self, types: tuple[int, ...] = (0,)) -> Mission | None:
         from mission_planner.mavlink import download
-        items = download(self.truth_url, heartbeat_timeout_s=30, mission_types=(0,)).mission.items
-        return items
+        return download(self.truth_url, heartbeat_timeout_s=30, mission_types=types).mission
 
     def load(self, mission: Mission) -> None:
         from mission_planner.mavlink import upload
         upload(mission, self.truth_url, refusal_wait_s=0.0, home_tolerance_m=None)
 
-    def clears(self) -> int:
-        return 0 if self.holds() else 1
+    def clears(self, types: tuple[int, ...] = (0,)) -> int:
+        held = self.holds(types)
+        return 0 if any(held.of_type(t) for t in types) else 1
 
     def close(self) -> None:
         import signal
@@ -220,7 +236,7 @@ class SitlTarget:
 
 # -- clients ----------------------------------------------------------------------------------------------
 def run_client(client: str, op: str, url: str, mission: Mission, mavproxy: str | None, workdir: Path,
-               deadline_s: float = DEADLINE_S):
+               deadline_s: float = DEADLINE_S, types: tuple[int, ...] = (0,)):
     """(said done, what a download returned or None, seconds, the client's error or "")."""
     from mission_planner.mavlink import clear, download, upload
 
@@ -234,9 +250,9 @@ def run_client(client: str, op: str, url: str, mission: Mission, mavproxy: str |
                    home_tolerance_m=None, heartbeat_timeout_s=10)
             return True, None, time.monotonic() - t, ""
         if op == "download":
-            got = download(url, via=via, timeout_s=deadline_s, heartbeat_timeout_s=10, mission_types=(0,))
-            return True, got.mission.items, time.monotonic() - t, ""
-        clear(url, timeout_s=deadline_s, heartbeat_timeout_s=10)
+            got = download(url, via=via, timeout_s=deadline_s, heartbeat_timeout_s=10, mission_types=types)
+            return True, got.mission, time.monotonic() - t, ""
+        clear(url, timeout_s=deadline_s, heartbeat_timeout_s=10, mission_types=types)
         return True, None, time.monotonic() - t, ""
     except (MissionPlannerError, TimeoutError) as exc:
         return False, None, time.monotonic() - t, str(exc)[:300]
@@ -291,33 +307,38 @@ class Outcome:
         return "false failure" if self.truth else "failure"
 
 
-def run_case(target, client: str, op: str, fault: str, seed: int, items: int, run: int, mavproxy, workdir) -> Outcome:
-    mission = mission_for(run, items, target.firmware)
-    sent_view = mission.items
+def run_case(target, client: str, op: str, fault: str, seed: int, items: int, run: int, mavproxy, workdir,
+             types: tuple[int, ...] = (0,)) -> Outcome:
+    """One run; `types` (0 mission, 1 fence, 2 rally) are what is uploaded, downloaded or cleared and judged."""
+    mission = mission_for(run, items, target.firmware, full=types != (0,))
+    sent_view = mission
     if client == "mavproxy" and target.firmware != "ardupilot":
         # MAVProxy sends the file's home line as item 0, as it does to ArduPilot
-        sent_view = [MissionItem(16, 0, (0, 0, 0, 0), 0.0, 0.0, 0.0)] + list(mission.items)
+        sent_view = Mission(items=[MissionItem(16, 0, (0, 0, 0, 0), 0.0, 0.0, 0.0)] + list(mission.items))
     if op in ("download", "clear"):
         target.load(mission)
-    cleared_before = target.clears() if op == "clear" and isinstance(target, MavsdkTarget) else 0
+    cleared_before = target.clears(types) if op == "clear" and isinstance(target, MavsdkTarget) else 0
     deadline = CUT_DEADLINE_S if fault == "cut" else DEADLINE_S
     with FaultyRelay(faults=faults_for(fault, seed, items), lifetime_s=deadline + 30, **target.relay_kwargs) as relay:
         if target.relay_kwargs.get("vehicle_port") is None:
             t = time.monotonic()
             while relay._veh_addr is None and time.monotonic() - t < 5:
                 time.sleep(0.05)
-        said, got, seconds, detail = run_client(client, op, relay.url, mission, mavproxy, workdir, deadline)
+        said, got, seconds, detail = run_client(client, op, relay.url, mission, mavproxy, workdir, deadline, types)
     time.sleep(0.2)
-    held = target.holds()
+    held = target.holds(types)
     if op in ("upload", "verify"):
-        truth = held is not None and (same_items(held, sent_view) or
-                                      (client == "mavproxy" and same_items(held[1:], mission.items)))
+        truth = held is not None and (same_plan(held, sent_view, types) or
+                                      (client == "mavproxy" and same_items(held.items[1:], mission.items)))
     elif op == "download":
-        truth = held is not None and got is not None and same_items(got, held) and same_items(held, mission.items)
+        truth = (held is not None and got is not None and same_plan(got, held, types)
+                 and same_plan(held, mission, types))
         if not said:
             truth = False  # a download that failed is a failure, never "false"
+    elif isinstance(target, MavsdkTarget):
+        truth = target.clears(types) > cleared_before
     else:
-        truth = target.clears() > cleared_before if isinstance(target, MavsdkTarget) else not held
+        truth = held is not None and not any(held.of_type(t) for t in types)
     return Outcome(said, truth, seconds, detail)
 
 
@@ -348,6 +369,9 @@ def main() -> None:
     parser.add_argument("--faults", default=",".join(FAULTS))
     parser.add_argument("--ops", default=",".join(OPS), help="upload, verify (upload + verify), download, clear")
     parser.add_argument("--clients", default="ours", help="ours, mavsdk, mavproxy (comma-separated)")
+    parser.add_argument("--plan", choices=["mission", "full"], default="mission",
+                        help="mission: mission items only; full: also a geofence (4 vertices) and 3 rally points, "
+                             "each uploaded, downloaded and cleared with the same engine (SITL vehicles)")
     parser.add_argument("--mavproxy", default=shutil.which("mavproxy.py"))
     parser.add_argument("--out", type=Path, help="CSV of every run")
     parser.add_argument("--table", type=Path, nargs="+", metavar="CSV",
@@ -363,6 +387,9 @@ def main() -> None:
                                   *sys.argv])
     workdir = Path(tempfile.mkdtemp(prefix="fault-matrix-"))
     target = MavsdkTarget() if args.vehicle == "mavsdk" else SitlTarget(args.vehicle, workdir)
+    types = (0,) if args.plan == "mission" else (0, 1, 2)
+    if types != (0,) and (args.vehicle == "mavsdk" or args.clients != "ours"):
+        raise SystemExit("--plan full: a SITL vehicle (--vehicle arduplane or px4) and --clients ours")
     rows = []
     run = 0
     out = open(args.out, "w", newline="") if args.out else None  # written row by row: a stopped run keeps them
@@ -378,9 +405,10 @@ def main() -> None:
                     outcomes = []
                     for seed in range(args.first_seed, args.first_seed + args.seeds):
                         run += 1
-                        o = run_case(target, client, op, fault, seed, args.items, run, args.mavproxy, workdir)
+                        o = run_case(target, client, op, fault, seed, args.items, run, args.mavproxy, workdir, types)
                         outcomes.append(o)
-                        rows.append({"vehicle": args.vehicle, "fault": fault, "op": op, "client": client, "seed": seed,
+                        vehicle = args.vehicle + ("" if types == (0,) else "+fence+rally")
+                        rows.append({"vehicle": vehicle, "fault": fault, "op": op, "client": client, "seed": seed,
                                      "items": args.items, "verdict": o.verdict, "seconds": round(o.seconds, 3),
                                      "detail": o.detail})
                         if out is not None:

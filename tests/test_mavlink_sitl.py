@@ -189,12 +189,13 @@ PX4_CLIENT = """
         print("refused:", exc)
     back = download(url, heartbeat_timeout_s=30).mission
     assert len(back.items) == len(items) + len(landing)
-    # The fixture plans: verified, or refused by PX4 with its reason (the ArduPlane plans' LOITER_TURNS,
-    # which PX4's mission parser does not know: MAV_MISSION_UNSUPPORTED), never a false verify failure.
+    # The fixture plans: verified, or refused before anything is sent with the reason (the ArduPlane plans'
+    # LOITER_TURNS and terrain frames, which PX4's mission parser does not take), never a false verify failure
+    # and never a refusal half-way through the upload.
     import glob, os
     from mission_planner.errors import MissionFileError, VehicleRefused
     from mission_planner.export import read_mission
-    verified, refused = [], []
+    verified, refused, unsent = [], [], []
     for path in sorted(glob.glob(os.path.join("FIXTURE_PLANS", "*.plan"))):
         try:
             plan = read_mission(path)
@@ -203,10 +204,13 @@ PX4_CLIENT = """
         try:
             assert upload(plan, url, heartbeat_timeout_s=30, home_tolerance_m=None).verified
             verified.append(os.path.basename(path))
+        except MissionFileError as exc:
+            assert "PX4 would refuse it mid-upload, so nothing was sent" in str(exc), exc
+            unsent.append(os.path.basename(path))
         except VehicleRefused as exc:
             assert exc.reason != "verify_mismatch", (path, str(exc))
             refused.append(os.path.basename(path))
-    print("FIXTURES verified", sorted(verified), "refused", sorted(refused))
+    print("FIXTURES verified", sorted(verified), "refused", sorted(refused), "unsent", sorted(unsent))
     print("PX4-SITL-OK")
 """
 
@@ -239,9 +243,14 @@ def test_px4_sitl_upload_verify_download(tmp_path):
                         tmp_path)
     assert "PX4-SITL-OK" in out
     line = next(s for s in out.splitlines() if s.startswith("FIXTURES"))
+    verified, rest = line.split(" refused ")
+    refused, unsent = rest.split(" unsent ")
     for name in ("mavsdk__qgroundcontrol_sample.plan", "mavsdk__qgroundcontrol_sample_with_survey.plan",
-                 "qgc__simple_square.plan"):
-        assert name in line.split("refused")[0], line
+                 "mavsdk__qgroundcontrol_sample_with_digicam_control.plan", "qgc__simple_square.plan"):
+        assert name in verified, line
+    assert refused == "[]", line
+    for name in ("qgc__ArduPilotSITL-ArduPlane.plan", "qgc__PX4SITL-ArduPlane.plan", "qgc__TerrainTest-ArduPlane.plan"):
+        assert name in unsent, line
 
 
 ARDUPILOT_PREFLIGHT_CLIENT = """

@@ -113,6 +113,23 @@ def test_ardupilot_quirks_are_normalised_and_nothing_else():
     assert compare_items(fence, fence_back, ardupilot=False, mission_type=1)
 
 
+def test_ardupilot_rally_altitude_is_kept_in_whole_metres_and_nothing_else_is_allowed():
+    from dataclasses import replace
+
+    from mission_planner.mavlink.wire import WireItem
+
+    # as ArduPlane SITL returned them: RallyLocation::alt is an int16 of metres (truncated), frame 6 -> 3
+    sent = [WireItem(6, 5100, 1, 0.0, 0.0, 0.0, 0.0, 473978000, 85456000, z) for z in (60.11, 61.99, -5.5)]
+    back = [replace(r, frame=3, autocontinue=0, z=z) for r, z in zip(sent, (60.0, 61.0, -5.0), strict=True)]
+    assert compare_items(sent, back, ardupilot=True, mission_type=2) == []
+    # a whole metre off, the wrong rounding, or the same on a mission item is a difference
+    assert compare_items(sent, [replace(back[0], z=61.0), *back[1:]], ardupilot=True, mission_type=2) == [
+        "item 0: z is 61.0, sent 60.11"]
+    assert compare_items(sent, [back[0], replace(back[1], z=62.0), back[2]], ardupilot=True, mission_type=2)
+    assert compare_items(sent, back, ardupilot=True, mission_type=0)
+    assert compare_items(sent, back, ardupilot=False, mission_type=2)
+
+
 def test_px4_event_id_is_fnv1a_with_autopilot_component():
     # FNV-1a of "" is the offset basis; the autopilot component sits in the top byte.
     assert px4_event_id("") == (1 << 24) | (0x811C9DC5 & 0xFFFFFF)
@@ -147,6 +164,40 @@ def test_px4_refusal_table_is_the_installed_px4s():
                  "navigator_mis_takeoff_or_land_missing"):
         event = Px4Event(px4_event_id(name), 7, 3)
         assert event.event_id in PX4_REFUSAL_BY_ID and name in event.describe()
+
+
+def test_px4_command_and_frame_tables_are_the_installed_px4s_parser():
+    """The commands PX4 takes with and without a position are the case lists of the installed PX4's
+    MavlinkMissionManager::parse_mavlink_mission_item, and the pre-check refuses exactly the others."""
+    import re
+
+    from mission_planner.mavlink.mav2 import MAV
+    from mission_planner.mavlink.wire import (
+        PX4_GLOBAL_COMMANDS,
+        PX4_MISSION_FRAME_COMMANDS,
+        WireItem,
+        px4_refusal,
+    )
+    from mission_planner.sitl.runner import find_binary
+
+    binary = find_binary("px4")
+    source = binary.resolve().parents[3] / "src/modules/mavlink/mavlink_mission.cpp" if binary is not None else None
+    if source is None or not source.exists():
+        pytest.skip("PX4 SITL built from a source tree not installed: set PX4_SITL or put px4 on PATH")
+    text = source.read_text()
+    start = text.index("MavlinkMissionManager::parse_mavlink_mission_item(")
+    mission_frame = text.index("} else if (mavlink_mission_item->frame == MAV_FRAME_MISSION)", start)
+    end = text.index("mission_item->frame = MAV_FRAME_MISSION;", mission_frame)
+    ids = {name: value for name, value in MAV.__dict__.items() if name.startswith("MAV_CMD_")}
+    assert {ids[c] for c in re.findall(r"case (MAV_CMD_\w+):", text[start:mission_frame])} == PX4_GLOBAL_COMMANDS
+    assert {ids[c] for c in re.findall(r"case (MAV_CMD_\w+):", text[mission_frame:end])} == PX4_MISSION_FRAME_COMMANDS
+
+    def item(command, frame):
+        return WireItem(frame, command, 1, 0.0, 0.0, 0.0, 0.0, 473977000, 85456000, 100.0)
+    assert px4_refusal(item(16, 6)) is None and px4_refusal(item(178, 2)) is None
+    assert "MAV_MISSION_UNSUPPORTED" in px4_refusal(item(18, 6))  # LOITER_TURNS, as QGC writes it for ArduPlane
+    assert "MAV_MISSION_UNSUPPORTED" in px4_refusal(item(178, 6))  # a DO command given a position
+    assert "terrain" in px4_refusal(item(16, 10))
 
 
 def test_real_arduplane_download_verifies_against_its_upload():

@@ -32,7 +32,6 @@ sources:
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -59,6 +58,39 @@ BUSY_WAITS = 2  # "Busy" answers to MISSION_COUNT waited out before it counts as
 ERROR_RESTARTS = 3  # MAV_MISSION_ERROR answers to items started again from before it is a refusal
 DOWNLOAD_STALL_S = 2.0  # a download pass without progress this long is asked again
 DOWNLOAD_ABORTS = 10  # downloads PX4 aborts with MAV_MISSION_ERROR started again before it is a refusal
+MIN_REREQUEST_S = 0.1  # the shortest wait before a download request (or an uploaded item) is sent again
+QUICK_ITEM_RESENDS = 1  # an uploaded item sent again within a few round trips, before the vehicle re-requests
+
+
+class RoundTrip:
+    """The wait before a request is sent again, from the round trips measured on this link (RFC 6298's
+    smoothed RTT + 4 × its variation, Karn's rule: only requests answered after one send are measured),
+    between MIN_REREQUEST_S and `ceiling_s` (the per-message timeout, also the wait before a first sample).
+
+    Why it matters: MAVSDK's server counts every repeat of a request *and* every 0.5 s of silence
+    (its DEFAULT_TIMEOUT_S, Mavsdk.h) against one budget of 5 per item and then gives the download up
+    (`SendOutgoingMission::process_mission_request_int` / `process_timeout`). A request sent again after
+    a fixed 0.5 s arrives just after its timer fired and costs two: three sends of an item in all. Asked
+    again within a few round trips, the timer never fires while requests arrive: five sends.
+    """
+
+    def __init__(self, ceiling_s: float) -> None:
+        self.ceiling_s = ceiling_s
+        self.srtt: float | None = None
+        self.rttvar = 0.0
+
+    def sample(self, rtt_s: float) -> None:
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt_s, rtt_s / 2
+        else:
+            self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt_s)
+            self.srtt = 0.875 * self.srtt + 0.125 * rtt_s
+
+    @property
+    def wait_s(self) -> float:
+        if self.srtt is None:
+            return self.ceiling_s
+        return min(self.ceiling_s, max(MIN_REREQUEST_S, self.srtt + 4 * self.rttvar))
 
 
 @dataclass
@@ -110,6 +142,8 @@ class MissionClient:
         self.in_order_only = False
         self._uploaded_at: dict[int, float] = {}  # when this client's last upload of each type ended
         self._aborts = 0  # downloads the vehicle aborted with MAV_MISSION_ERROR (PX4), started again
+        self.round_trip = RoundTrip(item_timeout_s)  # download requests: when to ask again
+        self.item_round_trip = RoundTrip(item_timeout_s)  # uploaded items: from an item to the next request
 
     # -- helpers ---------------------------------------------------------------------------------
     def _mine(self, msg: Any, mission_type: int) -> bool:
@@ -166,17 +200,33 @@ class MissionClient:
                 self._send_ack(OPERATION_CANCELLED, mission_type)  # PX4 is idle again only after this
             self._send_count(n, mission_type)
             resend = lambda: self._send_count(n, mission_type)  # noqa: E731 - the "last message"
-            last_activity = time.monotonic()
-            misses = 0
+            last_activity = item_at = time.monotonic()
+            misses = quick = 0  # quick: resends of the current item within a few round trips
             try:
                 while True:
-                    if time.monotonic() >= deadline:
+                    now = time.monotonic()
+                    if now >= deadline:
                         raise LinkError(
                             f"{what} upload timed out after {timeout_s:g} s: sent {max(best, len(sent))} of {n} "
                             f"items{last_reason}")
-                    msg = self._next(deadline, self.item_timeout_s)
-                    if msg is None or not self._is_upload_reply(msg, mission_type):
+                    if sent and len(sent) < n and quick < QUICK_ITEM_RESENDS:
+                        wait = self.item_round_trip.wait_s
+                    else:
                         wait = self.item_resend_s if sent else self.item_timeout_s
+                    msg = self._next(deadline, max(0.0, min(wait, last_activity + wait - now)))
+                    if msg is None or not self._is_upload_reply(msg, mission_type):
+                        if sent and len(sent) < n and quick < QUICK_ITEM_RESENDS:
+                            if time.monotonic() - last_activity >= wait:
+                                # No request for the next item within a few round trips: the item (or the
+                                # request) was lost. Sent again at once, at most QUICK_ITEM_RESENDS times,
+                                # before the vehicle's own timer fires and spends one of its retries (MAVSDK's
+                                # server gives up after 5: ReceiveIncomingMission::process_timeout). Then the
+                                # vehicle's re-request is waited for: a resent item restarts MAVSDK's timer.
+                                quick += 1
+                                retransmissions += 1
+                                resend()
+                                last_activity = time.monotonic()
+                            continue
                         if time.monotonic() - last_activity >= wait:
                             misses += 1
                             if misses > (self.retries if not sent else max(2, self.retries // 2)):
@@ -196,7 +246,10 @@ class MissionClient:
                         seq = msg.seq
                         if seq >= n:
                             continue  # a stale request from an earlier, longer transfer
+                        if sent and quick == 0 and seq not in sent:
+                            self.item_round_trip.sample(time.monotonic() - item_at)  # Karn: once-sent items only
                         self._send_item(seq, items[seq], mission_type)
+                        item_at, quick = time.monotonic(), 0
                         sent.add(seq)
                         best = max(best, len(sent))
                         resend = (lambda s=seq: self._send_item(s, items[s], mission_type))  # noqa: E731
@@ -317,18 +370,28 @@ class MissionClient:
         plan_id = 0
         resend = lambda: mav.mission_request_list_send(ts, tc, mission_type)  # noqa: E731
         resend()
-        last_activity = time.monotonic()
+        last_activity = last_progress = time.monotonic()
+        asked_at, asked_once = last_activity, False  # the request for `cursor`: first sent, and only once
         misses = 0
         cursor = 0  # the item asked for next
-        stall_misses = math.ceil(DOWNLOAD_STALL_S / self.item_timeout_s) - 1  # misses that make DOWNLOAD_STALL_S
+        stall_s = max(DOWNLOAD_STALL_S, (min(self.retries, 3) + 1) * self.item_timeout_s)
         resumed = False
+
+        def ask(seq: int):
+            nonlocal resend, asked_at, asked_once
+            resend = self._request_item_fn(seq, mission_type)
+            resend()
+            asked_at, asked_once = time.monotonic(), True
+
         while True:
             if count is not None and len(received) == count:
                 self._send_ack(ACCEPTED, mission_type)
                 return [received[i] for i in range(count)], plan_id, count, count
-            if time.monotonic() >= deadline:
+            now = time.monotonic()
+            if now >= deadline:
                 return None, plan_id, len(received), count
-            msg = self._next(deadline, self.item_timeout_s)
+            wait = self.item_timeout_s if count is None else self.round_trip.wait_s
+            msg = self._next(deadline, max(0.0, min(wait, last_activity + wait - now)))
             kind = msg.get_type() if msg is not None else ""
             if msg is not None and self._mine(msg, mission_type):
                 if kind == "MISSION_COUNT" and count is None:
@@ -338,20 +401,22 @@ class MissionClient:
                     cursor = 0 if self.in_order_only else len(received)
                     resumed = cursor > 0
                     if count and cursor < count:
-                        resend = self._request_item_fn(cursor, mission_type)
-                        resend()
-                    last_activity, misses = time.monotonic(), 0
+                        ask(cursor)
+                    last_activity = last_progress = time.monotonic()
+                    misses = 0
                     continue
                 if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and count is not None:
                     if msg.seq < count and msg.seq == cursor:
+                        if asked_once:
+                            self.round_trip.sample(time.monotonic() - asked_at)
                         if cursor == len(received):
                             received[cursor] = decode_message(msg)
                         cursor += 1  # an item already held (a vehicle that serves in order only) is skipped
                         resumed = False
                         if len(received) < count:
-                            resend = self._request_item_fn(cursor, mission_type)
-                            resend()
-                        last_activity, misses = time.monotonic(), 0
+                            ask(cursor)
+                        last_activity = last_progress = time.monotonic()
+                        misses = 0
                         continue
                 if kind == "MISSION_ACK" and msg.type not in (ACCEPTED, INVALID_SEQUENCE, OPERATION_CANCELLED):
                     # (those can be late answers to an earlier upload's duplicates: ignored)
@@ -369,19 +434,22 @@ class MissionClient:
                     else:
                         raise VehicleRefused(f"{what} download refused by the vehicle: {result_name(msg.type)} after "
                                              f"{len(received)} of {count if count is not None else '?'} items")
-            if time.monotonic() - last_activity >= self.item_timeout_s:
+            now = time.monotonic()
+            if now - last_activity >= wait:
                 misses += 1
-                if resumed and misses >= 2:
+                if resumed and now - last_progress >= 2 * self.item_timeout_s:
                     # ArduPilot answers a request for any item; MAVSDK's server serves items in order only
-                    # ("mission_request_int: sequence incorrect"): ask again from item 0.
+                    # ("mission_request_int: sequence incorrect", no answer) and gives up after 5 COUNTs
+                    # unanswered at 0.5 s: ask again from item 0 well before that.
                     cursor, resumed = 0, False
                     self.in_order_only = True
                     resend = self._request_item_fn(0, mission_type)
-                if misses > (self.retries if count is None else max(min(self.retries, 3), stall_misses)):
+                if (misses > self.retries) if count is None else (now - last_progress >= stall_s):
                     # MAVSDK's server gives up on a download after ~5 repeats or timeouts of one item and then
-                    # ignores every request: 2 s without progress is a stalled pass, asked again at once.
+                    # ignores every request: DOWNLOAD_STALL_S without progress is a stalled pass, asked again.
                     return None, plan_id, len(received), count
                 resend()
+                asked_once = False
                 last_activity = time.monotonic()
 
     def _request_item_fn(self, seq: int, mission_type: int):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import time
 
@@ -30,6 +31,7 @@ from mission_planner.mavlink.wire import (
     WireItem,
     ardupilot_refusal,
     compare_items,
+    px4_refusal,
 )
 from mission_planner.mission import (
     MISSION_TYPE_FENCE,
@@ -113,6 +115,8 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
     link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
     connected = time.monotonic()
     try:
+        if link.is_ardupilot or link.is_px4:  # what the firmware would refuse mid-upload: before anything else
+            _refuse_what_the_firmware_refuses(_wire_lists(mission, link), px4=link.is_px4)
         notes = preflight(link, mission, home_tolerance_m, allow_missing_terrain, rtl_altitude_m)
         checked = time.monotonic()
         result = _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
@@ -145,23 +149,37 @@ def preflight(link: Vehicle, mission: Mission, home_tolerance_m: float | None, a
     return notes
 
 
-def _refuse_what_ardupilot_refuses(lists: dict[int, list[WireItem]]) -> None:
-    """Before anything is sent: an item ArduPilot would refuse mid-transfer (a NaN parameter or altitude,
-    `wire.ardupilot_refusal`) is an error naming it (exit 2), so that no half-uploaded mission is left."""
+def _refuse_what_the_firmware_refuses(lists: dict[int, list[WireItem]], px4: bool) -> None:
+    """Before anything is sent: an item the firmware would refuse mid-transfer is an error naming it (exit 2),
+    so that no half-uploaded mission is left. ArduPilot: a NaN parameter or altitude (`wire.ardupilot_refusal`);
+    PX4: a command or frame its parser does not take (`wire.px4_refusal`)."""
     from mission_planner.mavlink.mav2 import MAV
 
     for mtype, items in lists.items():
         for seq, w in enumerate(items):
-            why = ardupilot_refusal(w)
+            why = px4_refusal(w) if px4 else ardupilot_refusal(w)
             if why:
                 name = MAV.enums["MAV_CMD"][w.command].name if w.command in MAV.enums["MAV_CMD"] else str(w.command)
-                where = f"mission item {seq - 1} (seq {seq})" if mtype == MISSION_TYPE_MISSION else \
-                    f"{MISSION_TYPE_NAMES[mtype]} item {seq}"
-                hint = ("upload --dem computes a 'calculated above terrain' altitude from a DEM, as QGroundControl "
-                        "does; or give one"
-                        if "altitude" in why else "give the parameter a value in the plan")
-                raise MissionFileError(f"{where}, {name}: {why}; ArduPilot would refuse it mid-upload, so nothing "
+                if mtype != MISSION_TYPE_MISSION:
+                    where = f"{MISSION_TYPE_NAMES[mtype]} item {seq}"
+                else:
+                    where = f"mission item {seq}" if px4 else f"mission item {seq - 1} (seq {seq})"
+                if px4:
+                    hint = "leave the item out or use a command PX4 flies"
+                elif "altitude" in why:
+                    hint = ("upload --dem computes a 'calculated above terrain' altitude from a DEM, as "
+                            "QGroundControl does; or give one")
+                else:
+                    hint = "give the parameter a value in the plan"
+                firmware = "PX4" if px4 else "ArduPilot"
+                raise MissionFileError(f"{where}, {name}: {why}; {firmware} would refuse it mid-upload, so nothing "
                                        f"was sent ({hint})")
+
+
+def _wire_lists(mission: Mission, link: Vehicle) -> dict[int, list[WireItem]]:
+    """The items of each mission type the mission has (the mission always), as sent to this vehicle."""
+    types = [MISSION_TYPE_MISSION] + [t for t in (MISSION_TYPE_FENCE, MISSION_TYPE_RALLY) if mission.of_type(t)]
+    return {mtype: wire_items(mission, mtype, link.is_ardupilot) for mtype in types}
 
 
 def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, timeout_s: float,
@@ -169,15 +187,13 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
     notices = Notices()
     client = MissionClient(link, item_timeout_s, retries, notices=notices)
     deadline = start + timeout_s
-    types = [MISSION_TYPE_MISSION] + [t for t in (MISSION_TYPE_FENCE, MISSION_TYPE_RALLY) if mission.of_type(t)]
+    lists = _wire_lists(mission, link)
+    types = list(lists)
     sent: dict[int, list[WireItem]] = {}
     ack_ids: dict[int, int] = {}
     retrans = restarts = 0
     lost: list[str] = []
     first_ack = None
-    lists = {mtype: wire_items(mission, mtype, link.is_ardupilot) for mtype in types}
-    if link.is_ardupilot:
-        _refuse_what_ardupilot_refuses(lists)
     t_transfer = time.monotonic()
     for mtype in types:
         items = lists[mtype]
@@ -190,6 +206,10 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
             lost.append(f"{MISSION_TYPE_NAMES[mtype]}: the final MISSION_ACK never came; downloaded and compared, "
                         f"the vehicle holds exactly the {len(items)} items sent")
     notes: list[str] = list(lost)
+    rally_z = [w.z for w in lists.get(MISSION_TYPE_RALLY, []) if math.isfinite(w.z) and w.z != math.trunc(w.z)]
+    if link.is_ardupilot and rally_z:
+        notes.append(f"ArduPilot keeps rally point altitudes in whole metres: {len(rally_z)} stored truncated "
+                     f"(e.g. {rally_z[0]:.2f} m as {math.trunc(rally_z[0])} m)")
     t_verify = time.monotonic()
     timings = {"transfer": t_verify - t_transfer}
     if verify:

@@ -20,6 +20,7 @@ from mission_planner.mission import (
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_GLOBAL_TERRAIN_ALT_INT,
     MISSION_TYPE_MISSION,
+    MISSION_TYPE_RALLY,
     NAV_LAND,
     NAV_RETURN_TO_LAUNCH,
     NAV_TAKEOFF,
@@ -175,6 +176,11 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
         if ardupilot and mission_type != MISSION_TYPE_MISSION:
             # ArduPilot stores no autocontinue for fence/rally points and returns 0 (seen on ArduPlane 4.8 SITL)
             expected = replace(expected, autocontinue=0)
+        if ardupilot and mission_type == MISSION_TYPE_RALLY and math.isfinite(expected.z):
+            # A rally point's altitude is kept in whole metres: RallyLocation::alt is an int16 set from the float
+            # z, truncated (MissionItemProtocol_Rally::convert_MISSION_ITEM_INT_to_RallyLocation), and sent back
+            # as float(alt) (get_item_as_mission_item); 60.11 m comes back as 60.0 (seen on ArduPlane SITL).
+            expected = replace(expected, z=float(math.trunc(expected.z)))
         for name, want in expected.fields().items():
             got = getattr(b, name)
             if ardupilot and _ardupilot_stored(name, want, got):
@@ -327,3 +333,33 @@ def ardupilot_refusal(wire: WireItem) -> str | None:
     if wire.command in _AP_STORED_IN_LOCATION and not math.isfinite(wire.z):
         return f"the altitude (param7) is {wire.z} (MAV_MISSION_INVALID_PARAM7, AP_Mission::mavlink_int_to_mission_cmd)"
     return None
+
+
+# What PX4 takes, by frame (MavlinkMissionManager::parse_mavlink_mission_item, mavlink_mission.cpp of
+# UM-iRaL/PX4-Autopilot-2026 02e73e3b): a command in a global frame (0, 3 and their INT twins 5, 6) must be
+# one of PX4_GLOBAL_COMMANDS, one in MAV_FRAME_MISSION (2) one of PX4_MISSION_FRAME_COMMANDS, else
+# MAV_MISSION_UNSUPPORTED; any other frame (the terrain frames 10/11 included) is MAV_MISSION_UNSUPPORTED_FRAME.
+# tests/test_mavlink_units.py compares these with the PX4 source where one is installed.
+PX4_GLOBAL_FRAMES = frozenset({0, 3, 5, 6})
+PX4_GLOBAL_COMMANDS = frozenset({16, 17, 19, 21, 22, 31, 80, 84, 85, 195, 201, 212, 400, 4501, 5000, 5001, 5002,
+                                 5003, 5004, 5100})
+PX4_MISSION_FRAME_COMMANDS = frozenset({20, 80, 93, 112, 114, 177, 178, 179, 187, 189, 196, 197, 200, 201, 203, 204,
+                                        205, 206, 211, 212, 214, 260, 400, 530, 534, 2000, 2001, 2003, 2500, 2501,
+                                        3000, 42600})
+
+
+def px4_refusal(wire: WireItem) -> str | None:
+    """Why PX4 would refuse this item mid-upload (its MAV_MISSION_RESULT), or None."""
+    if wire.frame in PX4_GLOBAL_FRAMES:
+        if wire.command not in PX4_GLOBAL_COMMANDS:
+            return (f"PX4 takes no command {wire.command} with a position (frame {wire.frame}) "
+                    "(MAV_MISSION_UNSUPPORTED, MavlinkMissionManager::parse_mavlink_mission_item)")
+        return None
+    if wire.frame == 2:
+        if wire.command not in PX4_MISSION_FRAME_COMMANDS:
+            return (f"PX4 takes no command {wire.command} without a position (frame 2) "
+                    "(MAV_MISSION_UNSUPPORTED, MavlinkMissionManager::parse_mavlink_mission_item)")
+        return None
+    return (f"PX4 takes no frame {wire.frame} (MAV_MISSION_UNSUPPORTED_FRAME"
+            + (": PX4 has no terrain-relative waypoints" if wire.frame in (10, 11) else "") + ")")
+
