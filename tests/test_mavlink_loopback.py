@@ -294,3 +294,34 @@ def test_clear_with_every_ack_lost_is_settled_by_the_vehicles_list():
         assert cleared[0].startswith("mission (no MISSION_ACK came") and "holds none" in cleared[0], cleared
     finally:
         v.close()
+
+
+def _first_of(msgid: int, seq: int, times: list[float]):
+    """A drop_if that drops the first datagram to the vehicle of message `msgid` for item `seq`, and records
+    when each such datagram passed the relay."""
+    def drop(direction: int, data: bytes) -> bool:
+        kind, payload = frame(data)
+        # MISSION_ITEM_INT's seq follows its 7 float/int32 fields; MISSION_REQUEST_INT's opens the payload
+        at = 28 if kind == 73 else 0
+        if direction != 0 or kind != msgid or int.from_bytes(payload[at:at + 2], "little") != seq:
+            return False
+        times.append(time.monotonic())
+        return len(times) == 1
+    return drop
+
+
+def test_a_lost_item_or_request_is_sent_again_within_a_few_round_trips(vehicle):
+    """MAVSDK's server (its default 0.5 s timer) spends a retry on every 0.5 s of silence and on every repeat:
+    a lost uploaded item, or a lost download request, is sent again after the measured round trip (loopback:
+    the 0.1 s floor), not after the fixed 1 s / 0.5 s it was — which cost two of its five retries each time."""
+    mission = Mission(items=waypoints(12, alt0=300.0))
+    item_times: list[float] = []
+    with FaultyRelay(vehicle.port, Faults(drop_if=_first_of(73, 5, item_times))) as relay:
+        upload(mission, relay.url, verify=False, refusal_wait_s=0.0)
+    assert len(item_times) >= 2 and relay.counters.dropped == 1
+    assert 0.05 <= item_times[1] - item_times[0] < 0.3, item_times
+    request_times: list[float] = []
+    with FaultyRelay(vehicle.port, Faults(drop_if=_first_of(51, 5, request_times))) as relay:
+        back = download(relay.url, mission_types=(0,)).mission
+    assert wire(back.items) == wire(mission.items)
+    assert len(request_times) >= 2 and 0.05 <= request_times[1] - request_times[0] < 0.3, request_times
