@@ -133,9 +133,10 @@ def mission_for(run: int, items: int, firmware: str, full: bool = False) -> Miss
 
 
 def same_items(a: list[MissionItem], b: list[MissionItem]) -> bool:
-    """The same commands at the same places and altitudes (to the centimetre ArduPilot keeps)."""
+    """The same commands at the same places (to the 1e-7 degree MAVLink carries) and altitudes (to the
+    centimetre ArduPilot keeps)."""
     return len(a) == len(b) and all(
-        x.command == y.command and round(x.x, 6) == round(y.x, 6) and round(x.y, 6) == round(y.y, 6)
+        x.command == y.command and abs(x.x - y.x) <= 1.5e-7 and abs(x.y - y.y) <= 1.5e-7
         and abs(x.z - y.z) <= 0.011 for x, y in zip(a, b, strict=True))
 
 
