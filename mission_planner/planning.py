@@ -387,6 +387,68 @@ def plan_route(scenario, *, firmware: str, ending: str | None, altitude_frame: s
     return PlanResult(result, points, route_lla, mission, check, notes, report)
 
 
+ANYTIME_SEED_STEP = 7919  # run k of anytime planning uses seed + k * this (a prime: no two runs share a seed)
+ANYTIME_GROWTH = 1.5  # each further run gets this many times the iterations of the one before (at most 4 x)
+
+
+def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int | None = None, progress=None,
+                 **kwargs) -> PlanResult:
+    """Anytime planning: `plan_route` with the scenario's seed, and while no run has found a route the proof
+    passes, again with the next seed (seed + k × ANYTIME_SEED_STEP) and a larger budget (iterations ×
+    ANYTIME_GROWTH per run, at most 4 ×), within `time_limit_s` ([planner] time_limit_s) and at most
+    `restarts` further runs ([planner] restarts). It stops at the first flyable route; a run is started only
+    when the time left is expected to cover it (the last run's time × the growth). Every run is DCA*PSO (or
+    the scenario's algorithm) with the paper's objective; only the seed and the budget change. The same seed
+    gives the same route wherever no run is cut short by the time limit. The report's "anytime" says what was
+    done; `restarts` 0 (or a time limit of 0) is one run, as before. `progress(k, seed, iterations)` is told
+    of each run after the first."""
+    import time as _time
+
+    pl = scenario.planner
+    limit = pl.time_limit_s if time_limit_s is None else time_limit_s
+    most = pl.restarts if restarts is None else restarts
+    t0 = _time.monotonic()
+    runs, tried, last_s = [], [], 0.0
+    k = 0
+    while True:
+        iterations = int(round(pl.iterations * min(4.0, ANYTIME_GROWTH ** k)))
+        run = scenario.with_planner(seed=pl.seed + k * ANYTIME_SEED_STEP, iterations=iterations)
+        if k and progress is not None:
+            progress(k, run.planner.seed, iterations)
+        t = _time.monotonic()
+        planned = plan_route(run, **kwargs)
+        last_s = _time.monotonic() - t
+        tried.append(planned)
+        runs.append({"run": k + 1, "seed": run.planner.seed, "iterations": iterations,
+                     "flyable": bool(planned.feasible), "violations": _violations(planned),
+                     "seconds": round(last_s, 2)})
+        if planned.feasible:
+            break
+        elapsed = _time.monotonic() - t0
+        if k >= most or elapsed + last_s * ANYTIME_GROWTH > limit:
+            break
+        k += 1
+    best = tried[-1] if tried[-1].feasible else min(tried, key=_violations)
+    total = round(_time.monotonic() - t0, 2)
+    stopped = ("a flyable route" if best.feasible else
+               f"{len(runs)} runs, the most allowed" if len(runs) > most else f"the time limit ({limit:g} s)")
+    best.report["anytime"] = {"runs": runs, "time_limit_s": limit, "restarts": most, "seconds": total,
+                              "stopped_by": stopped, "chosen_run": runs[tried.index(best)]["run"]}
+    if len(runs) > 1:
+        best.notes.append(
+            f"anytime planning: {len(runs)} runs in {total:g} s (seeds {', '.join(str(r['seed']) for r in runs)}; "
+            f"iterations up to {runs[-1]['iterations']}); stopped by {stopped}"
+            + ("" if best.feasible else "; none flyable, the run with the fewest violations is reported"))
+    return best
+
+
+def _violations(planned: PlanResult) -> int:
+    """How many limits the proof found broken (a run that built no mission counts as the worst)."""
+    if planned.mission is None or planned.check is None:
+        return 10**9
+    return len(planned.check.violations)
+
+
 def _thin_route(scenario, points, goal_idx, notes):
     """The route without waypoints an autopilot would count as reached with the one before, nor those
     inside the takeoff climb-out; (points, goal indices, home over the DEM, how many were dropped close)."""

@@ -131,6 +131,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "iterations": Key((int,), 100, "iterations (t_max)", 1, 1000000),
         "divisions": Key((int,), 6, "dividing points per segment (Nd)", 1, 100),
         "seed": Key((int,), 1, "random seed (same seed, same route)", 0, 2**63 - 1),
+        "time_limit_s": Key(NUM, 60.0, "anytime planning: while no run has found a flyable route, run again "
+                            "(next seed, a larger budget) within this many seconds; 0: one run", 0, 86400),
+        "restarts": Key((int,), 20, "anytime planning: at most this many runs after the first (0: one run)",
+                        0, 10000),
         "params": Key((dict,), None, "algorithm parameters (table), e.g. { w = 0.73, c1 = 1.5 }"),
     },
     "mission": {
@@ -241,6 +245,8 @@ class PlannerSettings:
     iterations: int = 100
     divisions: int = 6
     seed: int = 1
+    time_limit_s: float = 60.0
+    restarts: int = 20
     params: dict[str, Any] = field(default_factory=dict)
 
 

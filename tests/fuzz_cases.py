@@ -32,7 +32,7 @@ FAMILIES = ("options", "bytes", "truncated", "json-keys", "toml-keys", "numbers"
 STARTS_SOMETHING = {"fly", "bench", "dem fetch", "dem mosaic"}
 NEEDS_LINK = {"upload", "download", "clear"}  # given a dead local link and short timeouts
 DEAD_LINK = ["--connect", "udpout:127.0.0.1:9", "--heartbeat-timeout", "0.2", "--timeout", "1"]
-SMALL_PLAN = ["--iterations", "2", "--particles", "6", "--waypoints", "3"]
+SMALL_PLAN = ["--iterations", "2", "--particles", "6", "--waypoints", "3", "--restarts", "0"]
 
 
 def scenario_text() -> str:

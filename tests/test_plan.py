@@ -108,7 +108,7 @@ def test_plan_writes_checked_mission_and_report(tmp_path):
 
 def test_plan_flags_override_scenario(tmp_path):
     res, out, report = _plan(tmp_path, "--iterations", "5", "--particles", "20", "--waypoints", "4", "--seed", "7",
-                             "--algorithm", "pso", "--allow-infeasible")
+                             "--algorithm", "pso", "--allow-infeasible", "--restarts", "0")
     assert res.exit_code in (0, 1), res.output
     rep = json.loads(report.read_text())
     assert rep["algorithm"] == "pso" and rep["seed"] == 7 and rep["waypoint_count"] == 4
@@ -119,14 +119,34 @@ def test_infeasible_route_is_not_written_without_allow(tmp_path):
     # One iteration of a tiny swarm cannot clear the ridges: the checker refuses the route (seed 3 with four
     # waypoints leaves every one above the ground, so --allow-infeasible can still build the mission).
     res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--waypoints", "4", "--seed", "3",
-                             "--param", "astar=false", "--no-repair")
+                             "--param", "astar=false", "--no-repair", "--restarts", "0")
     assert res.exit_code == 1
     assert "violation" in res.output
     assert not out.exists()
     assert json.loads(report.read_text())["feasible"] is False
     res2, out2, _ = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--waypoints", "4", "--seed", "3",
-                          "--param", "astar=false", "--allow-infeasible", "--no-repair")
+                          "--param", "astar=false", "--allow-infeasible", "--no-repair", "--restarts", "0")
     assert res2.exit_code == 1 and out2.exists()
+
+
+def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_path):
+    # A small budget (8 iterations of 16 particles): seed 3's first run and the next find no flyable route,
+    # the third (seed 3 + 2 x 7919, 18 iterations) does. The same seed gives the same route, restarts included.
+    small = ("--iterations", "8", "--particles", "16", "--seed", "3")
+    res, out, report = _plan(tmp_path, *small)
+    assert res.exit_code == 0, res.output
+    runs = json.loads(report.read_text())["anytime"]["runs"]
+    assert [(r["seed"], r["iterations"], r["flyable"]) for r in runs] == [
+        (3, 8, False), (3 + 7919, 12, False), (3 + 2 * 7919, 18, True)]
+    assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7922" in res.output
+    first = out.read_bytes()
+    res, out, _ = _plan(tmp_path, *small)
+    assert res.exit_code == 0 and out.read_bytes() == first
+    # switched off: the first run alone, not flyable, nothing written
+    res, out, report = _plan(tmp_path / "off" if (tmp_path / "off").mkdir() is None else tmp_path, *small,
+                             "--restarts", "0")
+    assert res.exit_code == 1 and not out.exists()
+    assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [3]
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -157,7 +177,7 @@ def test_show_draws_png_and_html(tmp_path):
 def test_route_under_the_ground_is_never_written(tmp_path):
     # Seed 3 leaves a waypoint under the ground: no mission is built even with --allow-infeasible.
     res, out, report = _plan(tmp_path, "--iterations", "1", "--particles", "4", "--seed", "3", "--param",
-                             "astar=false", "--allow-infeasible", "--no-repair")
+                             "astar=false", "--allow-infeasible", "--no-repair", "--restarts", "0")
     assert res.exit_code == 1 and not out.exists()
     assert "no mission can be built" in res.output
 

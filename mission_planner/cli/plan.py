@@ -72,12 +72,18 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--takeoff-heading", "takeoff_heading_deg", type=FiniteRange(min=0.0, max=360.0), default=None,
               help="Launch heading, degrees true ([mission] takeoff_heading_deg): the takeoff climbs out on it "
               "(PX4 SIH always starts facing north: 0 flies there as proven).")
+@click.option("--time-limit", "time_limit_s", type=FiniteRange(min=0.0, max=86400.0), default=None,
+              help="Anytime planning ([planner] time_limit_s, default 60): while no run has found a flyable "
+              "route, run again with the next seed and a larger budget within this many seconds. 0: one run.")
+@click.option("--restarts", type=click.IntRange(0, 10000), default=None,
+              help="Anytime planning: at most this many runs after the first ([planner] restarts, default 20; "
+              "0 switches it off).")
 @click.option("--jobs", type=click.IntRange(1, 1024), default=None,
               help="Threads measuring the swarm (default: every core). The route is the same for any number.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
-         fence_from_threats, takeoff_heading_deg, jobs, progress):
+         fence_from_threats, takeoff_heading_deg, time_limit_s, restarts, jobs, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -85,7 +91,7 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     infeasible route exits 1 with the violations listed (written only with --allow-infeasible).
     """
     from mission_planner.export import format_for, write_mission
-    from mission_planner.planning import plan_route
+    from mission_planner.planning import plan_anytime
 
     fmt = format_for(output)
     scenario = _scenario_with_flags(scenario_path, algorithm, seed, waypoints, particles, iterations, divisions,
@@ -100,10 +106,15 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
             scenario.mission, takeoff_heading_deg=float(takeoff_heading_deg) % 360.0))
     ms = scenario.mission
     with _progress_bar(scenario.planner, sys.stderr.isatty() if progress is None else progress) as callback:
-        planned = plan_route(scenario, firmware=firmware or ms.firmware, ending=ending or ms.ending,
-                             altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
-                             callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats,
-                             jobs=jobs or os.cpu_count() or 1)
+        def again(k, seed_k, iterations):
+            click.echo(f"anytime: no flyable route yet; run {k + 1} with seed {seed_k}, {iterations} iterations",
+                       err=True)
+
+        planned = plan_anytime(scenario, time_limit_s=time_limit_s, restarts=restarts, progress=again,
+                               firmware=firmware or ms.firmware, ending=ending or ms.ending,
+                               altitude_frame=altitude_frame or ms.altitude_frame, paper_collision=paper_collision,
+                               callback=callback, repair=repair, fence=fence, fence_threats=fence_from_threats,
+                               jobs=jobs or os.cpu_count() or 1)
     mission, report = planned.mission, planned.report
     report["mission"].update({"file": str(output), "format": fmt})
     written = False
