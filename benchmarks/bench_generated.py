@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -55,14 +56,15 @@ def length(points_xyz: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points_xyz, axis=0), axis=1).sum())
 
 
-def run_one(seed: int, workdir: Path, ending: str, time_limit: float) -> dict:
+def run_one(seed: int, workdir: Path, ending: str, time_limit: float, restarts: int | None = None) -> dict:
     gen = generate(seed)
     path = workdir / f"generated-{seed}.toml"
     path.write_text(to_toml(gen))
     report = workdir / f"generated-{seed}.json"
     env = dict(os.environ, NUMBA_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "mission_planner", "plan", str(path), "-o", str(workdir / f"generated-{seed}.plan"),
-           "--ending", ending, "--report", str(report), "--jobs", "1"]
+           "--ending", ending, "--report", str(report), "--jobs", "1",
+           *([] if restarts is None else ["--restarts", str(restarts)])]
     t = time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=time_limit)
     seconds = time.monotonic() - t
@@ -71,13 +73,13 @@ def run_one(seed: int, workdir: Path, ending: str, time_limit: float) -> dict:
            "threats": len(gen.table["threats"]), "exit": proc.returncode, "seconds": round(seconds, 2),
            "witness_agl_m": round(mean_agl(sc, gen.witness), 1),
            "witness_length_ratio": round(length(gen.witness) / gen.straight_m, 3),
-           "plan_agl_m": "", "plan_length_ratio": "", "min_clearance_m": "", "why": ""}
+           "plan_agl_m": "", "plan_length_ratio": "", "min_clearance_m": "", "runs": "", "why": ""}
     if report.exists():
         r = json.loads(report.read_text())
         lla = np.array([[w["lat"], w["lon"], w["alt_amsl_m"]] for w in r["waypoints"]])
         xyz = sc.to_local(lla)
         row.update(plan_agl_m=round(mean_agl(sc, xyz), 1), plan_length_ratio=round(length(xyz) / gen.straight_m, 3),
-                   min_clearance_m=round(r["check"]["min_clearance_m"], 1))
+                   min_clearance_m=round(r["check"]["min_clearance_m"], 1), runs=len(r["anytime"]["runs"]))
     if proc.returncode != 0:
         lines = [x for x in (proc.stderr or proc.stdout).splitlines() if x.strip()]
         row["why"] = (lines[-1] if lines else "")[:160]
@@ -91,6 +93,8 @@ def main() -> None:
     parser.add_argument("--ending", choices=["loiter", "rtl", "land"], default="loiter")
     parser.add_argument("--time-limit", type=float, default=300.0,
                         help="per plan, s (a plan past it counts as not flyable)")
+    parser.add_argument("--restarts", type=int, default=None,
+                        help="plan --restarts (default: plan's own, anytime planning on; 0: one run)")
     parser.add_argument("--out", type=Path, help="CSV, one row per scenario")
     args = parser.parse_args()
     print(f"DEMs: {', '.join(Path(d).name for d in available_dems())}", flush=True)
@@ -98,7 +102,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-generated-") as tmp:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             try:
-                row = run_one(seed, Path(tmp), args.ending, args.time_limit)
+                row = run_one(seed, Path(tmp), args.ending, args.time_limit, args.restarts)
             except subprocess.TimeoutExpired:
                 row = {"seed": seed, "exit": "timeout", "seconds": args.time_limit}
             rows.append(row)
@@ -121,7 +125,11 @@ def main() -> None:
         print(f"median length / straight distance: {statistics.median(r['plan_length_ratio'] for r in ok):.3f} "
               f"(target <= {TARGET_LENGTH_RATIO}); within the target: "
               f"{sum(r['plan_length_ratio'] <= TARGET_LENGTH_RATIO for r in ok)} / {len(ok)}")
-    print(f"median time: {statistics.median(r['seconds'] for r in rows):.1f} s per plan (process start to file)")
+    print(f"median time: {statistics.median(r['seconds'] for r in rows):.1f} s per plan (process start to file), "
+          f"longest {max(r['seconds'] for r in rows):.1f} s")
+    runs = [r["runs"] for r in rows if r.get("runs") != ""]
+    if runs:
+        print(f"planner runs per scenario (anytime planning): {dict(sorted(Counter(runs).items()))}")
 
 
 if __name__ == "__main__":
