@@ -124,7 +124,7 @@ def convert(dem, dst: str) -> None:
     rr = np.unique(np.r_[np.arange(0, rows, step_r), rows - 1])
     cc = np.unique(np.r_[np.arange(0, cols, step_c), cols - 1])
     gr, gc = np.meshgrid(rr + 0.5, cc + 0.5, indexing="ij")
-    x, y = dem.transform * (gc, gr)
+    x, y = dem.transform @ (gc, gr)
     if not dem.crs.is_geographic:
         from rasterio.warp import transform as warp
 

@@ -44,8 +44,8 @@ class Dem:
     def native_bounds(self) -> tuple[float, float, float, float]:
         """(left, bottom, right, top) of the raster in its CRS (pixel edges, as rasterio reports)."""
         rows, cols = self.shape
-        x0, y0 = self.transform * (0, 0)
-        x1, y1 = self.transform * (cols, rows)
+        x0, y0 = self.transform @ (0, 0)
+        x1, y1 = self.transform @ (cols, rows)
         return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
 
     def lonlat_bounds(self) -> tuple[float, float, float, float]:
