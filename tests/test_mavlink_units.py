@@ -111,6 +111,12 @@ def test_ardupilot_quirks_are_normalised_and_nothing_else():
     fence_back = [replace(f, autocontinue=0, frame={6: 3, 11: 10}[f.frame]) for f in fence]
     assert compare_items(fence, fence_back, ardupilot=True, mission_type=1) == []
     assert compare_items(fence, fence_back, ardupilot=False, mission_type=1)
+    # PX4 keeps no autocontinue for a fence point either (mission_fence_point_s), but does for rally points
+    px4_fence = [replace(f, frame=5) for f in fence]
+    px4_back = [replace(f, autocontinue=0) for f in px4_fence]
+    assert compare_items(px4_fence, px4_back, px4=True, mission_type=1) == []
+    assert compare_items(px4_fence, px4_back, px4=True, mission_type=2)
+    assert compare_items(px4_fence, px4_back, px4=True, mission_type=0)
 
 
 def test_ardupilot_rally_altitude_is_kept_in_whole_metres_and_nothing_else_is_allowed():

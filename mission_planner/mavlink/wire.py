@@ -19,6 +19,7 @@ from mission_planner.mission import (
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_GLOBAL_TERRAIN_ALT,
     FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MISSION_TYPE_FENCE,
     MISSION_TYPE_MISSION,
     MISSION_TYPE_RALLY,
     NAV_LAND,
@@ -164,7 +165,7 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
     (6→3, 5→0, 11→10), RTL returned with frame 0, mission item 0 replaced by the vehicle's home,
     fence/rally points returned with autocontinue 0, and what its storage does (`_ardupilot_stored`:
     altitudes in whole centimetres, a NaN param it does not store returned as 0). With `px4`, exactly
-    PX4's: position frames returned as their INT twins (0→5, 3→6).
+    PX4's: position frames returned as their INT twins (0→5, 3→6), fence points with autocontinue 0.
     """
     problems: list[str] = []
     if len(sent) != len(received):
@@ -175,6 +176,11 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
         expected = ardupilot_returned(a) if ardupilot else px4_returned(a) if px4 else a
         if ardupilot and mission_type != MISSION_TYPE_MISSION:
             # ArduPilot stores no autocontinue for fence/rally points and returns 0 (seen on ArduPlane 4.8 SITL)
+            expected = replace(expected, autocontinue=0)
+        if px4 and mission_type == MISSION_TYPE_FENCE:
+            # PX4 keeps a fence point as mission_fence_point_s (command, frame, position, vertex count or radius),
+            # which has no autocontinue: it comes back 0 (MavlinkMissionManager::send_mission_item fills a
+            # zeroed mission_item_s from it; seen on PX4 SITL). Its rally points keep it (stored whole).
             expected = replace(expected, autocontinue=0)
         if ardupilot and mission_type == MISSION_TYPE_RALLY and math.isfinite(expected.z):
             # A rally point's altitude is kept in whole metres: RallyLocation::alt is an int16 set from the float
