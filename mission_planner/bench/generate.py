@@ -123,23 +123,29 @@ def _draw(seed: int, dem: str, rng: np.random.Generator) -> Generated | None:
         raise _Redraw("the witness crosses a DEM void")
     along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
     slope = math.tan(math.radians(SLOPE_SHARE * min(VEHICLE["max_climb_deg"], VEHICLE["max_dive_deg"])))
-    threats_lla = None
+    threats = _threats(rng, terrain, s, g, d, unit, normal, offset, xy)
+    if threats is None:
+        raise _Redraw("too few threats fit beside the witness")
     for buffer_m in (share * VEHICLE["min_clearance_m"] for share in (0.5, 1.5, 3.0)):
-        need = ground + VEHICLE["min_clearance_m"] + buffer_m
-        z = _envelope(along, need, slope)
-        witness = np.column_stack([xy, z])
-        table = _table(seed, dem, terrain, witness, z, rng if threats_lla is None else None, threats_lla, s, g, d,
-                       unit, normal, offset)
-        if table is None:
-            raise _Redraw("threats could not block the direct line")
-        threats_lla = table["threats"]
+        z = _envelope(along, ground + VEHICLE["min_clearance_m"] + buffer_m, slope)
+        table = _table(seed, dem, terrain, s, g, z, threats)
         scenario = scenario_from_dict(table, f"<generated seed {seed}>")
+        if not _blocked(scenario):
+            raise _Redraw("threats could not block the direct line")
+        witness = np.column_stack([xy, z])
         witness[0, 2], witness[-1, 2] = scenario.start[2], scenario.goal[2]
-        report = check_route(scenario, witness)
-        if report.feasible:
+        if check_route(scenario, witness).feasible:
             return Generated(seed, table, scenario, witness,
                              notes=[f"witness buffer {buffer_m:.0f} m, {len(witness)} points"])
     return None
+
+
+def _blocked(scenario) -> bool:
+    """The direct line, start to goal at their altitudes, passes through a threat (the checker's judge)."""
+    from mission_planner.checks import check_route
+
+    line = np.array([scenario.start, scenario.goal])
+    return any(v.kind == "threat" for v in check_route(scenario, line).violations)
 
 
 _PROBES: dict[str, object] = {}
@@ -169,13 +175,12 @@ def _densify(corners: list[np.ndarray], step_m: float) -> np.ndarray:
 
 def _max_ground_along(terrain, xy: np.ndarray, half_m: float = 150.0) -> np.ndarray:
     """At each witness point, the highest ground within `half_m` (a 5 × 5 grid): what the flown path, which
-    cuts corners and wanders a little, may pass over near that point."""
+    cuts corners and wanders a little, may pass over near that point (NaN where all 25 are nodata)."""
     d = np.linspace(-half_m, half_m, 5)
     dx, dy = np.meshgrid(d, d)
     xs = xy[:, 0, None] + dx.ravel()[None, :]
     ys = xy[:, 1, None] + dy.ravel()[None, :]
-    ground = terrain.elevation(xs, ys, strict=False)
-    return np.where(np.isnan(ground).all(axis=1), np.nan, np.nanmax(np.where(np.isnan(ground), -1e9, ground), axis=1))
+    return np.fmax.reduce(terrain.elevation(xs, ys, strict=False), axis=1)
 
 
 def _envelope(along: np.ndarray, need: np.ndarray, slope: float) -> np.ndarray:
@@ -188,27 +193,31 @@ def _envelope(along: np.ndarray, need: np.ndarray, slope: float) -> np.ndarray:
     return z
 
 
-def _table(seed, dem, terrain, witness, z, rng, threats_lla, s, g, d, unit, normal, offset) -> dict | None:
+def _table(seed, dem, terrain, s, g, z, threats) -> dict:
+    """The scenario table: start and goal at the witness's end altitudes, the ceiling above it, the threats."""
     frame = terrain.frame
     (slat, glat), (slon, glon) = frame.to_geodetic(np.array([s[0], g[0]]), np.array([s[1], g[1]]))
     gs, gg = float(terrain.elevation(s[0], s[1], strict=False)), float(terrain.elevation(g[0], g[1], strict=False))
     if not (math.isfinite(gs) and math.isfinite(gg)):
         raise _Redraw("start or goal over a DEM void")
-    table = {"name": f"generated-{seed}", "description": f"generated from seed {seed} on {Path(dem).name}",
-             "terrain": {"dem": dem},
-             "start": {"lat": round(float(slat), 6), "lon": round(float(slon), 6),
-                       "alt_agl_m": round(float(z[0] - gs), 1)},
-             "goal": {"lat": round(float(glat), 6), "lon": round(float(glon), 6),
-                      "alt_agl_m": round(float(z[-1] - gg), 1)},
-             "vehicle": dict(VEHICLE),
-             "space": {"z_max_m": round(float(z.max()) + CEILING_ABOVE_WITNESS_M, 1)},
-             "planner": {"algorithm": "dcastar-pso", "waypoints": 12, "particles": 100, "iterations": 100,
-                         "divisions": 6, "seed": 1},
-             "mission": {"firmware": "ardupilot", "altitude_frame": "amsl"}}
-    if threats_lla is not None:
-        table["threats"] = threats_lla
-        return table
-    wxy = witness[:, :2]
+    return {"name": f"generated-{seed}", "description": f"generated from seed {seed} on {Path(dem).name}",
+            "terrain": {"dem": dem},
+            "start": {"lat": round(float(slat), 6), "lon": round(float(slon), 6),
+                      "alt_agl_m": round(float(z[0] - gs), 1)},
+            "goal": {"lat": round(float(glat), 6), "lon": round(float(glon), 6),
+                     "alt_agl_m": round(float(z[-1] - gg), 1)},
+            "vehicle": dict(VEHICLE),
+            "space": {"z_max_m": round(float(z.max()) + CEILING_ABOVE_WITNESS_M, 1)},
+            "planner": {"algorithm": "dcastar-pso", "waypoints": 12, "particles": 100, "iterations": 100,
+                        "divisions": 6, "seed": 1},
+            "mission": {"firmware": "ardupilot", "altitude_frame": "amsl"},
+            "threats": threats}
+
+
+def _threats(rng, terrain, s, g, d, unit, normal, offset, wxy) -> list[dict] | None:
+    """THREATS[0]..THREATS[1] ground-based spheres: the first three on the direct line, the rest in a band
+    around it, each kept THREAT_MARGIN_M (horizontally) clear of the witness `wxy`, start and goal."""
+    frame = terrain.frame
     n = int(rng.integers(THREATS[0], THREATS[1] + 1))
     threats = []
     for _ in range(4000):
@@ -231,19 +240,7 @@ def _table(seed, dem, terrain, witness, z, rng, threats_lla, s, g, d, unit, norm
         lat, lon = frame.to_geodetic(centre[0], centre[1])
         threats.append({"name": f"threat {len(threats) + 1}", "lat": round(float(lat), 6),
                         "lon": round(float(lon), 6), "alt_amsl_m": round(ground, 1), "radius_m": round(r, 1)})
-    if len(threats) < THREATS[0]:
-        return None
-    # the direct line, start to goal at their altitudes, must pass through a threat
-    a3 = np.array([s[0], s[1], z[0]])
-    b3 = np.array([g[0], g[1], z[-1]])
-    centres = np.array([[*frame.to_local(t["lat"], t["lon"]), t["alt_amsl_m"]] for t in threats], dtype=float)
-    radii = np.array([t["radius_m"] for t in threats])
-    u = np.clip(((centres - a3) @ (b3 - a3)) / float((b3 - a3) @ (b3 - a3)), 0.0, 1.0)
-    nearest = a3 + u[:, None] * (b3 - a3)
-    if not (np.linalg.norm(centres - nearest, axis=1) < radii).any():
-        return None
-    table["threats"] = threats
-    return table
+    return threats if len(threats) >= THREATS[0] else None
 
 
 def to_toml(gen: Generated) -> str:
