@@ -209,25 +209,23 @@ class MissionClient:
                         raise LinkError(
                             f"{what} upload timed out after {timeout_s:g} s: sent {max(best, len(sent))} of {n} "
                             f"items{last_reason}")
-                    if sent and len(sent) < n and quick < QUICK_ITEM_RESENDS:
+                    # No request for the next item within a few round trips: the item (or the request) was
+                    # lost. Sent again at once, at most QUICK_ITEM_RESENDS times, before the vehicle's own timer
+                    # fires and spends one of its retries (MAVSDK's server gives up after 5:
+                    # ReceiveIncomingMission::process_timeout). Then the vehicle's re-request is waited for: a
+                    # resent item restarts MAVSDK's timer.
+                    quick_due = bool(sent) and len(sent) < n and quick < QUICK_ITEM_RESENDS
+                    if quick_due:
                         wait = self.item_round_trip.wait_s
                     else:
                         wait = self.item_resend_s if sent else self.item_timeout_s
                     msg = self._next(deadline, max(0.0, min(wait, last_activity + wait - now)))
                     if msg is None or not self._is_upload_reply(msg, mission_type):
-                        if sent and len(sent) < n and quick < QUICK_ITEM_RESENDS:
-                            if time.monotonic() - last_activity >= wait:
-                                # No request for the next item within a few round trips: the item (or the
-                                # request) was lost. Sent again at once, at most QUICK_ITEM_RESENDS times,
-                                # before the vehicle's own timer fires and spends one of its retries (MAVSDK's
-                                # server gives up after 5: ReceiveIncomingMission::process_timeout). Then the
-                                # vehicle's re-request is waited for: a resent item restarts MAVSDK's timer.
-                                quick += 1
-                                retransmissions += 1
-                                resend()
-                                last_activity = time.monotonic()
+                        if time.monotonic() - last_activity < wait:
                             continue
-                        if time.monotonic() - last_activity >= wait:
+                        if quick_due:
+                            quick += 1
+                        else:
                             misses += 1
                             if misses > (self.retries if not sent else max(2, self.retries // 2)):
                                 if len(sent) == n and self._holds(items, mission_type, deadline):
@@ -236,10 +234,10 @@ class MissionClient:
                                     return UploadOutcome(ACCEPTED, 0, n, retransmissions, attempt,
                                                          time.monotonic(), ack_lost=True)
                                 break  # start again from MISSION_COUNT
-                            if len(sent) < n:  # after the last item, only the vehicle's requests are answered
-                                retransmissions += 1
-                                resend()
-                            last_activity = time.monotonic()
+                        if len(sent) < n:  # after the last item, only the vehicle's requests are answered
+                            retransmissions += 1
+                            resend()
+                        last_activity = time.monotonic()
                         continue
                     kind = msg.get_type()
                     if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
