@@ -29,6 +29,7 @@ from mission_planner.mavlink.wire import (
     MISSION_TYPE_NAMES,
     PX4_REFUSAL_BY_ID,
     WireItem,
+    ardupilot_rally_z,
     ardupilot_refusal,
     compare_items,
     px4_refusal,
@@ -115,11 +116,12 @@ def upload(mission: Mission, url: str, *, baud: int | None = None, target_system
     link = open_vehicle(url, baud, target_system, target_component, heartbeat_timeout_s, key, allow_unsigned)
     connected = time.monotonic()
     try:
+        lists = _wire_lists(mission, link)
         if link.is_ardupilot or link.is_px4:  # what the firmware would refuse mid-upload: before anything else
-            _refuse_what_the_firmware_refuses(_wire_lists(mission, link), px4=link.is_px4)
+            _refuse_what_the_firmware_refuses(lists, px4=link.is_px4)
         notes = preflight(link, mission, home_tolerance_m, allow_missing_terrain, rtl_altitude_m)
         checked = time.monotonic()
-        result = _upload_on(link, mission, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
+        result = _upload_on(link, mission, lists, verify, start, timeout_s, item_timeout_s, retries, refusal_wait_s)
         result.notes[:0] = notes
         result.timings_s = {"connect": connected - start, "preflight": checked - connected, **result.timings_s}
         return result
@@ -182,12 +184,12 @@ def _wire_lists(mission: Mission, link: Vehicle) -> dict[int, list[WireItem]]:
     return {mtype: wire_items(mission, mtype, link.is_ardupilot) for mtype in types}
 
 
-def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, timeout_s: float,
-               item_timeout_s: float, retries: int, refusal_wait_s: float) -> UploadResult:
+def _upload_on(link: Vehicle, mission: Mission, lists: dict[int, list[WireItem]], verify: bool, start: float,
+               timeout_s: float, item_timeout_s: float, retries: int, refusal_wait_s: float) -> UploadResult:
+    """Send `lists` (`_wire_lists` of `mission`) and, with `verify`, download and compare them."""
     notices = Notices()
     client = MissionClient(link, item_timeout_s, retries, notices=notices)
     deadline = start + timeout_s
-    lists = _wire_lists(mission, link)
     types = list(lists)
     sent: dict[int, list[WireItem]] = {}
     ack_ids: dict[int, int] = {}
@@ -206,10 +208,10 @@ def _upload_on(link: Vehicle, mission: Mission, verify: bool, start: float, time
             lost.append(f"{MISSION_TYPE_NAMES[mtype]}: the final MISSION_ACK never came; downloaded and compared, "
                         f"the vehicle holds exactly the {len(items)} items sent")
     notes: list[str] = list(lost)
-    rally_z = [w.z for w in lists.get(MISSION_TYPE_RALLY, []) if math.isfinite(w.z) and w.z != math.trunc(w.z)]
+    rally_z = [w.z for w in lists.get(MISSION_TYPE_RALLY, []) if math.isfinite(w.z) and ardupilot_rally_z(w.z) != w.z]
     if link.is_ardupilot and rally_z:
         notes.append(f"ArduPilot keeps rally point altitudes in whole metres: {len(rally_z)} stored truncated "
-                     f"(e.g. {rally_z[0]:.2f} m as {math.trunc(rally_z[0])} m)")
+                     f"(e.g. {rally_z[0]:.2f} m as {ardupilot_rally_z(rally_z[0]):g} m)")
     t_verify = time.monotonic()
     timings = {"transfer": t_verify - t_transfer}
     if verify:

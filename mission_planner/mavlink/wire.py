@@ -182,11 +182,8 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
             # which has no autocontinue: it comes back 0 (MavlinkMissionManager::send_mission_item fills a
             # zeroed mission_item_s from it; seen on PX4 SITL). Its rally points keep it (stored whole).
             expected = replace(expected, autocontinue=0)
-        if ardupilot and mission_type == MISSION_TYPE_RALLY and math.isfinite(expected.z):
-            # A rally point's altitude is kept in whole metres: RallyLocation::alt is an int16 set from the float
-            # z, truncated (MissionItemProtocol_Rally::convert_MISSION_ITEM_INT_to_RallyLocation), and sent back
-            # as float(alt) (get_item_as_mission_item); 60.11 m comes back as 60.0 (seen on ArduPlane SITL).
-            expected = replace(expected, z=float(math.trunc(expected.z)))
+        if ardupilot and mission_type == MISSION_TYPE_RALLY:
+            expected = replace(expected, z=ardupilot_rally_z(expected.z))
         for name, want in expected.fields().items():
             got = getattr(b, name)
             if ardupilot and _ardupilot_stored(name, want, got):
@@ -197,6 +194,13 @@ def compare_items(sent: list[WireItem], received: list[WireItem], ardupilot: boo
 
 
 ARDUPILOT_ALT_QUANTUM_M = 0.01
+
+
+def ardupilot_rally_z(z: float) -> float:
+    """The altitude ArduPilot stores for a rally point sent at `z`: whole metres, truncated. RallyLocation::alt
+    is an int16 set from the float z (MissionItemProtocol_Rally::convert_MISSION_ITEM_INT_to_RallyLocation) and
+    sent back as float(alt) (get_item_as_mission_item); 60.11 m comes back as 60.0 (seen on ArduPlane SITL)."""
+    return float(math.trunc(z)) if math.isfinite(z) else z
 
 
 def _ardupilot_stored(name: str, sent: Any, got: Any) -> bool:
