@@ -408,7 +408,8 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     limit = pl.time_limit_s if time_limit_s is None else time_limit_s
     most = pl.restarts if restarts is None else restarts
     t0 = _time.monotonic()
-    runs, tried, last_s = [], [], 0.0
+    runs: list[dict] = []
+    best, chosen = None, 0  # the first run with the fewest violations (a flyable one has none), its number
     k = 0
     while True:
         iterations = int(round(pl.iterations * min(4.0, ANYTIME_GROWTH ** k)))
@@ -418,22 +419,21 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
         t = _time.monotonic()
         planned = plan_route(run, **kwargs)
         last_s = _time.monotonic() - t
-        tried.append(planned)
         runs.append({"run": k + 1, "seed": run.planner.seed, "iterations": iterations,
                      "flyable": bool(planned.feasible), "violations": _violations(planned),
                      "seconds": round(last_s, 2)})
+        if best is None or runs[-1]["violations"] < runs[chosen - 1]["violations"]:
+            best, chosen = planned, k + 1
         if planned.feasible:
             break
-        elapsed = _time.monotonic() - t0
-        if k >= most or elapsed + last_s * ANYTIME_GROWTH > limit:
+        if k >= most or _time.monotonic() - t0 + last_s * ANYTIME_GROWTH > limit:
             break
         k += 1
-    best = tried[-1] if tried[-1].feasible else min(tried, key=_violations)
     total = round(_time.monotonic() - t0, 2)
     stopped = ("a flyable route" if best.feasible else
                f"{len(runs)} runs, the most allowed" if len(runs) > most else f"the time limit ({limit:g} s)")
     best.report["anytime"] = {"runs": runs, "time_limit_s": limit, "restarts": most, "seconds": total,
-                              "stopped_by": stopped, "chosen_run": runs[tried.index(best)]["run"]}
+                              "stopped_by": stopped, "chosen_run": chosen}
     if len(runs) > 1:
         best.notes.append(
             f"anytime planning: {len(runs)} runs in {total:g} s (seeds {', '.join(str(r['seed']) for r in runs)}; "
