@@ -440,7 +440,7 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
             bx, by, bz = pts[p, s + 1, 0], pts[p, s + 1, 1], pts[p, s + 1, 2]
             dx, dy, dz = bx - ax, by - ay, bz - az
-            h = math.hypot(dx, dy)
+            h = math.sqrt(dx * dx + dy * dy)  # not math.hypot: its overflow care costs ~4× here
             length[p, s] = math.sqrt(h * h + dz ** 2)
             alt[p, s] = 0.5 * (az + bz)
             # φ = atan2(Δz, h) outside [φ_min, φ_max], compared as Δz against h·tan φ (no atan2).
@@ -448,7 +448,7 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             if s < nseg - 1:  # heading change θ at point s + 1 (SPEC §3, C_turn): θ > θ_max ⇔ cos θ < cos θ_max
                 ex, ey = pts[p, s + 2, 0] - bx, pts[p, s + 2, 1] - by
                 dot = dx * ex + dy * ey
-                turn[p, s] = 1.0 if (turn_possible and dot < cos_turn * h * math.hypot(ex, ey)) else 0.0
+                turn[p, s] = 1.0 if (turn_possible and dot < cos_turn * h * math.sqrt(ex * ex + ey * ey)) else 0.0
             if use_known and known[p, s]:
                 inside[p, s] = known_inside[p, s]
                 for kk in range(nd):

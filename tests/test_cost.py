@@ -317,3 +317,26 @@ def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem
         problem.jobs = jobs
         runs.append(run_optimizer("dcastar-pso", problem, seed=3, iterations=15, particles=40))
     assert np.array_equal(runs[0].route, runs[1].route) and runs[0].cost == runs[1].cost
+
+
+def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeypatch):
+    """DCA*PSO skips measuring a candidate group whose F_g bound (its new junction segments taken as
+    clear of threats and terrain) is not below the group it would replace: the same groups win, so
+    the route is the one of measuring every candidate, for fewer evaluations. Real terrain (the
+    built-in DEM) and threats, several seeds and group counts."""
+    from pathlib import Path
+
+    from mission_planner.optimizers import dcastar_pso, run_optimizer
+    from mission_planner.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml")
+    problem = Problem(sc, n_waypoints=12, divisions=5, clearance_m=40.0)
+    screened = [run_optimizer("dcastar-pso", problem, seed=s, iterations=25, particles=30, g0=g0)
+                for s, g0 in ((0, 0), (1, 12), (2, 2))]
+    monkeypatch.setattr(dcastar_pso._Groups, "bound",
+                        lambda self, routes, g, known: np.full((routes.shape[0], g), -np.inf))
+    every = [run_optimizer("dcastar-pso", problem, seed=s, iterations=25, particles=30, g0=g0)
+             for s, g0 in ((0, 0), (1, 12), (2, 2))]
+    for a, b in zip(screened, every, strict=True):
+        assert np.array_equal(a.route, b.route) and a.cost == b.cost
+        assert a.evaluations < b.evaluations

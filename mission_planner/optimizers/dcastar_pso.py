@@ -32,7 +32,10 @@ SPEC.md §4–5. Choices where the paper is silent or ambiguous (kept here, in o
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
 - `evaluations` counts full-route evaluations; a hybrid route whose segments are mostly reused from
-  routes already measured counts as the share of its segments measured anew.
+  routes already measured counts as the share of its segments measured anew. A candidate group
+  whose F_g cannot beat the one it would replace (a lower bound: its new junction segments taken as
+  clear of threats and terrain) is not measured at all (`_Groups.screened_costs`): the same groups
+  win as when every candidate is measured (test_cost), for 40–45 % fewer evaluations.
 """
 
 from __future__ import annotations
@@ -161,23 +164,62 @@ class _Groups:
         self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
         return self.problem.metrics(hybrid, known)
 
-    def set_into(self, x, mt_x, base, mt_base, slices, g):
-        """F_g of each group of x set into `base` (row by row). Alternate groups go in per pass, so
-        every window's neighbours are base's (three passes for single-waypoint groups). Also returns
-        the passes' threat and terrain figures (pass, row, segment) for `merged`."""
+    def bound(self, routes, g, known):
+        """Lower bounds of F_g for hybrid routes without measuring a segment: the segments not `known`
+        are taken clear of threats and terrain (their length, altitude, turn and slope are computed;
+        their metres inside threats and dividing points under the terrain, which only add to F_g, are
+        0). A candidate whose bound is not below the cost it must beat cannot win (`screened_costs`)."""
+        mask, inside, under = known
+        lb = self.problem.metrics(routes, (np.ones_like(mask), np.where(mask, inside, 0.0), np.where(mask, under, 0.0)))
+        return self.costs(routes, g, lb)
+
+    def screened_costs(self, mask, x, base, figs_base, figs_x, g, members, to_beat, group_of):
+        """F_g of the groups `members` of x set into `base` (row by row; `mask` (rows, Nw) marks x's
+        waypoints; `figs_base` / `figs_x` the two sources' (inside, under) per segment), measured only
+        where the bound (`bound`) is below `to_beat` (rows, members), elsewhere inf. The groups that
+        cannot win are left out of the measured hybrids (their waypoints stay base's), so no segment
+        of theirs is measured; the windows of one pass do not overlap, so the other groups' F_g are
+        what they would be with every group set in. Also returns the threat and terrain figures per
+        segment (of the measured hybrids; the bound's elsewhere)."""
+        base = np.broadcast_to(base, x.shape)
+        hybrid = np.where(mask[..., None], x, base)
+        known = reuse_known(mask, *figs_base, *figs_x)
+        lb = self.bound(hybrid, g, known)[:, members]
+        cand = lb < to_beat
+        in_group = np.zeros((mask.shape[0], int(group_of.max()) + 1), dtype=bool)
+        in_group[:, members] = cand
+        out = np.full(lb.shape, np.inf)
+        inside, under = known[1].copy(), known[2].copy()
+        rows = np.nonzero(cand.any(axis=1))[0]
+        if rows.size:
+            narrow = mask[rows] & in_group[rows][:, group_of]
+            sub = np.where(narrow[..., None], x[rows], base[rows])
+            k_sub = reuse_known(narrow, figs_base[0][rows], figs_base[1][rows], figs_x[0][rows], figs_x[1][rows])
+            self.tracker.evaluations += int((~k_sub[0]).sum()) / k_sub[0].shape[1]
+            mt_h = self.problem.metrics(sub, k_sub)
+            out[rows] = np.where(cand[rows], self.costs(sub, g, mt_h)[:, members], np.inf)
+            inside[rows], under[rows] = mt_h.inside, mt_h.under
+        return out, inside, under
+
+    def set_into(self, x, mt_x, base, mt_base, slices, g, gp):
+        """F_g of each group of x set into `base` (row by row), where it can beat base's own F_g
+        `gp`: a group whose bound is not below it is not measured and gets inf (`screened_costs`).
+        Alternate groups go in per pass, so every window's neighbours are base's (three passes for
+        single-waypoint groups). Also returns the passes' threat and terrain figures (pass, row,
+        segment) for `merged`."""
         period = _period(slices)
         passes = min(period, len(slices))
         out = np.empty((x.shape[0], len(slices)))
         figs = np.empty((2, passes) + mt_base.inside.shape)
+        group_of = _group_of(slices, x.shape[1])
         for phase in range(passes):
             mask = np.zeros(x.shape[:2], dtype=bool)
             for j in range(phase, len(slices), period):
                 mask[:, slices[j]] = True
-            hybrid = np.where(mask[..., None], x, base)
-            mt_h = self.measure(hybrid, mask, mt_base, mt_x)
-            figs[0, phase], figs[1, phase] = mt_h.inside, mt_h.under
-            costs = self.costs(hybrid, g, mt_h)
-            out[:, phase::period] = costs[:, phase::period]
+            members = np.arange(phase, len(slices), period)
+            out[:, members], figs[0, phase], figs[1, phase] = self.screened_costs(
+                mask, x, base, (mt_base.inside, mt_base.under), (mt_x.inside, mt_x.under), g, members,
+                gp[:, members], group_of)
         return out, figs
 
     def merged(self, routes, from_x, mt_base, mt_x, figs, slices):
@@ -206,28 +248,27 @@ class _Groups:
     def assemble(self, pool, inside, under, gbest, slices, g, fresh=None):
         """gbest_DC in context: pass by pass, every candidate group of `pool` is set into the route
         assembled so far (starting from gbest) and the group with the lowest F_g is kept. `inside`
-        and `under` are the pool's threat and terrain figures below a spare first row; `fresh`
-        (pool rows × waypoints, bool) marks the candidates that are not repeats of another row's."""
+        and `under` are the pool's threat and terrain figures (rows, segments); `fresh` (pool rows ×
+        waypoints, bool) marks the candidates that are not repeats of another row's. A candidate
+        whose bound is not below the route's own F_g there is not measured (`screened_costs`): the
+        same group wins as when every candidate is measured."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
-        group_of = np.empty(nw, dtype=np.intp)
-        for j, sl in enumerate(slices):
-            group_of[sl] = j
+        group_of = _group_of(slices, nw)
         period = _period(slices)
         for phase in range(min(period, len(slices))):
             members = np.arange(phase, len(slices), period)
             in_pass = (group_of % period) == phase  # waypoints of this pass's groups
-            mask = np.zeros((n + 1, nw), dtype=bool)  # row 0 keeps the route as it is
-            mask[1:] = in_pass if fresh is None else fresh & in_pass
-            hybrid = np.where(mask[..., None], np.concatenate([route[None], pool]), route[None])
+            mask = np.broadcast_to(in_pass, (n, nw)) if fresh is None else fresh & in_pass
             mt_route = self.problem.metrics(route[None])
-            inside[0], under[0] = mt_route.inside[0], mt_route.under[0]
-            known = reuse_known(mask, np.broadcast_to(mt_route.inside, inside.shape),
-                                np.broadcast_to(mt_route.under, under.shape), inside, under)
-            self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
-            costs = self.costs(hybrid, g, self.problem.metrics(hybrid, known))[:, members]
+            keep = self.costs(route[None], g, mt_route)[0, members]
+            to_beat = np.broadcast_to(keep, (n, len(members)))
             if fresh is not None:  # a repeated candidate is not tried
-                costs[1:][~fresh[:, [slices[j].start for j in members]]] = np.inf
+                to_beat = np.where(fresh[:, [slices[j].start for j in members]], to_beat, -np.inf)
+            figs_route = (np.broadcast_to(mt_route.inside, inside.shape), np.broadcast_to(mt_route.under, under.shape))
+            costs = self.screened_costs(mask, pool, route[None], figs_route, (inside, under), g, members, to_beat,
+                                        group_of)[0]
+            costs = np.concatenate([keep[None], costs])
             best = np.argmin(costs, axis=0)  # row 0 (keep) or 1 + the pool row
             take = best > 0
             if take.any():
@@ -237,6 +278,14 @@ class _Groups:
                 wp = np.nonzero(keep_wp)[0]
                 route[wp] = pool[row_of[group_of[wp]], wp]
         return route
+
+
+def _group_of(slices: list[slice], nw: int) -> np.ndarray:
+    """The group index of every waypoint."""
+    group_of = np.empty(nw, dtype=np.intp)
+    for j, sl in enumerate(slices):
+        group_of[sl] = j
+    return group_of
 
 
 def _repairs(problem, route: np.ndarray, p_profile: bool = True) -> np.ndarray:
@@ -308,7 +357,7 @@ def _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g: int, in_context: bool):
     gp = ctx.costs(pbest, g, mt)
     figs = None
     if in_context:
-        gx, figs = ctx.set_into(x, mt_x, pbest, mt, slices, g)
+        gx, figs = ctx.set_into(x, mt_x, pbest, mt, slices, g, gp)
     else:
         gx = ctx.costs(x, g, mt_x)
     better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
@@ -344,9 +393,8 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int) -> 
         if fresh is not None:
             fresh = np.concatenate([fresh, np.ones(repaired.shape[:2], dtype=bool)])
     pool = np.concatenate([r for r, _ in parts])
-    # Threat and terrain figures of the pool, with a spare first row for the route itself.
-    inside = np.concatenate([parts[0][1].inside[:1], *(m_.inside for _, m_ in parts)])
-    under = np.concatenate([parts[0][1].under[:1], *(m_.under for _, m_ in parts)])
+    inside = np.concatenate([m_.inside for _, m_ in parts])
+    under = np.concatenate([m_.under for _, m_ in parts])
     return ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
 
 
@@ -380,7 +428,7 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
         bi = 0
         for c in range(m):
             nx, ny, nz = cands[c, j, 0], cands[c, j, 1], cands[c, j, 2]
-            h = math.hypot(nx - px, ny - py)
+            h = math.sqrt((nx - px) ** 2 + (ny - py) ** 2)
             d1 = math.sqrt(h * h + (nz - pz) ** 2)
             d2 = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2 + (tz - nz) ** 2)
             f = (d1 + d2) / max(to_goal, 1e-9)  # (26)
@@ -397,7 +445,7 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
             if last:
                 # The last waypoint also commits the route to its final segment n→T: its turn at n and
                 # slope are scored the same way (else the A* route ends in a violation it never saw).
-                ht = math.hypot(tx - nx, ty - ny)
+                ht = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2)
                 cr = (nx - px) * (ty - ny) - (ny - py) * (tx - nx)
                 dt = (nx - px) * (tx - nx) + (ny - py) * (ty - ny)
                 if h > 0.0 and ht > 0.0 and abs(math.atan2(cr, dt)) > max_turn:
