@@ -18,7 +18,7 @@ from numba import njit
 
 from mission_planner.airspace import ZoneArrays, swarm_penetration
 from mission_planner.geometry import sphere_interval
-from mission_planner.raster import ground_at, locate
+from mission_planner.raster import cell_pixel, ground_at, map_cell, map_cell_max
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
@@ -103,6 +103,7 @@ class Problem:
         # 10 km): half the memory for their random gathers, about 13 % faster on the 1201² SRTM tile.
         cmap, rmap, mx0, my0, mstep, z = scenario.terrain.kernel_args
         self.terrain_args = (cmap, rmap, mx0, my0, mstep, np.ascontiguousarray(z, dtype=np.float32))
+        self.ground_max = kernel_ground_max(scenario.terrain, self.terrain_args)
         self._tgrid = threat_grid(self.threats)
         self.jobs = 1  # threads measuring the swarm (`plan --jobs`); the figures do not depend on it
 
@@ -144,7 +145,8 @@ class Problem:
             # Particles a..b: each route is measured on its own, so a split gives the same figures.
             part = (slice(a, b),) if mask.shape[0] else (slice(0, 0),)
             _segment_kernel(pts[a:b], self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
-                            self.phi_max, self.max_turn_rad, *self.terrain_args, mask[part], k_inside[part],
+                            self.phi_max, self.max_turn_rad, *self.terrain_args, self.ground_max, mask[part],
+                            k_inside[part],
                             k_under[part], length[a:b], alt[a:b], inside[a:b], under[a:b], slope[a:b], turn[a:b])
             if len(self.zones):
                 swarm_penetration(pts[a:b], self.turn_radius_m, *self.zones.args(), mask[part], inside[a:b])
@@ -250,6 +252,20 @@ class Problem:
             lo = np.maximum(lo, np.minimum(t1, t2))
             hi = np.minimum(hi, np.maximum(t1, t2))
         return lo, hi
+
+
+def kernel_ground_max(terrain, terrain_args) -> np.ndarray:
+    """Per cell of the terrain's frame→pixel map, a bound the ground of the cost's DEM copy never
+    exceeds there (`raster.map_cell_max`, + 1 µm for the interpolation's rounding): a dividing point
+    above it plus the clearance is clear without reading the DEM. Kept on the terrain (built once,
+    ~0.1 s on a 3601² tile)."""
+    cache = terrain.__dict__.setdefault("_kernel_ground_max", {})
+    cmap, rmap, _, _, _, z = terrain_args
+    if "max" not in cache:
+        out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1))
+        map_cell_max(cmap, rmap, z, out)
+        cache["max"] = out + 1e-6
+    return cache["max"]
 
 
 def reuse_from(from_other: np.ndarray, base: SegmentMetrics, other: SegmentMetrics
@@ -407,9 +423,9 @@ def _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r):  # pragma: n
     return (t2 - t1) * seg if t2 > t1 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
-                    max_turn, cmap, rmap, mx0, my0, mstep, z, known, known_inside, known_under,
+                    max_turn, cmap, rmap, mx0, my0, mstep, z, zmax, known, known_inside, known_under,
                     length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
@@ -425,7 +441,11 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
     nseg = npts - 1
     n_threats = threats.shape[0]
     stamp = np.full(n_threats, -1, dtype=np.int64)
+    tcx, tcy, tcz = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy()
+    tr2 = threats[:, 3] * threats[:, 3]
+    tbuf = np.empty(n_threats)
     rows, cols = z.shape
+    map_rows, map_cols = cmap.shape
     zf = z.ravel()
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     cos_turn = math.cos(max_turn)
@@ -465,9 +485,17 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 j1 = min(int(math.floor((max(ay, by) - gy0) * ginv)), gny - 1)
                 if i0 <= i1 and j0 <= j1:
                     if (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: test every sphere
+                        # Branch-free per sphere into a buffer (vectorised), then summed in order.
                         for k in range(n_threats):
-                            total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
-                                                    threats[k, 1], threats[k, 2], threats[k, 3])
+                            fx, fy, fz = ax - tcx[k], ay - tcy[k], az - tcz[k]
+                            qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+                            disc = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - tr2[k])
+                            sq = math.sqrt(max(disc, 0.0))
+                            t1 = max((-qb - sq) / (2.0 * qa), 0.0)
+                            t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+                            tbuf[k] = (t2 - t1) * seg if (disc > 0.0 and t2 > t1) else 0.0
+                        for k in range(n_threats):
+                            total += tbuf[k]
                     else:
                         sid = p * nseg + s
                         for j in range(j0, j1 + 1):
@@ -480,13 +508,22 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                                         total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
                                                                 threats[k, 1], threats[k, 2], threats[k, 3])
             inside[p, s] = total
-            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at).
+            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at);
+            # a point above its map cell's highest ground + clearance (`zmax`) is clear without a read.
             for kk in range(1, nd + 1):
                 f = kk / nd
                 px, py = ax + f * (bx - ax), ay + f * (by - ay)
                 q = s * nd + kk - 1
-                pz_pts[q] = az + f * (bz - az)
-                r0, c0, frs[q], fcs[q] = locate(px, py, cmap, rmap, mx0, my0, mstep, rows, cols)
+                pz = az + f * (bz - az)
+                pz_pts[q] = pz
+                j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+                if j < 0:
+                    cell[q] = -1
+                    continue
+                if pz > zmax[j, i] + clearance:
+                    cell[q] = -3
+                    continue
+                r0, c0, frs[q], fcs[q] = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
                 cell[q] = r0 * cols + c0 if r0 >= 0 else -1
         # Terrain, pass 2: the height gathers; outside the DEM or nodata counts as under (C_collision).
         for s in range(nseg):
@@ -497,7 +534,8 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             for q in range(s * nd, (s + 1) * nd):
                 w = cell[q]
                 if w < 0:
-                    u_count += 1.0
+                    if w == -1:
+                        u_count += 1.0
                     continue
                 fc = fcs[q]
                 top = zf[w] + fc * (zf[w + 1] - zf[w])

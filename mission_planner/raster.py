@@ -9,18 +9,21 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, inline="always")
-def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover - compiled
-    """Where a frame point falls among the DEM's posts: (r0, c0, fr, fc) of the cell's upper-left
-    post and the fractions towards the next row and column; r0 = −1 outside the DEM."""
-    ny_map, nx_map = cmap.shape
+def map_cell(x, y, mx0, my0, mstep, ny_map, nx_map):  # pragma: no cover - compiled
+    """The cell (j, i) of the frame→pixel map under a frame point and the fractions (fv, fu) across
+    it; j = −1 outside the map."""
     u = (x - mx0) / mstep
     v = (y - my0) / mstep
     if not (u >= 0.0 and u <= nx_map - 1 and v >= 0.0 and v <= ny_map - 1):
         return -1, 0, 0.0, 0.0
     i = min(int(u), nx_map - 2)
     j = min(int(v), ny_map - 2)
-    fu = u - i
-    fv = v - j
+    return j, i, v - j, u - i
+
+
+@njit(cache=True, nogil=True, inline="always")
+def cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols):  # pragma: no cover - compiled
+    """(r0, c0, fr, fc) of the DEM cell under map cell (j, i) at fractions (fv, fu), as `locate`."""
     c = (cmap[j, i] * (1 - fu) + cmap[j, i + 1] * fu) * (1 - fv) + \
         (cmap[j + 1, i] * (1 - fu) + cmap[j + 1, i + 1] * fu) * fv
     r = (rmap[j, i] * (1 - fu) + rmap[j, i + 1] * fu) * (1 - fv) + \
@@ -30,6 +33,47 @@ def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover -
     c0 = min(int(c), cols - 2)
     r0 = min(int(r), rows - 2)
     return r0, c0, r - r0, c - c0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover - compiled
+    """Where a frame point falls among the DEM's posts: (r0, c0, fr, fc) of the cell's upper-left
+    post and the fractions towards the next row and column; r0 = −1 outside the DEM."""
+    ny_map, nx_map = cmap.shape
+    j, i, fv, fu = map_cell(x, y, mx0, my0, mstep, ny_map, nx_map)
+    if j < 0:
+        return -1, 0, 0.0, 0.0
+    return cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
+
+
+@njit(cache=True, nogil=True)
+def map_cell_max(cmap, rmap, z, out):  # pragma: no cover - compiled
+    """out[j, i] (map cells, (ny_map − 1, nx_map − 1)): an upper bound of the ground `ground_at`
+    gives anywhere in map cell (j, i) — the highest DEM post of the cells its pixel footprint can
+    reach (the map is bilinear inside a cell, so the footprint lies within its corners' range) —
+    or +inf where the cell reaches outside the DEM or onto nodata (never skip a test there)."""
+    rows, cols = z.shape
+    ny, nx = out.shape
+    for j in range(ny):
+        for i in range(nx):
+            cmin = min(min(cmap[j, i], cmap[j, i + 1]), min(cmap[j + 1, i], cmap[j + 1, i + 1]))
+            cmax = max(max(cmap[j, i], cmap[j, i + 1]), max(cmap[j + 1, i], cmap[j + 1, i + 1]))
+            rmin = min(min(rmap[j, i], rmap[j, i + 1]), min(rmap[j + 1, i], rmap[j + 1, i + 1]))
+            rmax = max(max(rmap[j, i], rmap[j, i + 1]), max(rmap[j + 1, i], rmap[j + 1, i + 1]))
+            if not (cmin >= 0.0 and cmax <= cols - 1 and rmin >= 0.0 and rmax <= rows - 1):
+                out[j, i] = np.inf
+                continue
+            top = -np.inf
+            for r in range(int(rmin), min(int(rmax), rows - 2) + 2):
+                for c in range(int(cmin), min(int(cmax), cols - 2) + 2):
+                    h = z[r, c]
+                    if not (h <= top):  # NaN (nodata) as well as higher
+                        top = h if not np.isnan(h) else np.inf
+                        if top == np.inf:
+                            break
+                if top == np.inf:
+                    break
+            out[j, i] = top
 
 
 @njit(cache=True, nogil=True, inline="always")

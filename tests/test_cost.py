@@ -340,3 +340,44 @@ def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeyp
     for a, b in zip(screened, every, strict=True):
         assert np.array_equal(a.route, b.route) and a.cost == b.cost
         assert a.evaluations < b.evaluations
+
+
+def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_verdict(tmp_path) -> None:
+    """The kernel reads the DEM only for dividing points below their map cell's bound (`ground_max`):
+    over real, steep terrain (the built-in DEM) and a DEM with a nodata hole, the bound is never below
+    the ground anywhere in its cell, is +inf where a cell reaches nodata or the DEM's edge, and the
+    counts of dividing points under terrain + clearance are those of `Terrain.elevation`, point by
+    point, with points placed just above and just below the ground."""
+    from pathlib import Path
+
+    from mission_planner.scenario import load_scenario
+
+    z = np.fromfunction(lambda r, c: 100.0 + 40.0 * np.sin(r / 7.0) * np.cos(c / 5.0), (200, 200))
+    z[90:110, 60:80] = -9999  # nodata
+    holed = make_scenario(write_geotiff(tmp_path / "holed.tif", z))
+    jacksboro = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml")
+    for sc, clearance in ((jacksboro, 40.0), (holed, 0.0)):
+        p = Problem(sc, 8, 5, clearance_m=clearance)
+        cmap, rmap, mx0, my0, mstep, _ = p.terrain_args
+        rng = np.random.default_rng(11)
+        x0, x1, y0, y1 = sc.terrain.bounds
+        x, y = rng.uniform(x0, x1, 20000), rng.uniform(y0, y1, 20000)
+        g = sc.terrain.elevation(x, y, strict=False)
+        i = np.minimum(((x - mx0) / mstep).astype(int), cmap.shape[1] - 2)
+        j = np.minimum(((y - my0) / mstep).astype(int), cmap.shape[0] - 2)
+        bound = p.ground_max[j, i]
+        ok = np.isfinite(g)
+        assert (bound[ok] >= g[ok]).all() and np.isinf(bound[~ok]).all()
+        assert (bound - g)[np.isfinite(g)].min() < 1.0  # tight somewhere: a bound that is always +inf skips nothing
+        swarm = rng.uniform(p.lower, p.upper, (60, 8, 3))
+        f = np.arange(1, 6) / 5
+        # Waypoints hugging the ground (± 3 m about ground + clearance) so that many points are near it.
+        wp_ground = sc.terrain.elevation(swarm[..., 0], swarm[..., 1], strict=False)
+        swarm[..., 2] = np.nan_to_num(wp_ground, nan=500.0) + clearance + rng.uniform(-3, 3, (60, 8))
+        pts = p.full(swarm)
+        d = pts[:, :-1, None, :] + f[None, None, :, None] * (pts[:, 1:, None, :] - pts[:, :-1, None, :])
+        ground = sc.terrain.elevation(d[..., 0], d[..., 1], strict=False)
+        expect = (~(d[..., 2] > ground + clearance)).sum(axis=-1)
+        got = p.metrics(swarm).under
+        assert np.array_equal(got, expect)
+        assert 0 < expect.sum() < 5 * expect.size  # both verdicts occur
