@@ -253,13 +253,43 @@ def polyline_penetration(pts, shape, inclusion, floor, ceiling, circle, bbox, st
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def leg_penetration(pts, s, radius, shape, inclusion, floor, ceiling, circle, bbox, start, vx, vy,
+                    buf):  # pragma: no cover - compiled
+    """(penetration of leg s of the route `pts` (n, 3), of the chord a fixed-wing turn of `radius` cuts
+    at its far corner (point s + 1, when there is a point s + 2)): the arc lies between the chord and the
+    corner, so a zone clear of both legs and the chord is clear of the arc unless it lies wholly inside
+    that small triangle. Callers add the two in this order."""
+    n = pts.shape[0]
+    ax, ay, az = pts[s, 0], pts[s, 1], pts[s, 2]
+    bx, by, bz = pts[s + 1, 0], pts[s + 1, 1], pts[s + 1, 2]
+    leg = segment_penetration(ax, ay, az, bx, by, bz, shape, inclusion, floor, ceiling, circle, bbox, start, vx,
+                              vy, buf)
+    chord = 0.0
+    if s + 2 < n and radius > 0.0:  # the chord of the turn at point s + 1, charged to leg s
+        cx, cy, cz = pts[s + 2, 0], pts[s + 2, 1], pts[s + 2, 2]
+        l1 = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        l2 = math.sqrt((cx - bx) ** 2 + (cy - by) ** 2)
+        if l1 <= 0.0 or l2 <= 0.0:
+            return leg, chord
+        cosang = ((bx - ax) * (cx - bx) + (by - ay) * (cy - by)) / (l1 * l2)
+        theta = math.acos(min(max(cosang, -1.0), 1.0))
+        if theta < 1e-3:
+            return leg, chord
+        d = min(radius * math.tan(min(theta, 3.1) / 2.0), 0.5 * l1, 0.5 * l2)
+        f1, f2 = d / l1, d / l2
+        p1x, p1y, p1z = bx - f1 * (bx - ax), by - f1 * (by - ay), bz - f1 * (bz - az)
+        p2x, p2y, p2z = bx + f2 * (cx - bx), by + f2 * (cy - by), bz + f2 * (cz - bz)
+        chord = segment_penetration(p1x, p1y, p1z, p2x, p2y, p2z, shape, inclusion, floor, ceiling, circle, bbox,
+                                    start, vx, vy, buf)
+    return leg, chord
+
+
 @njit(cache=True, nogil=True)
 def swarm_penetration(pts, radius, shape, inclusion, floor, ceiling, circle, bbox, start, vx, vy, known,
                       out):  # pragma: no cover - compiled
-    """For routes (m, n, 3): the penetration of every leg (out (m, n − 1), added to), and of the chord
-    a fixed-wing turn of `radius` cuts at each interior corner (the arc lies between the chord and the
-    corner, so a zone clear of both legs and the chord is clear of the arc unless it lies wholly inside
-    that small triangle). Where known[p, s] the leg's figure is already in `out` and is left alone."""
+    """For routes (m, n, 3): `leg_penetration` of every leg (out (m, n − 1), added to). Where known[p, s]
+    the leg's figure is already in `out` and is left alone."""
     m, n, _ = pts.shape
     use_known = known.shape[0] > 0
     buf = np.empty(vx.shape[0] + 2)
@@ -267,26 +297,10 @@ def swarm_penetration(pts, radius, shape, inclusion, floor, ceiling, circle, bbo
         for s in range(n - 1):
             if use_known and known[p, s]:
                 continue
-            ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
-            bx, by, bz = pts[p, s + 1, 0], pts[p, s + 1, 1], pts[p, s + 1, 2]
-            out[p, s] += segment_penetration(ax, ay, az, bx, by, bz, shape, inclusion, floor, ceiling, circle,
-                                             bbox, start, vx, vy, buf)
-            if s + 2 < n and radius > 0.0:  # the chord of the turn at point s + 1, charged to leg s
-                cx, cy, cz = pts[p, s + 2, 0], pts[p, s + 2, 1], pts[p, s + 2, 2]
-                l1 = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
-                l2 = math.sqrt((cx - bx) ** 2 + (cy - by) ** 2)
-                if l1 <= 0.0 or l2 <= 0.0:
-                    continue
-                cosang = ((bx - ax) * (cx - bx) + (by - ay) * (cy - by)) / (l1 * l2)
-                theta = math.acos(min(max(cosang, -1.0), 1.0))
-                if theta < 1e-3:
-                    continue
-                d = min(radius * math.tan(min(theta, 3.1) / 2.0), 0.5 * l1, 0.5 * l2)
-                f1, f2 = d / l1, d / l2
-                p1x, p1y, p1z = bx - f1 * (bx - ax), by - f1 * (by - ay), bz - f1 * (bz - az)
-                p2x, p2y, p2z = bx + f2 * (cx - bx), by + f2 * (cy - by), bz + f2 * (cz - bz)
-                out[p, s] += segment_penetration(p1x, p1y, p1z, p2x, p2y, p2z, shape, inclusion, floor, ceiling,
-                                                 circle, bbox, start, vx, vy, buf)
+            leg, chord = leg_penetration(pts[p], s, radius, shape, inclusion, floor, ceiling, circle, bbox, start,
+                                         vx, vy, buf)
+            out[p, s] += leg
+            out[p, s] += chord
 
 
 def penetration(points: np.ndarray, zones: ZoneArrays) -> np.ndarray:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from mission_planner.airspace import ZoneArrays, swarm_penetration
+from mission_planner.airspace import ZoneArrays, leg_penetration, swarm_penetration
 from mission_planner.geometry import sphere_interval
 from mission_planner.raster import cell_pixel, ground_at, map_cell, map_cell_max
 
@@ -99,11 +99,7 @@ class Problem:
         self.lower = np.tile([sp.x_min, sp.y_min, sp.z_min_m], (n, 1)).astype(np.float64)
         self.upper = np.tile([sp.x_max, sp.y_max, sp.z_max_m], (n, 1)).astype(np.float64)
         self.terrain = scenario.terrain
-        # The compiled kernels read a float32 copy of the DEM posts (heights exact to < 0.1 mm below
-        # 10 km): half the memory for their random gathers, about 13 % faster on the 1201² SRTM tile.
-        cmap, rmap, mx0, my0, mstep, z = scenario.terrain.kernel_args
-        self.terrain_args = (cmap, rmap, mx0, my0, mstep, np.ascontiguousarray(z, dtype=np.float32))
-        self.ground_max = kernel_ground_max(scenario.terrain, self.terrain_args)
+        self.terrain_args, self.ground_max = kernel_terrain(scenario.terrain)
         self._tgrid = threat_grid(self.threats)
         self.jobs = 1  # threads measuring the swarm (`plan --jobs`); the figures do not depend on it
 
@@ -205,6 +201,50 @@ class Problem:
         return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_max, self.threat_norm,
                                 self.divisions, threat_penalty, threat_weight)
 
+    def set_in_costs(self, x, base, mask, figs_x, figs_base, n_groups: int, members, to_beat,
+                     threat_penalty: float = 0.0, threat_weight: float = 0.0, screen: bool = True):
+        """F_g of groups `members` of the rows of x set into `base` (one route (1, Nw, 3) or one per row):
+        row r's hybrid takes x's waypoints where mask[r] (only those of each member group count for its
+        window) and base's elsewhere. A segment both of whose endpoints come from one source keeps that
+        source's threat and terrain figures (`figs_x` / `figs_base`: (inside, under), rows × segments);
+        a junction between the two is measured — only where the window's bound (junctions taken clear)
+        is below `to_beat` (rows × members) when `screen`: elsewhere the cost is inf (it cannot beat
+        `to_beat`); a group with none of x's waypoints is inf too. One compiled pass, no hybrid route
+        built. Returns (costs (rows, members), junction inside and under (rows, segments; 0 where not
+        measured), junction segments measured). The windows of one pass must not overlap (`_period`)."""
+        rows_n, nw = mask.shape
+        b = int(math.ceil(nw / n_groups))
+        costs = np.empty((rows_n, len(members)))
+        j_inside = np.zeros((rows_n, nw + 1))
+        j_under = np.zeros((rows_n, nw + 1))
+        counts = np.zeros(rows_n, dtype=np.int64)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        base = np.ascontiguousarray(base, dtype=np.float64)
+        args = (np.ascontiguousarray(mask, dtype=np.bool_), np.ascontiguousarray(figs_x[0], dtype=np.float64),
+                np.ascontiguousarray(figs_x[1], dtype=np.float64))
+        b_in = np.ascontiguousarray(figs_base[0], dtype=np.float64)
+        b_un = np.ascontiguousarray(figs_base[1], dtype=np.float64)
+        members = np.ascontiguousarray(members, dtype=np.int64)
+        to_beat = np.ascontiguousarray(np.broadcast_to(to_beat, costs.shape), dtype=np.float64)
+
+        def run(a: int, c: int) -> None:
+            one = base.shape[0] == 1
+            bs = slice(0, 1) if one else slice(a, c)
+            _set_in_kernel(x[a:c], base[bs], args[0][a:c], args[1][a:c], args[2][a:c], b_in[bs], b_un[bs],
+                           self.start, self.goal, members, b, to_beat[a:c], screen, self.threats, *self._tgrid,
+                           self.divisions, self.clearance_m, self.phi_min, self.phi_max, self.max_turn_rad,
+                           *self.terrain_args, self.ground_max, self.turn_radius_m if len(self.zones) else 0.0,
+                           *self.zones.args(), self.direct_m, self.z_min, self.z_max, self.threat_norm,
+                           float(threat_penalty), float(threat_weight), PE, costs[a:c], j_inside[a:c], j_under[a:c],
+                           counts[a:c])
+
+        chunks = _chunks(rows_n, self.jobs)
+        if len(chunks) == 1:
+            run(0, rows_n)
+        else:
+            list(_pool(len(chunks)).map(lambda ac: run(*ac), chunks))
+        return costs, j_inside, j_under, int(counts.sum())
+
     # --- initialisation ---------------------------------------------------------------------------
     def straight_route(self) -> np.ndarray:
         """(36): Nw waypoints evenly spaced on S→T, z = terrain + D_safe. Shape (Nw, 3)."""
@@ -254,18 +294,22 @@ class Problem:
         return lo, hi
 
 
-def kernel_ground_max(terrain, terrain_args) -> np.ndarray:
-    """Per cell of the terrain's frame→pixel map, a bound the ground of the cost's DEM copy never
-    exceeds there (`raster.map_cell_max`, + 1 µm for the interpolation's rounding): a dividing point
-    above it plus the clearance is clear without reading the DEM. Kept on the terrain (built once,
-    ~0.1 s on a 3601² tile)."""
-    cache = terrain.__dict__.setdefault("_kernel_ground_max", {})
-    cmap, rmap, _, _, _, z = terrain_args
-    if "max" not in cache:
+def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
+    """What the cost kernels read of a terrain, built once per terrain and kept on it (every leg's
+    `Problem` shares them): its `kernel_args` with a float32 copy of the DEM posts (heights exact to
+    < 0.1 mm below 10 km; the same figures for a DEM read from float32 or integer files; half the
+    memory for the kernels' random gathers, about 13 % faster on the 1201² SRTM tile), and per cell of
+    the frame→pixel map a bound the ground of that copy never exceeds there (`raster.map_cell_max`,
+    + 1 µm for the interpolation's rounding): a dividing point above it plus the clearance is clear
+    without reading the DEM."""
+    cache = terrain.__dict__.setdefault("_kernel_terrain", {})
+    if "args" not in cache:
+        cmap, rmap, mx0, my0, mstep, z = terrain.kernel_args
+        z32 = np.ascontiguousarray(z, dtype=np.float32)
         out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1))
-        map_cell_max(cmap, rmap, z, out)
-        cache["max"] = out + 1e-6
-    return cache["max"]
+        map_cell_max(cmap, rmap, z32, out)
+        cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), out + 1e-6)
+    return cache["args"]
 
 
 def reuse_from(from_other: np.ndarray, base: SegmentMetrics, other: SegmentMetrics
@@ -305,6 +349,24 @@ def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: 
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd, threat_penalty, threat_weight,
+                pe):  # pragma: no cover - compiled
+    """F_g (21) of a window of `nseg` segments from its sums: length, mean altitude, metres inside threats,
+    dividing points under the terrain, slope and turn flags (the one place its formula is written)."""
+    threat = min(max(st / threat_norm, 0.0), 1.0)
+    f = sl / direct_m + (sa / nseg - z_min) / zr + threat
+    if threat > 0.0:
+        f += threat_penalty + threat_weight * threat
+    if su > 0.0:
+        f += pe + su / nd
+    if sturn > 0.0:
+        f += pe + sturn / (nseg - 1)
+    if sb > 0.0:
+        f += pe + sb / nseg
+    return f
+
+
 @njit(cache=True, nogil=True)
 def _group_kernel(length, alt, inside, under, slope, turn, b, direct_m, z_min, z_max, threat_norm, nd,
                   threat_penalty, threat_weight, pe, out):  # pragma: no cover - compiled
@@ -334,18 +396,8 @@ def _group_kernel(length, alt, inside, under, slope, turn, b, direct_m, z_min, z
             sturn = 0.0
             for s in range(lo, hi - 1):
                 sturn += turn[p, s]
-            nseg = hi - lo
-            threat = min(max(st / threat_norm, 0.0), 1.0)
-            f = sl / direct_m + (sa / nseg - z_min) / zr + threat
-            if threat > 0.0:
-                f += threat_penalty + threat_weight * threat
-            if su > 0.0:
-                f += pe + su / nd
-            if sturn > 0.0:
-                f += pe + sturn / (nseg - 1)
-            if sb > 0.0:
-                f += pe + sb / nseg
-            out[p, j] = f
+            out[p, j] = window_cost(sl, sa, st, su, sb, sturn, hi - lo, direct_m, z_min, zr, threat_norm, nd,
+                                    threat_penalty, threat_weight, pe)
 
 
 def group_slices(n_waypoints: int, n_groups: int) -> list[slice]:
@@ -423,6 +475,99 @@ def _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r):  # pragma: n
     return (t2 - t1) * seg if t2 > t1 else 0.0
 
 
+@njit(cache=True, nogil=True, inline="always")
+def leg_figures(ax, ay, az, bx, by, bz, tan_min, tan_max):  # pragma: no cover - compiled
+    """(length, mean altitude, slope flag b_i, horizontal length) of the leg a→b: φ = atan2(Δz, h)
+    outside [φ_min, φ_max], compared as Δz against h·tan φ (no atan2)."""
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    h = math.sqrt(dx * dx + dy * dy)  # not math.hypot: its overflow care costs ~4× here
+    return math.sqrt(h * h + dz ** 2), 0.5 * (az + bz), 1.0 if (dz < h * tan_min or dz > h * tan_max) else 0.0, h
+
+
+@njit(cache=True, nogil=True, inline="always")
+def turn_flag(ax, ay, bx, by, cx, cy, h, cos_turn, turn_possible):  # pragma: no cover - compiled
+    """a_i at b between the legs a→b (horizontal length h) and b→c (SPEC §3, C_turn): the heading
+    change θ > θ_max ⇔ cos θ < cos θ_max."""
+    dx, dy = bx - ax, by - ay
+    ex, ey = cx - bx, cy - by
+    dot = dx * ex + dy * ey
+    return 1.0 if (turn_possible and dot < cos_turn * h * math.sqrt(ex * ex + ey * ey)) else 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems,
+               stamp, sid):  # pragma: no cover - compiled
+    """Metres of the leg a→b inside the threat spheres (exact, summed over spheres): the spheres in the
+    `threat_grid` cells under its bounding box (`stamp` marks those tested for this leg, `sid` unique
+    per leg), or, for a leg whose box covers more cells than there are spheres, every sphere branch-free
+    into `tbuf` and summed in order. `tcx`, `tcy`, `tcz`, `tr2` are the centres and squared radii."""
+    n_threats = threats.shape[0]
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    total = 0.0
+    qa = dx * dx + dy * dy + dz * dz
+    if n_threats == 0 or not qa > 0.0:
+        return total
+    seg = math.sqrt(qa)
+    i0 = max(int(math.floor((min(ax, bx) - gx0) * ginv)), 0)
+    i1 = min(int(math.floor((max(ax, bx) - gx0) * ginv)), gnx - 1)
+    j0 = max(int(math.floor((min(ay, by) - gy0) * ginv)), 0)
+    j1 = min(int(math.floor((max(ay, by) - gy0) * ginv)), gny - 1)
+    if i0 > i1 or j0 > j1:
+        return total
+    if (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: test every sphere
+        for k in range(n_threats):
+            fx, fy, fz = ax - tcx[k], ay - tcy[k], az - tcz[k]
+            qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+            disc = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - tr2[k])
+            sq = math.sqrt(max(disc, 0.0))
+            t1 = max((-qb - sq) / (2.0 * qa), 0.0)
+            t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+            tbuf[k] = (t2 - t1) * seg if (disc > 0.0 and t2 > t1) else 0.0
+        for k in range(n_threats):
+            total += tbuf[k]
+        return total
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            c = j * gnx + i
+            for q in range(gstart[c], gstart[c + 1]):
+                k = gitems[q]
+                if stamp[k] != sid:
+                    stamp[k] = sid
+                    total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0], threats[k, 1],
+                                            threats[k, 2], threats[k, 3])
+    return total
+
+
+@njit(cache=True, nogil=True, inline="always")
+def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+              zmax):  # pragma: no cover - compiled
+    """u_i of one leg in one pass: its dividing points at or under terrain + clearance, with the
+    arithmetic of `_segment_kernel`'s two passes (the same counts)."""
+    map_rows, map_cols = cmap.shape
+    u = 0.0
+    for kk in range(1, nd + 1):
+        f = kk / nd
+        px, py = ax + f * (bx - ax), ay + f * (by - ay)
+        pz = az + f * (bz - az)
+        j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+        if j < 0:
+            u += 1.0
+            continue
+        if pz > zmax[j, i] + clearance:
+            continue
+        r0, c0, fr, fc = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
+        if r0 < 0:
+            u += 1.0
+            continue
+        w = r0 * cols + c0
+        top = zf[w] + fc * (zf[w + 1] - zf[w])
+        bot = zf[w + cols] + fc * (zf[w + cols + 1] - zf[w + cols])
+        g = top + fr * (bot - top)
+        if not (pz > g + clearance):
+            u += 1.0
+    return u
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
                     max_turn, cmap, rmap, mx0, my0, mstep, z, zmax, known, known_inside, known_under,
@@ -459,55 +604,16 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
         for s in range(nseg):
             ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
             bx, by, bz = pts[p, s + 1, 0], pts[p, s + 1, 1], pts[p, s + 1, 2]
-            dx, dy, dz = bx - ax, by - ay, bz - az
-            h = math.sqrt(dx * dx + dy * dy)  # not math.hypot: its overflow care costs ~4× here
-            length[p, s] = math.sqrt(h * h + dz ** 2)
-            alt[p, s] = 0.5 * (az + bz)
-            # φ = atan2(Δz, h) outside [φ_min, φ_max], compared as Δz against h·tan φ (no atan2).
-            slope[p, s] = 1.0 if (dz < h * tan_min or dz > h * tan_max) else 0.0
-            if s < nseg - 1:  # heading change θ at point s + 1 (SPEC §3, C_turn): θ > θ_max ⇔ cos θ < cos θ_max
-                ex, ey = pts[p, s + 2, 0] - bx, pts[p, s + 2, 1] - by
-                dot = dx * ex + dy * ey
-                turn[p, s] = 1.0 if (turn_possible and dot < cos_turn * h * math.sqrt(ex * ex + ey * ey)) else 0.0
+            length[p, s], alt[p, s], slope[p, s], h = leg_figures(ax, ay, az, bx, by, bz, tan_min, tan_max)
+            if s < nseg - 1:
+                turn[p, s] = turn_flag(ax, ay, bx, by, pts[p, s + 2, 0], pts[p, s + 2, 1], h, cos_turn, turn_possible)
             if use_known and known[p, s]:
                 inside[p, s] = known_inside[p, s]
                 for kk in range(nd):
                     cell[s * nd + kk] = -2  # pass 2: copy under[p, s]
                 continue
-            # Threats: the spheres in the grid cells under the segment's bounding box.
-            total = 0.0
-            qa = dx * dx + dy * dy + dz * dz
-            if n_threats > 0 and qa > 0.0:
-                seg = math.sqrt(qa)
-                i0 = max(int(math.floor((min(ax, bx) - gx0) * ginv)), 0)
-                i1 = min(int(math.floor((max(ax, bx) - gx0) * ginv)), gnx - 1)
-                j0 = max(int(math.floor((min(ay, by) - gy0) * ginv)), 0)
-                j1 = min(int(math.floor((max(ay, by) - gy0) * ginv)), gny - 1)
-                if i0 <= i1 and j0 <= j1:
-                    if (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: test every sphere
-                        # Branch-free per sphere into a buffer (vectorised), then summed in order.
-                        for k in range(n_threats):
-                            fx, fy, fz = ax - tcx[k], ay - tcy[k], az - tcz[k]
-                            qb = 2.0 * (fx * dx + fy * dy + fz * dz)
-                            disc = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - tr2[k])
-                            sq = math.sqrt(max(disc, 0.0))
-                            t1 = max((-qb - sq) / (2.0 * qa), 0.0)
-                            t2 = min((-qb + sq) / (2.0 * qa), 1.0)
-                            tbuf[k] = (t2 - t1) * seg if (disc > 0.0 and t2 > t1) else 0.0
-                        for k in range(n_threats):
-                            total += tbuf[k]
-                    else:
-                        sid = p * nseg + s
-                        for j in range(j0, j1 + 1):
-                            for i in range(i0, i1 + 1):
-                                c = j * gnx + i
-                                for q in range(gstart[c], gstart[c + 1]):
-                                    k = gitems[q]
-                                    if stamp[k] != sid:
-                                        stamp[k] = sid
-                                        total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0],
-                                                                threats[k, 1], threats[k, 2], threats[k, 3])
-            inside[p, s] = total
+            inside[p, s] = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
+                                      gny, gstart, gitems, stamp, p * nseg + s)
             # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at);
             # a point above its map cell's highest ground + clearance (`zmax`) is clear without a read.
             for kk in range(1, nd + 1):
@@ -544,3 +650,121 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 if not (pz_pts[q] > g + clearance):
                     u_count += 1.0
             under[p, s] = u_count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, goal, members, b, to_beat, screen,
+                   threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max, max_turn,
+                   cmap, rmap, mx0, my0, mstep, z, zmax, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                   zstart, zvx, zvy, direct_m, z_min, z_max, threat_norm, threat_penalty, threat_weight, pe,
+                   out, j_inside, j_under, counts):  # pragma: no cover - compiled
+    """`Problem.set_in_costs`. The figures of every segment and waypoint of a window come from the same
+    helpers as `_segment_kernel`'s and the sums run in `_group_kernel`'s order, so a cost is the one
+    `group_costs(metrics(hybrid))` gives, bit for bit (tested)."""
+    rows_n, nw, _ = x.shape
+    one_base = base.shape[0] == 1
+    n_threats = threats.shape[0]
+    n_zones = zshape.shape[0]
+    stamp = np.full(n_threats, -1, dtype=np.int64)
+    tcx, tcy, tcz = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy()
+    tr2 = threats[:, 3] * threats[:, 3]
+    tbuf = np.empty(n_threats)
+    zbuf = np.empty(zvx.shape[0] + 2)
+    rows, cols = z.shape
+    zf = z.ravel()
+    tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
+    cos_turn = math.cos(max_turn)
+    turn_possible = max_turn < math.pi
+    zr = z_max - z_min
+    pts = np.empty((nw + 2, 3))
+    src = np.empty(nw + 2, dtype=np.int64)
+    f_len = np.empty(nw + 1)
+    f_alt = np.empty(nw + 1)
+    f_slope = np.empty(nw + 1)
+    f_h = np.empty(nw + 1)
+    f_in = np.empty(nw + 1)
+    f_un = np.empty(nw + 1)
+    junction = np.zeros(nw + 1, dtype=np.bool_)
+    sid = 0
+    for r in range(rows_n):
+        br = 0 if one_base else r
+        for mi in range(members.shape[0]):
+            j = members[mi]
+            first = j * b + 1
+            last = min(first + b - 1, nw)
+            lo = max(first - 2, 0)
+            hi = min(last + 2, nw + 1)
+            any_x = False
+            for k in range(lo, hi + 1):
+                if k == 0 or k == nw + 1:
+                    src[k] = -1
+                    for c in range(3):
+                        pts[k, c] = start[c] if k == 0 else goal[c]
+                    continue
+                use_x = mask[r, k - 1] and first <= k <= last
+                src[k] = 1 if use_x else 0
+                any_x = any_x or use_x
+                for c in range(3):
+                    pts[k, c] = x[r, k - 1, c] if use_x else base[br, k - 1, c]
+            if not any_x:  # the group is base's own: nothing to try
+                out[r, mi] = np.inf
+                continue
+            sl = 0.0
+            sa = 0.0
+            st = 0.0
+            su = 0.0
+            sb = 0.0
+            for s in range(lo, hi):
+                f_len[s], f_alt[s], f_slope[s], f_h[s] = leg_figures(pts[s, 0], pts[s, 1], pts[s, 2], pts[s + 1, 0],
+                                                                     pts[s + 1, 1], pts[s + 1, 2], tan_min, tan_max)
+                a_, b_ = src[s], src[s + 1]
+                junction[s] = a_ >= 0 and b_ >= 0 and a_ != b_
+                if junction[s]:
+                    f_in[s] = 0.0  # the bound: taken clear
+                    f_un[s] = 0.0
+                elif max(a_, b_) == 1:
+                    f_in[s] = x_inside[r, s]
+                    f_un[s] = x_under[r, s]
+                else:
+                    f_in[s] = b_inside[br, s]
+                    f_un[s] = b_under[br, s]
+                sl += f_len[s]
+                sa += f_alt[s]
+                st += f_in[s]
+                su += f_un[s]
+                sb += f_slope[s]
+            sturn = 0.0
+            for s in range(lo, hi - 1):
+                sturn += turn_flag(pts[s, 0], pts[s, 1], pts[s + 1, 0], pts[s + 1, 1], pts[s + 2, 0], pts[s + 2, 1],
+                                   f_h[s], cos_turn, turn_possible)
+            nseg = hi - lo
+            if screen:
+                bound = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
+                                    threat_penalty, threat_weight, pe)
+                if not bound < to_beat[r, mi]:
+                    out[r, mi] = np.inf
+                    continue
+            st = 0.0
+            su = 0.0
+            for s in range(lo, hi):
+                if junction[s]:
+                    ax, ay, az = pts[s, 0], pts[s, 1], pts[s, 2]
+                    bx, by, bz = pts[s + 1, 0], pts[s + 1, 1], pts[s + 1, 2]
+                    v = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
+                                   gny, gstart, gitems, stamp, sid)
+                    sid += 1
+                    if n_zones > 0:  # no-fly / keep-in zones count as threats (`Problem.metrics`)
+                        leg, chord = leg_penetration(pts[:hi + 1], s, zradius, zshape, zinc, zfloor, zceil, zcircle,
+                                                     zbbox, zstart, zvx, zvy, zbuf)
+                        v += leg
+                        v += chord
+                    f_in[s] = v
+                    f_un[s] = leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows,
+                                        cols, zmax)
+                    j_inside[r, s] = f_in[s]
+                    j_under[r, s] = f_un[s]
+                    counts[r] += 1
+                st += f_in[s]
+                su += f_un[s]
+            out[r, mi] = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
+                                     threat_penalty, threat_weight, pe)

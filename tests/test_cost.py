@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from mission_planner import cost
 from mission_planner.cost import PE, TERMS, Problem, group_slices
 
 GROUND_M = 100.0
@@ -333,8 +334,7 @@ def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeyp
     problem = Problem(sc, n_waypoints=12, divisions=5, clearance_m=40.0)
     screened = [run_optimizer("dcastar-pso", problem, seed=s, iterations=25, particles=30, g0=g0)
                 for s, g0 in ((0, 0), (1, 12), (2, 2))]
-    monkeypatch.setattr(dcastar_pso._Groups, "bound",
-                        lambda self, routes, g, known: np.full((routes.shape[0], g), -np.inf))
+    monkeypatch.setattr(dcastar_pso, "SCREEN", False)
     every = [run_optimizer("dcastar-pso", problem, seed=s, iterations=25, particles=30, g0=g0)
              for s, g0 in ((0, 0), (1, 12), (2, 2))]
     for a, b in zip(screened, every, strict=True):
@@ -381,3 +381,53 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
         got = p.metrics(swarm).under
         assert np.array_equal(got, expect)
         assert 0 < expect.sum() < 5 * expect.size  # both verdicts occur
+
+
+@pytest.mark.parametrize("zones", [False, True])
+def test_set_in_costs_are_the_group_costs_of_the_hybrid_routes(zones) -> None:
+    """`Problem.set_in_costs` (one compiled pass, no hybrid built, junctions measured in place) gives
+    bit for bit the F_g that `group_costs(metrics(hybrid))` gives, for every member group, with the
+    feasibility-first penalties, threats on the built-in DEM and (parametrised) a no-fly zone; the
+    screened pass gives the same where its bound is below the bar and inf elsewhere."""
+    from pathlib import Path
+
+    from mission_planner.optimizers.dcastar_pso import _period
+    from mission_planner.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml")
+    if zones:
+        import dataclasses
+
+        from mission_planner.airspace import CIRCLE, POLYGON, Zone
+
+        mid = 0.5 * (sc.start + sc.goal)
+        ring = mid[:2] + np.array([[-700.0, -500.0], [800.0, -400.0], [600.0, 700.0], [-500.0, 600.0]])
+        sc = dataclasses.replace(sc, zones=[Zone("box", POLYGON, ring=ring),
+                                            Zone("disc", CIRCLE, centre=(float(mid[0]) + 1500.0, float(mid[1])),
+                                                 radius_m=500.0)])
+    p = Problem(sc, 12, 5, clearance_m=40.0)
+    rng = np.random.default_rng(5)
+    x = p.initial_swarm(40, rng, spread=0.3)
+    base = p.initial_swarm(40, np.random.default_rng(6), spread=0.3)
+    mt_x, mt_b = p.metrics(x), p.metrics(base)
+    for n_groups in (12, 5, 3):
+        slices = group_slices(12, n_groups)
+        period = _period(slices)
+        for phase in range(min(period, len(slices))):
+            members = np.arange(phase, len(slices), period)
+            mask = np.zeros((40, 12), dtype=bool)
+            for j in members:
+                mask[:, slices[j]] = rng.random((40, 1)) < 0.7  # some rows keep some groups as base's
+            hybrid = np.where(mask[..., None], x, base)
+            want = p.group_costs(hybrid, n_groups, p.metrics(hybrid, cost.reuse_from(mask, mt_b, mt_x)),
+                                 threat_penalty=3.5, threat_weight=50.0)[:, members]
+            has_x = np.stack([mask[:, slices[j]].any(axis=1) for j in members], axis=1)
+            got, _, _, _ = p.set_in_costs(x, base, mask, (mt_x.inside, mt_x.under), (mt_b.inside, mt_b.under),
+                                          n_groups, members, np.inf, 3.5, 50.0, screen=False)
+            assert np.array_equal(got[has_x], want[has_x]) and np.isinf(got[~has_x]).all()
+            bar = np.broadcast_to(np.median(want, axis=0), want.shape)
+            screened, _, _, _ = p.set_in_costs(x, base, mask, (mt_x.inside, mt_x.under), (mt_b.inside, mt_b.under),
+                                               n_groups, members, bar, 3.5, 50.0)
+            below = has_x & (want < bar)
+            assert below.any() and np.array_equal(screened[below], want[below])
+            assert (np.isinf(screened[~below]) | (screened[~below] >= bar[~below])).all()

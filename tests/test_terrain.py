@@ -279,6 +279,43 @@ def test_mosaic_of_two_halves_reads_as_the_original(tmp_path: Path) -> None:
     assert t1.elevation_latlon(seam_lat, seam_lon) == t0.elevation_latlon(seam_lat, seam_lon)
 
 
+def test_tiles_on_one_grid_are_placed_as_rasterio_merge_builds_them(tmp_path: Path) -> None:
+    """Tiles on one grid are read straight into the mosaic (one tile in memory at a time) — the same
+    array and transform as rasterio.merge's (method "first"): three 1° tiles sharing their edge posts as
+    SRTM's do, each with voids, one of them under a valid post of its neighbour on the shared edge."""
+    from rasterio.merge import merge
+
+    n = 61
+    step = 1.0 / (n - 1)
+    rng = np.random.default_rng(2)
+    paths = []
+    for k, (lon0, lat1) in enumerate(((-72.0, 45.0), (-71.0, 45.0), (-72.0, 44.0))):
+        z = rng.uniform(100, 900, (n, n)).astype(np.int16)
+        z[rng.random((n, n)) < 0.05] = -32768
+        if k == 1:
+            z[:, 0] = -32768  # the shared edge: the first tile's posts fill it
+        path = tmp_path / f"t{k}.tif"
+        with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="int16", crs="EPSG:4326",
+                           transform=from_origin(lon0 - step / 2, lat1 + step / 2, step, step), nodata=-32768) as ds:
+            ds.write(z, 1)
+        paths.append(str(path))
+    mosaic = open_dem(paths)
+    datasets = [rasterio.open(p) for p in paths]
+    try:
+        want, transform = merge(datasets, nodata=-32768)
+        from mission_planner.terrain.dem import _place_tiles
+
+        assert _place_tiles(datasets, -32768) is not None  # the direct path, not merge again
+    finally:
+        for ds in datasets:
+            ds.close()
+    want = want[0].astype(np.float64)
+    want[want == -32768] = np.nan
+    assert mosaic.transform.almost_equals(transform)
+    np.testing.assert_array_equal(mosaic.elevation, want)
+    assert mosaic.nodata_count == int(np.isnan(want).sum()) > 0
+
+
 def test_mosaic_of_far_apart_tiles_is_refused() -> None:
     a, b = require_shared("dems/N44W072.hgt"), require_shared(f"dems/{SAOTOME}")
     with pytest.raises(DemError, match="do not adjoin"):

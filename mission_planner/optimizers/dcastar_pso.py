@@ -59,6 +59,8 @@ from mission_planner.cost import (
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 from mission_planner.optimizers.params import check_params
 
+SCREEN = True  # candidate groups that cannot win are not measured (`_Groups.screened_costs`)
+
 
 class DCAStarPSO:
     name = "dcastar-pso"
@@ -164,42 +166,15 @@ class _Groups:
         self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
         return self.problem.metrics(hybrid, known)
 
-    def bound(self, routes, g, known):
-        """Lower bounds of F_g for hybrid routes without measuring a segment: the segments not `known`
-        are taken clear of threats and terrain (their length, altitude, turn and slope are computed;
-        their metres inside threats and dividing points under the terrain, which only add to F_g, are
-        0). A candidate whose bound is not below the cost it must beat cannot win (`screened_costs`)."""
-        mask, inside, under = known
-        lb = self.problem.metrics(routes, (np.ones_like(mask), np.where(mask, inside, 0.0), np.where(mask, under, 0.0)))
-        return self.costs(routes, g, lb)
-
-    def screened_costs(self, mask, x, base, figs_base, figs_x, g, members, to_beat, group_of):
-        """F_g of the groups `members` of x set into `base` (row by row; `mask` (rows, Nw) marks x's
-        waypoints; `figs_base` / `figs_x` the two sources' (inside, under) per segment), measured only
-        where the bound (`bound`) is below `to_beat` (rows, members), elsewhere inf. The groups that
-        cannot win are left out of the measured hybrids (their waypoints stay base's), so no segment
-        of theirs is measured; the windows of one pass do not overlap, so the other groups' F_g are
-        what they would be with every group set in. Also returns the threat and terrain figures per
-        segment (of the measured hybrids; the bound's elsewhere)."""
-        base = np.broadcast_to(base, x.shape)
-        hybrid = np.where(mask[..., None], x, base)
-        known = reuse_known(mask, *figs_base, *figs_x)
-        lb = self.bound(hybrid, g, known)[:, members]
-        cand = lb < to_beat
-        in_group = np.zeros((mask.shape[0], int(group_of.max()) + 1), dtype=bool)
-        in_group[:, members] = cand
-        out = np.full(lb.shape, np.inf)
-        inside, under = known[1].copy(), known[2].copy()
-        rows = np.nonzero(cand.any(axis=1))[0]
-        if rows.size:
-            narrow = mask[rows] & in_group[rows][:, group_of]
-            sub = np.where(narrow[..., None], x[rows], base[rows])
-            k_sub = reuse_known(narrow, figs_base[0][rows], figs_base[1][rows], figs_x[0][rows], figs_x[1][rows])
-            self.tracker.evaluations += int((~k_sub[0]).sum()) / k_sub[0].shape[1]
-            mt_h = self.problem.metrics(sub, k_sub)
-            out[rows] = np.where(cand[rows], self.costs(sub, g, mt_h)[:, members], np.inf)
-            inside[rows], under[rows] = mt_h.inside, mt_h.under
-        return out, inside, under
+    def screened_costs(self, mask, x, base, figs_base, figs_x, g, members, to_beat):
+        """F_g of the groups `members` of x set into `base` (`Problem.set_in_costs`: `mask` (rows, Nw)
+        marks x's waypoints, `figs_base` / `figs_x` the two sources' (inside, under) per segment),
+        measured only where the window's bound is below `to_beat` (rows, members), elsewhere inf (with
+        `SCREEN`; the same groups win either way). Also the junctions' threat and terrain figures."""
+        costs, j_in, j_un, measured = self.problem.set_in_costs(x, base, mask, figs_x, figs_base, g, members, to_beat,
+                                                                self.tp, self.tw, screen=SCREEN)
+        self.tracker.evaluations += measured / (x.shape[1] + 1)
+        return costs, j_in, j_un
 
     def set_into(self, x, mt_x, base, mt_base, slices, g, gp):
         """F_g of each group of x set into `base` (row by row), where it can beat base's own F_g
@@ -211,7 +186,6 @@ class _Groups:
         passes = min(period, len(slices))
         out = np.empty((x.shape[0], len(slices)))
         figs = np.empty((2, passes) + mt_base.inside.shape)
-        group_of = _group_of(slices, x.shape[1])
         for phase in range(passes):
             mask = np.zeros(x.shape[:2], dtype=bool)
             for j in range(phase, len(slices), period):
@@ -219,7 +193,7 @@ class _Groups:
             members = np.arange(phase, len(slices), period)
             out[:, members], figs[0, phase], figs[1, phase] = self.screened_costs(
                 mask, x, base, (mt_base.inside, mt_base.under), (mt_x.inside, mt_x.under), g, members,
-                gp[:, members], group_of)
+                gp[:, members])
         return out, figs
 
     def merged(self, routes, from_x, mt_base, mt_x, figs, slices):
@@ -265,9 +239,8 @@ class _Groups:
             to_beat = np.broadcast_to(keep, (n, len(members)))
             if fresh is not None:  # a repeated candidate is not tried
                 to_beat = np.where(fresh[:, [slices[j].start for j in members]], to_beat, -np.inf)
-            figs_route = (np.broadcast_to(mt_route.inside, inside.shape), np.broadcast_to(mt_route.under, under.shape))
-            costs = self.screened_costs(mask, pool, route[None], figs_route, (inside, under), g, members, to_beat,
-                                        group_of)[0]
+            costs = self.screened_costs(mask, pool, route[None], (mt_route.inside, mt_route.under), (inside, under), g,
+                                        members, to_beat)[0]
             costs = np.concatenate([keep[None], costs])
             best = np.argmin(costs, axis=0)  # row 0 (keep) or 1 + the pool row
             take = best > 0

@@ -3,6 +3,7 @@ Jacksboro DEM that matplotlib ships. Nodata becomes NaN; it is never a silent ze
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -278,19 +279,65 @@ def _open_mosaic(paths: list[str], bounds: tuple[float, float, float, float] | N
         if bounds is not None:
             bounds = _snap_to_grid(datasets[0], bounds)
         try:
-            mosaic, transform = merge(datasets, nodata=nodata, bounds=bounds)
+            placed = _place_tiles(datasets, nodata) if bounds is None else None
+            if placed is not None:
+                z, transform = placed
+            else:
+                mosaic, transform = merge(datasets, nodata=nodata, bounds=bounds)
+                z = mosaic[0].astype(np.float64)
+                del mosaic
+                z[(z == nodata) | ~np.isfinite(z)] = np.nan
         except Exception as exc:  # a tile whose header reads but whose data does not (truncated, corrupt)
             raise DemError(f"{' + '.join(paths)}: cannot read the mosaic's tiles "
                            f"({type(exc).__name__}: {exc})") from None
-        z = mosaic[0].astype(np.float64)
-        bad = (z == nodata) | ~np.isfinite(z)
-        z[bad] = np.nan
+        bad = np.isnan(z)
         # Cells outside every tile are not voids of the data, but they are unknown all the same.
         return Dem("+".join(paths), datasets[0].driver, datasets[0].crs, transform, z, int(bad.sum()),
                    vertical_datum=datums.pop())
     finally:
         for ds in datasets:
             ds.close()
+
+
+def _place_tiles(datasets, nodata) -> tuple[np.ndarray, object] | None:
+    """Tiles on one grid (same resolution, offsets whole pixels: SRTM, Copernicus, any tiling) read
+    straight into the mosaic, one at a time, as `rasterio.merge.merge` would build it (method "first":
+    where tiles overlap, as adjoining 1° tiles do on their shared edge, the first tile's valid post
+    wins); nodata as NaN. Peak memory: the float64 mosaic and one tile, where merge holds several
+    copies (a 4-tile 1″ mosaic: ~0.55 GB instead of ~1 GB). None for tiles off one grid."""
+    from rasterio.transform import Affine
+
+    t0 = datasets[0].transform
+    rx, ry = t0.a, t0.e
+    if t0.b or t0.d:
+        return None
+    left = min(ds.bounds.left for ds in datasets)
+    top = max(ds.bounds.top for ds in datasets)
+    offsets = []
+    for ds in datasets:
+        t = ds.transform
+        if t.b or t.d or not (math.isclose(t.a, rx, rel_tol=1e-9) and math.isclose(t.e, ry, rel_tol=1e-9)):
+            return None
+        col, row = (t.c - left) / rx, (t.f - top) / ry
+        if abs(col - round(col)) > 1e-6 or abs(row - round(row)) > 1e-6:
+            return None
+        offsets.append((int(round(row)), int(round(col))))
+    height = max(r + ds.height for (r, _), ds in zip(offsets, datasets, strict=True))
+    width = max(c + ds.width for (_, c), ds in zip(offsets, datasets, strict=True))
+    import rasterio
+
+    z = np.full((height, width), np.nan)
+    # GDAL's block cache would keep every tile's blocks too (up to 5 % of the machine's memory).
+    with rasterio.Env(GDAL_CACHEMAX=64):
+        for (r, c), ds in zip(offsets, datasets, strict=True):
+            tile = ds.read(1)
+            ds_nodata = ds.nodata if ds.nodata is not None else nodata
+            valid = (tile != ds_nodata) & np.isfinite(tile)
+            dest = z[r:r + ds.height, c:c + ds.width]
+            valid &= np.isnan(dest)
+            np.copyto(dest, tile, where=valid)
+            del tile, valid
+    return z, Affine(rx, 0.0, left, 0.0, ry, top)
 
 
 def _snap_to_grid(ds, bounds):

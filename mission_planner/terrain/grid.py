@@ -63,13 +63,19 @@ class Terrain:
         ny_map = int(math.ceil((ally.max() + step - self._my0) / step)) + 1
         gx = self._mx0 + step * np.arange(nx_map)
         gy = self._my0 + step * np.arange(ny_map)
-        GX, GY = np.meshgrid(gx, gy)  # [j, i] = (y index, x index)
-        NX, NY = to_native.transform(GX.ravel(), GY.ravel())
-        pc, pr = inv @ (np.asarray(NX), np.asarray(NY))
-        # Pixel-centre index: integer values are posts.
-        self._cmap = (np.asarray(pc) - 0.5).reshape(GX.shape)
-        self._rmap = (np.asarray(pr) - 0.5).reshape(GX.shape)
-        self._map_shape = GX.shape
+        self._cmap = np.empty((ny_map, nx_map))  # [j, i] = (y index, x index)
+        self._rmap = np.empty((ny_map, nx_map))
+        # In blocks of rows: the transform's temporaries stay small on a large DEM (7201² posts: ~5 M map
+        # points, ~250 MB of temporaries at once).
+        block = max(1, 262144 // nx_map)
+        for j0 in range(0, ny_map, block):
+            GX, GY = np.meshgrid(gx, gy[j0:j0 + block])
+            NX, NY = to_native.transform(GX.ravel(), GY.ravel())
+            pc, pr = inv @ (np.asarray(NX), np.asarray(NY))
+            # Pixel-centre index: integer values are posts.
+            self._cmap[j0:j0 + block] = (np.asarray(pc) - 0.5).reshape(GX.shape)
+            self._rmap[j0:j0 + block] = (np.asarray(pr) - 0.5).reshape(GX.shape)
+        self._map_shape = self._cmap.shape
 
     # --- construction -----------------------------------------------------------------------------
     @classmethod
