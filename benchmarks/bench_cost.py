@@ -6,13 +6,16 @@
 Default DEM: ../shared/dems/N44W072.hgt (the 1° × 1° SRTM tile, ~80 × 110 km), with 32 threat
 spheres spread over the tile on a jittered grid. One evaluation is `Problem.evaluate` on the whole
 swarm (m routes of Nw waypoints: all six terms of F). The JIT is warmed up first; the figure is the
-best of `repeat` timed rounds. Target (issue 3): ≥ 200 evaluations per second.
+best of `repeat` timed rounds. Targets (issue "Speed"): ≥ 300 evaluations per second with the paper's
+full-width initial swarm, ≥ 600 with the swarm spread 0.2 around the route. Each figure is also
+checked against `benchmarks/baseline.json` (`guard.py`; `--save-baseline` stores the current ones).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -22,8 +25,9 @@ import numpy as np
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 SHARED_HGT = Path(__file__).resolve().parents[1].parent / "shared" / "dems" / "N44W072.hgt"
-TARGET = 200.0
+TARGETS = {1.0: 300.0, 0.2: 600.0}  # evaluations/s by swarm spread
 
 
 def case_iii_scenario(dem: str, n_threats: int, n_waypoints: int, divisions: int, seed: int = 3):
@@ -33,8 +37,8 @@ def case_iii_scenario(dem: str, n_threats: int, n_waypoints: int, divisions: int
 
     west, south, east, north = open_dem(dem).lonlat_bounds()
     rng = np.random.default_rng(seed)
-    cols = int(np.ceil(np.sqrt(n_threats)))
-    rows = int(np.ceil(n_threats / cols))
+    cols = max(1, int(np.ceil(np.sqrt(n_threats))))
+    rows = max(1, int(np.ceil(n_threats / cols)))
     threats = []
     for k in range(n_threats):
         i, j = k % cols, k // cols
@@ -106,15 +110,23 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--spreads", default="1,0.2,0.05",
                     help="cross-track spreads of the swarm to time (1 = the paper's full-width initial swarm)")
+    ap.add_argument("--save-baseline", action="store_true", help="store these figures as the guard's baseline")
     args = ap.parse_args()
+    import guard
+
+    unit = guard.calibrate()
     for spread in (float(v) for v in args.spreads.split(",")):
         r = bench(args.dem, args.particles, args.waypoints, args.divisions, args.threats, args.repeat, spread)
         print(f"{Path(r['dem']).name}: m={r['particles']} Nw={r['waypoints']} Nd={r['divisions']} "
               f"threats={r['threats']}, swarm spread {spread:g}, NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
         print(f"  {r['seconds_per_eval'] * 1e3:.3f} ms per swarm evaluation, {r['segments_per_s']:.3g} segments/s")
-        verdict = "meets" if r["evals_per_s"] >= TARGET else "below"
-        print(f"  {r['evals_per_s']:.0f} full-swarm evaluations/s wall clock ({verdict} the {TARGET:.0f}/s target); "
+        target = TARGETS.get(spread)
+        verdict = ("" if target is None else
+                   f" ({'meets' if r['evals_per_s'] >= target else 'below'} the {target:.0f}/s target)")
+        print(f"  {r['evals_per_s']:.0f} full-swarm evaluations/s wall clock{verdict}; "
               f"{1.0 / r['cpu_seconds_per_eval']:.0f}/s by process CPU time")
+        if (args.particles, args.waypoints, args.divisions, args.threats) == (200, 100, 5, 32):
+            print("  " + guard.check(f"cost_eval_spread_{spread:g}", r["seconds_per_eval"], unit, args.save_baseline))
 
 
 if __name__ == "__main__":

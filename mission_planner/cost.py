@@ -40,6 +40,7 @@ class SegmentMetrics:
     turn_bad: np.ndarray  # 1 where the heading change at W_i exceeds θ_max (a_i)
 
 
+FLOAT32_COPY_MAX_POSTS = 16_000_000  # `kernel_terrain`: DEMs up to ~4000² get a float32 copy for the kernels
 MIN_PARTICLES_PER_JOB = 8  # below this a thread's start-up costs more than it saves
 _POOLS: dict[int, Any] = {}
 
@@ -296,7 +297,8 @@ class Problem:
 
 def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
     """What the cost kernels read of a terrain, built once per terrain and kept on it (every leg's
-    `Problem` shares them): its `kernel_args` with a float32 copy of the DEM posts (heights exact to
+    `Problem` shares them): its `kernel_args` with a float32 copy of the DEM posts (up to
+    `FLOAT32_COPY_MAX_POSTS`; heights exact to
     < 0.1 mm below 10 km; the same figures for a DEM read from float32 or integer files; half the
     memory for the kernels' random gathers, about 13 % faster on the 1201² SRTM tile), and per cell of
     the frame→pixel map a bound the ground of that copy never exceeds there (`raster.map_cell_max`,
@@ -305,7 +307,9 @@ def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
     cache = terrain.__dict__.setdefault("_kernel_terrain", {})
     if "args" not in cache:
         cmap, rmap, mx0, my0, mstep, z = terrain.kernel_args
-        z32 = np.ascontiguousarray(z, dtype=np.float32)
+        # Above FLOAT32_COPY_MAX_POSTS the copy would cost more memory than its speed is worth (a 4-tile
+        # 1″ mosaic: 207 MB more); the kernels then read the float64 posts themselves.
+        z32 = np.ascontiguousarray(z, dtype=np.float32) if z.size <= FLOAT32_COPY_MAX_POSTS else z
         out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1))
         map_cell_max(cmap, rmap, z32, out)
         cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), out + 1e-6)
