@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 BASELINE = Path(__file__).resolve().parent / "baseline.json"
-TOLERANCE = 0.25  # 25 % slower than the baseline (in calibration units) is a regression
+TOLERANCE = 0.5  # 50 % slower than the baseline (in calibration units) is a regression: the units themselves
+# drift by ±30 % on a shared machine
 
 
 def calibrate(repeat: int = 15) -> float:

@@ -140,10 +140,16 @@ def _open_builtin(name: str) -> Dem:
     if name not in BUILTINS:
         raise DemError(f"unknown built-in DEM {BUILTIN_PREFIX}{name}: available: "
                        + ", ".join(BUILTIN_PREFIX + b for b in BUILTINS))
-    import matplotlib.cbook as cbook
+    import importlib.util
+
     from rasterio.crs import CRS
 
-    data = cbook.get_sample_data("jacksboro_fault_dem.npz")
+    # The file itself (matplotlib's mpl-data/sample_data), without importing matplotlib (~0.13 s).
+    spec = importlib.util.find_spec("matplotlib")
+    sample = Path(spec.origin).parent / "mpl-data" / "sample_data" / "jacksboro_fault_dem.npz" if spec else None
+    if sample is None or not sample.exists():
+        raise DemError(f"{BUILTIN_PREFIX}{name} is matplotlib's sample data: install matplotlib")
+    data = np.load(sample)
     z = np.asarray(data["elevation"], dtype=np.float64)
     dx, dy = float(data["dx"]), float(data["dy"])
     north, west = float(data["ymin"]), float(data["xmin"])
