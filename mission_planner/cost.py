@@ -17,8 +17,8 @@ import numpy as np
 from numba import njit
 
 from mission_planner.airspace import ZoneArrays, leg_penetration, swarm_penetration
-from mission_planner.geometry import sphere_interval
-from mission_planner.raster import cell_pixel, ground_at, map_cell, map_cell_max
+from mission_planner.geometry import sphere_interval, sphere_length
+from mission_planner.raster import cell_pixel, map_cell, map_cell_max
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
@@ -182,10 +182,15 @@ class Problem:
 
     def evaluate_from(self, mt: SegmentMetrics) -> tuple[np.ndarray, np.ndarray]:
         """F (5) and feasibility (every constraint of G at 0) from precomputed segment metrics: the one
-        place the feasibility rule is written."""
-        t = self.terms_from(mt)
-        total = t["length"] + t["altitude"] + t["threat"] + t["collision"] + t["turn"] + t["slope"]
-        return total, ~(self.violations_from(mt) > 0).any(axis=1)
+        place the feasibility rule is written. Compiled (`_evaluate_kernel`): bit for bit
+        `terms_from`'s terms summed in (5)'s order, the sums as numpy's pairwise summation makes them."""
+        m = mt.length.shape[0]
+        total = np.empty(m)
+        feasible = np.empty(m, dtype=np.bool_)
+        _evaluate_kernel(mt.length, mt.altitude, mt.inside, mt.under, mt.slope_bad, mt.turn_bad, self.direct_m,
+                         self.z_min, self.z_max - self.z_min, self.threat_norm, float(self.divisions), PE, total,
+                         feasible)
+        return total, feasible
 
     def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (5) and feasibility (SPEC §3: no collision, turn or slope penalty, J_threat = 0)."""
@@ -354,6 +359,99 @@ def group_costs_from(mt: SegmentMetrics, n_groups: int, direct_m: float, z_min: 
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _pairwise_leaf(a, lo, n):  # pragma: no cover - compiled
+    """numpy's pairwise summation of a[lo:lo + n] for n ≤ 128: below 8 items a loop, else eight
+    accumulators combined as a tree, then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a, lo, n):  # pragma: no cover - compiled
+    """numpy's pairwise summation of a[lo:lo + n] (`pairwise_sum_DOUBLE`: blocks of ≤ 128 by
+    `_pairwise_leaf`, larger runs split in two halves, a multiple of 8 first), so that a compiled sum
+    is the bits `ndarray.sum` gives (tested). The halves on an explicit stack (numba caches no
+    recursive function reliably)."""
+    if n <= 128:
+        return _pairwise_leaf(a, lo, n)
+    s_lo = np.empty(128, dtype=np.int64)
+    s_n = np.empty(128, dtype=np.int64)
+    vals = np.empty(128)
+    top = 0
+    nv = 0
+    s_lo[0], s_n[0] = lo, n
+    top = 1
+    while top > 0:
+        top -= 1
+        l, k = s_lo[top], s_n[top]
+        if k < 0:  # combine the two values on top: left + right
+            vals[nv - 2] = vals[nv - 2] + vals[nv - 1]
+            nv -= 1
+            continue
+        if k <= 128:
+            vals[nv] = _pairwise_leaf(a, l, k)
+            nv += 1
+            continue
+        n2 = k // 2
+        n2 -= n2 % 8
+        s_lo[top], s_n[top] = 0, -1  # combine after both halves
+        s_lo[top + 1], s_n[top + 1] = l + n2, k - n2  # right, popped second
+        s_lo[top + 2], s_n[top + 2] = l, n2  # left, popped first
+        top += 3
+    return vals[0]
+
+
+@njit(cache=True, nogil=True)
+def _evaluate_kernel(length, alt, inside, under, slope, turn, direct_m, z_min, zr, threat_norm, nd, pe, total,
+                     feasible):  # pragma: no cover - compiled
+    """`Problem.evaluate_from` per route: the six terms of `terms_from` and their sum in (5)'s order."""
+    m, nseg = length.shape
+    nw = turn.shape[1]
+    buf = np.empty(nseg)
+    for p in range(m):
+        for s in range(nseg):
+            buf[s] = (alt[p, s] - z_min) / zr
+        t_len = _pairwise_sum(length[p], 0, nseg) / direct_m
+        t_alt = _pairwise_sum(buf, 0, nseg) / nseg
+        metres_in = _pairwise_sum(inside[p], 0, nseg)
+        t_threat = min(max(metres_in / threat_norm, 0.0), 1.0)
+        u = 0.0
+        b = 0.0
+        for s in range(nseg):
+            u += under[p, s]
+            b += slope[p, s]
+        a = 0.0
+        for s in range(nw):
+            a += turn[p, s]
+        t_col = pe + u / nd if u > 0 else 0.0
+        t_turn = pe + a / nw if a > 0 else 0.0
+        t_slope = pe + b / nseg if b > 0 else 0.0
+        total[p] = t_len + t_alt + t_threat + t_col + t_turn + t_slope
+        feasible[p] = not (u > 0 or a > 0 or b > 0 or metres_in > 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd, threat_penalty, threat_weight,
                 pe):  # pragma: no cover - compiled
     """F_g (21) of a window of `nseg` segments from its sums: length, mean altitude, metres inside threats,
@@ -411,34 +509,28 @@ def group_slices(n_waypoints: int, n_groups: int) -> list[slice]:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def segment_inside(ax, ay, az, bx, by, bz, threats):  # pragma: no cover - compiled
-    """Length of segment a→b inside the threat spheres, summed over spheres (exact)."""
+def segment_inside(ax, ay, az, bx, by, bz, tcx, tcy, tcz, tr2, tbuf):  # pragma: no cover - compiled
+    """Length of segment a→b inside the threat spheres (centres `tcx`, `tcy`, `tcz`, squared radii
+    `tr2`), summed over every sphere in order (exact): each sphere's share branch-free into `tbuf`
+    (`geometry.sphere_length`; the loop vectorises), then the sum."""
     dx, dy, dz = bx - ax, by - ay, bz - az
     qa = dx * dx + dy * dy + dz * dz
     total = 0.0
-    if qa <= 0.0:
-        return 0.0
+    if not qa > 0.0:
+        return total
     seg = math.sqrt(qa)
-    for k in range(threats.shape[0]):
-        t1, t2 = sphere_interval(ax, ay, az, dx, dy, dz, qa, threats[k, 0], threats[k, 1], threats[k, 2],
-                                 threats[k, 3])
-        if t2 > t1:
-            total += (t2 - t1) * seg
+    n = tcx.shape[0]
+    for k in range(n):
+        tbuf[k] = sphere_length(ax, ay, az, dx, dy, dz, qa, seg, tcx[k], tcy[k], tcz[k], tr2[k])
+    for k in range(n):
+        total += tbuf[k]
     return total
 
 
-@njit(cache=True, nogil=True, inline="always")
-def segment_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, z):  # pragma: no cover
-    """Dividing points D_k = a + (k/Nd)(b − a), k = 1..Nd (4), at or below terrain + clearance
-    (nodata counts as below)."""
-    u = 0.0
-    for k in range(1, nd + 1):
-        f = k / nd
-        px, py, pz = ax + f * (bx - ax), ay + f * (by - ay), az + f * (bz - az)
-        g = ground_at(px, py, cmap, rmap, mx0, my0, mstep, z)
-        if not (pz > g + clearance):
-            u += 1.0
-    return u
+def threat_arrays(threats: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The spheres as `segment_inside` reads them: centres x, y, z and squared radii, contiguous."""
+    t = np.ascontiguousarray(threats, dtype=np.float64).reshape(-1, 4)
+    return t[:, 0].copy(), t[:, 1].copy(), t[:, 2].copy(), t[:, 3] * t[:, 3]
 
 
 def threat_grid(threats: np.ndarray, max_cells: int = 65536) -> tuple:
@@ -519,17 +611,7 @@ def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, g
     if i0 > i1 or j0 > j1:
         return total
     if (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: test every sphere
-        for k in range(n_threats):
-            fx, fy, fz = ax - tcx[k], ay - tcy[k], az - tcz[k]
-            qb = 2.0 * (fx * dx + fy * dy + fz * dz)
-            disc = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - tr2[k])
-            sq = math.sqrt(max(disc, 0.0))
-            t1 = max((-qb - sq) / (2.0 * qa), 0.0)
-            t2 = min((-qb + sq) / (2.0 * qa), 1.0)
-            tbuf[k] = (t2 - t1) * seg if (disc > 0.0 and t2 > t1) else 0.0
-        for k in range(n_threats):
-            total += tbuf[k]
-        return total
+        return segment_inside(ax, ay, az, bx, by, bz, tcx, tcy, tcz, tr2, tbuf)
     for j in range(j0, j1 + 1):
         for i in range(i0, i1 + 1):
             c = j * gnx + i
@@ -590,8 +672,7 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
     nseg = npts - 1
     n_threats = threats.shape[0]
     stamp = np.full(n_threats, -1, dtype=np.int64)
-    tcx, tcy, tcz = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy()
-    tr2 = threats[:, 3] * threats[:, 3]
+    tcx, tcy, tcz, tr2 = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy(), threats[:, 3] * threats[:, 3]
     tbuf = np.empty(n_threats)
     rows, cols = z.shape
     map_rows, map_cols = cmap.shape
@@ -670,8 +751,7 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
     n_threats = threats.shape[0]
     n_zones = zshape.shape[0]
     stamp = np.full(n_threats, -1, dtype=np.int64)
-    tcx, tcy, tcz = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy()
-    tr2 = threats[:, 3] * threats[:, 3]
+    tcx, tcy, tcz, tr2 = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy(), threats[:, 3] * threats[:, 3]
     tbuf = np.empty(n_threats)
     zbuf = np.empty(zvx.shape[0] + 2)
     rows, cols = z.shape

@@ -21,3 +21,17 @@ def sphere_interval(ax, ay, az, dx, dy, dz, qa, cx, cy, cz, r):  # pragma: no co
         return 0.0, 0.0
     sq = math.sqrt(disc)
     return max((-qb - sq) / (2.0 * qa), 0.0), min((-qb + sq) / (2.0 * qa), 1.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def sphere_length(ax, ay, az, dx, dy, dz, qa, seg, cx, cy, cz, r2):  # pragma: no cover - compiled
+    """Metres of the segment a + t·d (|d|² = qa > 0, |d| = seg) inside the sphere (c, r² = r2):
+    `sphere_interval`'s arithmetic without a branch (a loop over spheres vectorises), so its figure
+    is bit for bit (t2 − t1)·seg of that interval, or 0 (tested)."""
+    fx, fy, fz = ax - cx, ay - cy, az - cz
+    qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+    disc = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - r2)
+    sq = math.sqrt(max(disc, 0.0))
+    t1 = max((-qb - sq) / (2.0 * qa), 0.0)
+    t2 = min((-qb + sq) / (2.0 * qa), 1.0)
+    return (t2 - t1) * seg if (disc > 0.0 and t2 > t1) else 0.0

@@ -431,3 +431,48 @@ def test_set_in_costs_are_the_group_costs_of_the_hybrid_routes(zones) -> None:
             below = has_x & (want < bar)
             assert below.any() and np.array_equal(screened[below], want[below])
             assert (np.isinf(screened[~below]) | (screened[~below] >= bar[~below])).all()
+
+
+def test_compiled_evaluation_is_the_terms_summed_bit_for_bit(threat_problem) -> None:
+    """`evaluate_from` (compiled) gives F as the six `terms_from` terms summed in (5)'s order, bit for
+    bit, and feasibility as G's rule; its sums are numpy's pairwise summation for every length."""
+    from mission_planner.cost import _pairwise_sum
+
+    rng = np.random.default_rng(8)
+    for n in (*range(1, 140), 255, 256, 1000, 4097):
+        a = rng.random(n) * 10.0 ** rng.uniform(-3, 3, n)
+        assert _pairwise_sum(a, 0, n) == a.sum(), n
+    p = threat_problem
+    for nw, nd in ((5, 4), (40, 3), (150, 5)):
+        q = Problem(p.scenario, nw, nd)
+        swarm = q.lower + rng.random((30, nw, 3)) * (q.upper - q.lower)
+        mt = q.metrics(swarm)
+        t = q.terms_from(mt)
+        want = t["length"] + t["altitude"] + t["threat"] + t["collision"] + t["turn"] + t["slope"]
+        total, feasible = q.evaluate_from(mt)
+        assert np.array_equal(total, want)
+        assert np.array_equal(feasible, ~(q.violations_from(mt) > 0).any(axis=1))
+        assert feasible.any() or not feasible.all()
+
+
+def test_the_branch_free_sphere_length_is_the_sphere_interval_bit_for_bit() -> None:
+    """`geometry.sphere_length` (what the cost's loops over every sphere use) is (t2 − t1)·|d| of
+    `geometry.sphere_interval` (the checker's), or 0, bit for bit: misses, grazes, segments ending
+    inside, through the centre, wholly inside."""
+    from mission_planner.geometry import sphere_interval, sphere_length
+
+    rng = np.random.default_rng(13)
+    hits = 0
+    for _ in range(20000):
+        a = rng.uniform(-3000, 3000, 3)
+        d = rng.uniform(-3000, 3000, 3) * rng.choice([1e-3, 1.0])
+        c = rng.uniform(-2000, 2000, 3)
+        r = float(rng.uniform(1.0, 2500.0))
+        qa = float(d @ d)
+        seg = math.sqrt(qa)
+        t1, t2 = sphere_interval(*a, *d, qa, *c, r)
+        want = (t2 - t1) * seg if t2 > t1 else 0.0
+        got = sphere_length(*a, *d, qa, seg, *c, r * r)
+        assert got == want
+        hits += want > 0
+    assert 1000 < hits < 19000

@@ -51,10 +51,11 @@ from mission_planner.cost import (
     PE,
     SegmentMetrics,
     group_slices,
+    leg_under,
     reuse_from,
     reuse_known,
     segment_inside,
-    segment_under,
+    threat_arrays,
 )
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 from mission_planner.optimizers.params import check_params
@@ -378,19 +379,22 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     f_Cslope already do). Shape (Nw, 3)."""
     out = np.empty((problem.n_waypoints, 3))
     zones = problem.zones
-    _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, problem.threats,
+    _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, *threat_arrays(problem.threats),
                   problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_max,
                   problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args,
-                  *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
+                  problem.ground_max, *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min, z_max, max_turn, phi_min,
-                  phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zshape, zinc, zfloor, zceil, zcircle, zbbox,
-                  zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
+def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_max, max_turn,
+                  phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zmax, zshape, zinc, zfloor, zceil,
+                  zcircle, zbbox, zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
     n_zones = zshape.shape[0]
+    tbuf = np.empty(tcx.shape[0])
+    rows, cols = z.shape
+    zf = z.ravel()
     px, py, pz = start[0], start[1], start[2]
     qx, qy = 0.0, 0.0  # heading of the previous segment (horizontal)
     have_heading = False
@@ -428,14 +432,15 @@ def _astar_kernel(cands, start, goal, threats, threat_norm, nd, clearance, z_min
                     f += pen
             if f >= best:  # the remaining terms are ≥ 0: this candidate cannot win
                 continue
-            inside = segment_inside(px, py, pz, nx, ny, nz, threats)
-            under = segment_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+            inside = segment_inside(px, py, pz, nx, ny, nz, tcx, tcy, tcz, tr2, tbuf)
+            under = leg_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols, zmax)
             if n_zones > 0:  # no-fly / keep-in zones count as threats (cost.Problem)
                 inside += segment_penetration(px, py, pz, nx, ny, nz, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                                               zstart, zvx, zvy, zbuf)
             if last:
-                inside += segment_inside(nx, ny, nz, tx, ty, tz, threats)
-                under += segment_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, z)
+                inside += segment_inside(nx, ny, nz, tx, ty, tz, tcx, tcy, tcz, tr2, tbuf)
+                under += leg_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+                                   zmax)
                 if n_zones > 0:
                     inside += segment_penetration(nx, ny, nz, tx, ty, tz, zshape, zinc, zfloor, zceil, zcircle,
                                                   zbbox, zstart, zvx, zvy, zbuf)
