@@ -11,11 +11,12 @@ tile's SW→NE crossing):
   tile, not its detail), and four such tiles read as one mosaic (7201², the `[terrain] dem` list);
 - route length 5 → 200 km on the 4-tile mosaic (start and goal on its diagonal, about its centre).
 
-Each point runs `python -c` in a child process: load the scenario (DEM read, frame→pixel map,
-the cost's DEM copy), build the `Problem`, run DCA*PSO for `iterations` with seed 0 (the numba kernels
-load from their cache first), and report the run's wall time and the process's peak resident memory
-(`ru_maxrss`). The resampled DEMs are written under `--work` (default: a temporary directory), never in
-the repository. Prints a table per axis and, with matplotlib, draws one PNG per axis into `--out`.
+Each point runs `python -c` in `--repeats` child processes (the best run time, the largest peak): load
+the scenario (DEM read, frame→pixel map, the cost's DEM copy), build the `Problem`, run DCA*PSO for
+`iterations` with seed 0 (the numba kernels load from their cache first), and report the run's wall
+time and the process's peak resident memory (`ru_maxrss`). The resampled DEMs are written under
+`--work` (default: a temporary directory), never in the repository. Prints a table per axis and, with
+matplotlib, draws one PNG per axis into `--out`.
 Target (issue "Speed"): peak memory for the 4-tile 1″ mosaic ≤ 1 GB.
 """
 
@@ -142,6 +143,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--axes", default="waypoints,particles,threats,dem,length")
     ap.add_argument("--iterations", type=int, default=30)
+    ap.add_argument("--repeats", type=int, default=3, help="processes per point: the best run time, the largest peak")
     ap.add_argument("--out", default=str(ROOT / "docs" / "performance"))
     ap.add_argument("--work", default=None, help="where the resampled 1″ DEMs are written (default: a temp dir)")
     ap.add_argument("--json", default=None, help="also write every point here")
@@ -184,7 +186,10 @@ def main() -> None:
             spec = {"scenario": scenario(dem, bounds, cfg["threats"], cfg["waypoints"], length),
                     "path": str(work / "scaling.toml"), "waypoints": cfg["waypoints"], "particles": cfg["particles"],
                     "iterations": args.iterations}
-            r = run_point(spec)
+            runs = [run_point(spec) for _ in range(args.repeats)]
+            r = next((x for x in runs if "error" in x), None) or dict(
+                min(runs, key=lambda x: x["run_s"]), peak_mb=max(x["peak_mb"] for x in runs),
+                load_s=min(x["load_s"] for x in runs))
             r["value"] = value
             rows.append(r)
             if "error" in r:
