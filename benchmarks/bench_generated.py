@@ -56,14 +56,15 @@ def length(points_xyz: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points_xyz, axis=0), axis=1).sum())
 
 
-def run_one(seed: int, workdir: Path, ending: str, time_limit: float, restarts: int | None = None) -> dict:
+def run_one(seed: int, workdir: Path, ending: str, time_limit: float, restarts: int | None = None,
+            jobs: int = 1) -> dict:
     gen = generate(seed)
     path = workdir / f"generated-{seed}.toml"
     path.write_text(to_toml(gen))
     report = workdir / f"generated-{seed}.json"
     env = dict(os.environ, NUMBA_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "mission_planner", "plan", str(path), "-o", str(workdir / f"generated-{seed}.plan"),
-           "--ending", ending, "--report", str(report), "--jobs", "1",
+           "--ending", ending, "--report", str(report), "--jobs", str(jobs),
            *([] if restarts is None else ["--restarts", str(restarts)])]
     t = time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=time_limit)
@@ -90,19 +91,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=24, help="scenarios (default 24)")
     parser.add_argument("--first-seed", type=int, default=1000, help="first scenario seed (default 1000)")
+    parser.add_argument("--seed-list", help="comma-separated seeds instead of --first-seed / --seeds")
     parser.add_argument("--ending", choices=["loiter", "rtl", "land"], default="loiter")
     parser.add_argument("--time-limit", type=float, default=300.0,
                         help="per plan, s (a plan past it counts as not flyable)")
     parser.add_argument("--restarts", type=int, default=None,
                         help="plan --restarts (default: plan's own, anytime planning on; 0: one run)")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="plan --jobs (default 1: one core; N: N threads, restarts N at a time)")
     parser.add_argument("--out", type=Path, help="CSV, one row per scenario")
     args = parser.parse_args()
     print(f"DEMs: {', '.join(Path(d).name for d in available_dems())}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-generated-") as tmp:
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
+        seeds = ([int(v) for v in args.seed_list.split(",")] if args.seed_list
+                 else range(args.first_seed, args.first_seed + args.seeds))
+        for seed in seeds:
             try:
-                row = run_one(seed, Path(tmp), args.ending, args.time_limit, args.restarts)
+                row = run_one(seed, Path(tmp), args.ending, args.time_limit, args.restarts, args.jobs)
             except subprocess.TimeoutExpired:
                 row = {"seed": seed, "exit": "timeout", "seconds": args.time_limit}
             rows.append(row)

@@ -401,45 +401,122 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     the scenario's algorithm) with the paper's objective; only the seed and the budget change. The same seed
     gives the same route wherever no run is cut short by the time limit. The report's "anytime" says what was
     done; `restarts` 0 (or a time limit of 0) is one run, as before. `progress(k, seed, iterations)` is told
-    of each run after the first."""
+    of each run after the first.
+
+    With `jobs` ≥ 2 the first run measures its swarm on that many threads; the restarts, if any, then run
+    side by side, one per process (`_parallel_restarts`), and are taken in seed order: the route chosen is the
+    one a single core would choose (the first flyable run), found sooner."""
     import time as _time
 
     pl = scenario.planner
     limit = pl.time_limit_s if time_limit_s is None else time_limit_s
     most = pl.restarts if restarts is None else restarts
+    jobs = int(kwargs.get("jobs") or 1)
     t0 = _time.monotonic()
     runs: list[dict] = []
     best, chosen = None, 0  # the first run with the fewest violations (a flyable one has none), its number
-    k = 0
-    while True:
+
+    def run_of(k: int):
         iterations = int(round(pl.iterations * min(4.0, ANYTIME_GROWTH ** k)))
-        run = scenario.with_planner(seed=pl.seed + k * ANYTIME_SEED_STEP, iterations=iterations)
-        if k and progress is not None:
-            progress(k, run.planner.seed, iterations)
-        t = _time.monotonic()
-        planned = plan_route(run, **kwargs)
-        last_s = _time.monotonic() - t
-        runs.append({"run": k + 1, "seed": run.planner.seed, "iterations": iterations,
+        return scenario.with_planner(seed=pl.seed + k * ANYTIME_SEED_STEP, iterations=iterations)
+
+    def record(k: int, planned: PlanResult, seconds: float) -> None:
+        nonlocal best, chosen
+        run = run_of(k)
+        runs.append({"run": k + 1, "seed": run.planner.seed, "iterations": run.planner.iterations,
                      "flyable": bool(planned.feasible), "violations": _violations(planned),
-                     "seconds": round(last_s, 2)})
+                     "seconds": round(seconds, 2)})
         if best is None or runs[-1]["violations"] < runs[chosen - 1]["violations"]:
             best, chosen = planned, k + 1
-        if planned.feasible:
-            break
-        if k >= most or _time.monotonic() - t0 + last_s * ANYTIME_GROWTH > limit:
-            break
-        k += 1
+
+    t = _time.monotonic()
+    planned = plan_route(run_of(0), **kwargs)
+    first_s = _time.monotonic() - t
+    record(0, planned, first_s)
+    parallel = 0
+    if not planned.feasible and most > 0:
+        if jobs >= 2 and most >= 2:
+            parallel = min(jobs, most)
+
+            def fits(k: int) -> bool:  # run k's expected time (the first run's, grown as its iterations) fits
+                return _time.monotonic() - t0 + first_s * min(4.0, ANYTIME_GROWTH ** k) <= limit
+
+            for k, planned, seconds in _parallel_restarts(run_of, kwargs, most, parallel, fits, progress):
+                record(k, planned, seconds)
+                if planned.feasible:
+                    break
+        else:
+            k, last_s = 1, first_s
+            while k <= most and _time.monotonic() - t0 + last_s * ANYTIME_GROWTH <= limit:
+                run = run_of(k)
+                if progress is not None:
+                    progress(k, run.planner.seed, run.planner.iterations)
+                t = _time.monotonic()
+                planned = plan_route(run, **kwargs)
+                last_s = _time.monotonic() - t
+                record(k, planned, last_s)
+                if planned.feasible:
+                    break
+                k += 1
     total = round(_time.monotonic() - t0, 2)
     stopped = ("a flyable route" if best.feasible else
                f"{len(runs)} runs, the most allowed" if len(runs) > most else f"the time limit ({limit:g} s)")
     best.report["anytime"] = {"runs": runs, "time_limit_s": limit, "restarts": most, "seconds": total,
-                              "stopped_by": stopped, "chosen_run": chosen}
+                              "stopped_by": stopped, "chosen_run": chosen, "parallel_restarts": parallel}
     if len(runs) > 1:
+        side = f", restarts {parallel} at a time" if parallel else ""
         best.notes.append(
             f"anytime planning: {len(runs)} runs in {total:g} s (seeds {', '.join(str(r['seed']) for r in runs)}; "
-            f"iterations up to {runs[-1]['iterations']}); stopped by {stopped}"
+            f"iterations up to {runs[-1]['iterations']}{side}); stopped by {stopped}"
             + ("" if best.feasible else "; none flyable, the run with the fewest violations is reported"))
     return best
+
+
+_RESTART_JOB: dict = {}  # what a forked restart process runs (set before the fork, read in the child)
+
+
+def _restart_child(k: int):
+    """One anytime restart in a forked process: (k, its PlanResult, its wall time)."""
+    import time as _time
+
+    t = _time.monotonic()
+    planned = plan_route(_RESTART_JOB["run_of"](k), **_RESTART_JOB["kwargs"])
+    return k, planned, _time.monotonic() - t
+
+
+def _parallel_restarts(run_of, kwargs: dict, most: int, workers: int, fits, progress):
+    """Yields (k, PlanResult, seconds) for restarts k = 1, 2, … in order, run `workers` at a time in forked
+    processes (each on one thread: the scenario, its DEM and the compiled kernels are shared copy-on-write).
+    A restart is started while a worker is free and `fits(k)`; the rest are stopped when the caller stops
+    reading (the first flyable run)."""
+    import multiprocessing as mp
+
+    _RESTART_JOB.update(run_of=run_of, kwargs=dict(kwargs, jobs=1, callback=None))
+    pool = mp.get_context("fork").Pool(processes=workers)
+    try:
+        pending: dict[int, object] = {}
+        next_k = 1
+
+        def submit() -> None:
+            nonlocal next_k
+            while len(pending) < workers and next_k <= most and fits(next_k):
+                run = run_of(next_k)
+                if progress is not None:
+                    progress(next_k, run.planner.seed, run.planner.iterations)
+                pending[next_k] = pool.apply_async(_restart_child, (next_k,))
+                next_k += 1
+
+        submit()
+        k = 1
+        while k in pending:
+            _, planned, seconds = pending.pop(k).get()
+            yield k, planned, seconds
+            k += 1
+            submit()
+    finally:
+        pool.terminate()
+        pool.join()
+        _RESTART_JOB.clear()
 
 
 def _violations(planned: PlanResult) -> int:

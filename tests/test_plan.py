@@ -142,6 +142,14 @@ def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_pa
     first = out.read_bytes()
     res, out, _ = _plan(tmp_path, *small)
     assert res.exit_code == 0 and out.read_bytes() == first
+    # The restarts side by side (forked processes, two at a time) or one after the other on one core: the
+    # same runs, the same chosen route.
+    for jobs, parallel in (("2", 2), ("1", 0)):
+        res, out, report = _plan(tmp_path, *small, "--jobs", jobs)
+        anytime = json.loads(report.read_text())["anytime"]
+        assert res.exit_code == 0 and out.read_bytes() == first, (jobs, res.output)
+        assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(3, False), (7922, False), (15841, True)]
+        assert anytime["parallel_restarts"] == parallel
     # switched off: the first run alone, not flyable, nothing written
     res, out, report = _plan(tmp_path / "off" if (tmp_path / "off").mkdir() is None else tmp_path, *small,
                              "--restarts", "0")
