@@ -6,6 +6,7 @@ initial swarm and a success rate over seeds (not an exact path), and the vectori
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -247,3 +248,31 @@ def test_a_time_budget_ends_a_run_and_bad_budgets_are_refused(problem):
     for bad in ({"max_evaluations": 0}, {"max_time_s": float("nan")}, {"max_evaluations": True}):
         with pytest.raises(ParameterError, match=next(iter(bad))):
             run_optimizer("pso", problem, 1, 5, M, **bad)
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_baselines_compare_feasibility_first_as_an_option(problem, name, monkeypatch):
+    """`feasibility_first=true` (off by default, the paper's baselines): every score the algorithm compares
+    is `rank` (F + Pe where infeasible), so a feasible route beats an infeasible one of lower F in its
+    pbest, selection and competitions too, not only in gbest; F and the reports are unchanged. Off, the
+    run is the same as without the option."""
+    from mission_planner.optimizers import base
+
+    seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    real = base.Tracker.evaluate
+
+    def spy(self, routes):
+        scores, feasible = real(self, routes)
+        seen.append((scores.copy(), *self.problem.evaluate(routes)))  # (the algorithm may write into scores)
+        return scores, feasible
+
+    monkeypatch.setattr(base.Tracker, "evaluate", spy)
+    on = run_optimizer(name, problem, seed=4, iterations=8, particles=24, feasibility_first=True)
+    assert seen and all(np.array_equal(s, base.rank(f, ok)) for s, f, ok in seen)
+    assert any((~ok).any() for _, _, ok in seen)  # the ranking had infeasible routes to push back
+    assert math.isclose(on.cost, float(problem.evaluate(on.route[None])[0][0]))
+    seen.clear()
+    off = run_optimizer(name, problem, seed=4, iterations=8, particles=24)
+    assert all(np.array_equal(s, f) for s, f, _ in seen)
+    explicit = run_optimizer(name, problem, seed=4, iterations=8, particles=24, feasibility_first=False)
+    assert np.array_equal(off.route, explicit.route) and off.cost == explicit.cost

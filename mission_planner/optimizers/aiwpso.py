@@ -33,7 +33,8 @@ class AIWPSO:
     """PSO whose inertia weight follows the swarm's success percentage (Nickabadi et al. 2011)."""
 
     name = "aiwpso"
-    defaults: dict[str, Any] = {"w_min": 0.0, "w_max": 1.0, "c1": 1.5, "c2": 1.5, "vmax_frac": 0.2,
+    defaults: dict[str, Any] = {"feasibility_first": False,
+                                "w_min": 0.0, "w_max": 1.0, "c1": 1.5, "c2": 1.5, "vmax_frac": 0.2,
                                 "sigma_start": 1.0, "sigma_end": 0.1}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

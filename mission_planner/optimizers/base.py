@@ -70,8 +70,11 @@ class Tracker:
     """
 
     def __init__(self, problem, algorithm: str, seed: int | None, params: dict[str, Any],
-                 feasibility_first: bool = True, termination: Termination | None = None):
+                 feasibility_first: bool = True, termination: Termination | None = None, rank_scores: bool = False):
         self.problem = problem
+        # `evaluate` hands the optimizer `rank` (F + Pe where infeasible) instead of F: every comparison it
+        # makes (pbest, selection, competitions) is then feasibility first (the baselines' option).
+        self.rank_scores = rank_scores
         self.termination = termination
         self.stopped_by = "iterations"
         self.feasibility_first = feasibility_first
@@ -87,11 +90,12 @@ class Tracker:
         self._t0 = time.perf_counter()
 
     def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Total cost and feasibility of a swarm (counts evaluations, updates gbest)."""
+        """Total cost and feasibility of a swarm (counts evaluations, updates gbest); with `rank_scores`
+        the scores returned are `rank` (feasibility first), gbest and the reports keep F."""
         costs, feasible = self.problem.evaluate(routes)
         self.evaluations += len(routes)
         self.offer(routes, costs, feasible)
-        return costs, feasible
+        return (rank(costs, feasible) if self.rank_scores else costs), feasible
 
     def offer(self, routes: np.ndarray, costs: np.ndarray, feasible: np.ndarray) -> None:
         """Take the best of already evaluated routes as gbest if it beats the current one.

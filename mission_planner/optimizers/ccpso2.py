@@ -49,13 +49,13 @@ class CCPSO2:
     """Cooperative coevolution PSO with random grouping and Cauchy/Gaussian sampling (Li & Yao 2012)."""
 
     name = "ccpso2"
-    defaults: dict[str, Any] = {"p": 0.5, "group_sizes": [2, 5, 10, 20, 50, 100]}
+    defaults: dict[str, Any] = {"feasibility_first": False, "p": 0.5, "group_sizes": [2, 5, 10, 20, 50, 100]}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p, termination=termination)
+        tr = Tracker(problem, self.name, seed, p, termination=termination, rank_scores=p["feasibility_first"])
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         sizes = usable_group_sizes(p["group_sizes"], nw)

@@ -32,7 +32,7 @@ class CSO:
     """Competitive swarm optimizer: pairwise competitions, losers learn from winners (Cheng & Jin 2015)."""
 
     name = "cso"
-    defaults: dict[str, Any] = {"phi": 0.15}
+    defaults: dict[str, Any] = {"feasibility_first": False, "phi": 0.15}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:
@@ -40,7 +40,7 @@ class CSO:
         p = check_params(self.name, self.defaults, params)
         if particles < 2:
             raise ValueError(f"cso: needs at least 2 particles (got {particles})")
-        tr = Tracker(problem, self.name, seed, p, termination=termination)
+        tr = Tracker(problem, self.name, seed, p, termination=termination, rank_scores=p["feasibility_first"])
         x = problem.initial_swarm(particles, rng)
         m = len(x)
         half = m // 2

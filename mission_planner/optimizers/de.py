@@ -39,7 +39,7 @@ class DE:
     """DE/rand/1/bin (Storn & Price 1997)."""
 
     name = "de"
-    defaults: dict[str, Any] = {"F": 0.4, "Cr": 0.9}
+    defaults: dict[str, Any] = {"feasibility_first": False, "F": 0.4, "Cr": 0.9}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:
@@ -47,7 +47,7 @@ class DE:
         p = check_params(self.name, self.defaults, params)
         if particles < 4:
             raise ValueError(f"de: needs at least 4 particles (got {particles})")
-        tr = Tracker(problem, self.name, seed, p, termination=termination)
+        tr = Tracker(problem, self.name, seed, p, termination=termination, rank_scores=p["feasibility_first"])
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         dim = 3 * nw

@@ -52,7 +52,8 @@ class DMSPSO:
     """Dynamic multi-swarm PSO: randomly regrouped sub-swarms of 3 (Liang & Suganthan 2005)."""
 
     name = "dmspso"
-    defaults: dict[str, Any] = {"w": 0.729, "c1": 1.49445, "c2": 1.49445, "subswarm": 3, "regroup": 5,
+    defaults: dict[str, Any] = {"feasibility_first": False,
+                                "w": 0.729, "c1": 1.49445, "c2": 1.49445, "subswarm": 3, "regroup": 5,
                                 "global_frac": 0.1, "vmax_frac": 0.2}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

@@ -45,7 +45,8 @@ def start_swarm(problem, rng: np.random.Generator, name: str, seed, params: dict
                 termination=None):
     """What every PSO variant does first: its Tracker, velocity limit, the paper's initial swarm (36)–(37)
     evaluated as iteration 0, zero velocities and pbest = x. Returns (tr, vmax, x, v, pbest, f_pbest)."""
-    tr = Tracker(problem, name, seed, params, termination=termination)
+    tr = Tracker(problem, name, seed, params, termination=termination,
+                 rank_scores=bool(params.get("feasibility_first", False)))
     vmax = velocity_limit(problem, params["vmax_frac"])
     x = problem.initial_swarm(particles, rng)
     f_x, _ = tr.evaluate(x)

@@ -34,7 +34,7 @@ class PSO:
     """Global-best PSO with constriction coefficients (Kennedy & Eberhart 1995; Clerc & Kennedy 2002)."""
 
     name = "pso"
-    defaults: dict[str, Any] = {"w": 0.7298, "c1": 1.4960, "c2": 1.4960, "vmax_frac": 0.2}
+    defaults: dict[str, Any] = {"feasibility_first": False, "w": 0.7298, "c1": 1.4960, "c2": 1.4960, "vmax_frac": 0.2}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:

@@ -34,7 +34,8 @@ class PSOPC:
     """PSO with passive congregation (He et al. 2004)."""
 
     name = "psopc"
-    defaults: dict[str, Any] = {"w_start": 0.9, "w_end": 0.7, "c1": 0.5, "c2": 0.5, "c3_min": 0.4, "c3_max": 0.6,
+    defaults: dict[str, Any] = {"feasibility_first": False,
+                                "w_start": 0.9, "w_end": 0.7, "c1": 0.5, "c2": 0.5, "c3_min": 0.4, "c3_max": 0.6,
                                 "vmax_frac": 0.2}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,

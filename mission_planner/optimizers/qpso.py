@@ -33,13 +33,13 @@ class QPSO:
     """Quantum-behaved PSO with mean-best position and a linearly decreasing β (Sun et al. 2004)."""
 
     name = "qpso"
-    defaults: dict[str, Any] = {"beta_start": 0.7, "beta_end": 0.3}
+    defaults: dict[str, Any] = {"feasibility_first": False, "beta_start": 0.7, "beta_end": 0.3}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p, termination=termination)
+        tr = Tracker(problem, self.name, seed, p, termination=termination, rank_scores=p["feasibility_first"])
         x = problem.initial_swarm(particles, rng)
         f_x, _ = tr.evaluate(x)
         pbest, f_pbest = x.copy(), f_x.copy()

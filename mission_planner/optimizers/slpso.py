@@ -39,13 +39,13 @@ class SLPSO:
     """Social learning PSO: the worse learn from the better and from the mean (Cheng & Jin 2015)."""
 
     name = "slpso"
-    defaults: dict[str, Any] = {"alpha": 0.5, "beta": 0.01, "m_base": 100}
+    defaults: dict[str, Any] = {"feasibility_first": False, "alpha": 0.5, "beta": 0.01, "m_base": 100}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params: Any) -> OptimizerResult:
         """Run `iterations` iterations of `particles` particles; randomness only from `rng`."""
         p = check_params(self.name, self.defaults, params)
-        tr = Tracker(problem, self.name, seed, p, termination=termination)
+        tr = Tracker(problem, self.name, seed, p, termination=termination, rank_scores=p["feasibility_first"])
         x = problem.initial_swarm(particles, rng)
         m, nw, _ = x.shape
         n = 3 * nw
