@@ -435,7 +435,7 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     record(0, planned, first_s)
     parallel = 0
     if not planned.feasible and most > 0:
-        if jobs >= 2 and most >= 2:
+        if jobs >= 2 and most >= 2 and _can_fork():
             parallel = min(jobs, most)
 
             def fits(k: int) -> bool:  # run k's expected time (the first run's, grown as its iterations) fits
@@ -470,6 +470,14 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
             f"iterations up to {runs[-1]['iterations']}{side}); stopped by {stopped}"
             + ("" if best.feasible else "; none flyable, the run with the fewest violations is reported"))
     return best
+
+
+def _can_fork() -> bool:
+    """Restarts run side by side in forked processes (the scenario shared copy-on-write); where the platform
+    has no fork (Windows) they run one after the other."""
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods()
 
 
 _RESTART_JOB: dict = {}  # what a forked restart process runs (set before the fork, read in the child)
