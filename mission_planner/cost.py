@@ -160,20 +160,9 @@ class Problem:
         return self.terms_from(self.metrics(routes))
 
     def terms_from(self, mt: SegmentMetrics) -> dict[str, np.ndarray]:
-        """The six terms from precomputed segment metrics."""
-        nw = mt.turn_bad.shape[1]
-        nseg = nw + 1
-        u = mt.under.sum(axis=1)
-        a = mt.turn_bad.sum(axis=1)
-        b = mt.slope_bad.sum(axis=1)
-        return {
-            "length": mt.length.sum(axis=1) / self.direct_m,  # (7)
-            "altitude": ((mt.altitude - self.z_min) / (self.z_max - self.z_min)).mean(axis=1),  # (9)
-            "threat": np.clip(mt.inside.sum(axis=1) / self.threat_norm, 0.0, 1.0),  # (11)
-            "collision": np.where(u > 0, PE + u / self.divisions, 0.0),  # (13)
-            "turn": np.where(a > 0, PE + a / nw, 0.0),  # (14)–(15)
-            "slope": np.where(b > 0, PE + b / nseg, 0.0),  # (16)–(17)
-        }
+        """The six terms of F (in TERMS order) from precomputed segment metrics (`_evaluate_kernel`)."""
+        terms = self._evaluated(mt)[0]
+        return {name: terms[:, k] for k, name in enumerate(TERMS)}
 
     def violations_from(self, mt: SegmentMetrics) -> np.ndarray:
         """G (m, 4) in the order of CONSTRAINTS, each ≥ 0."""
@@ -182,15 +171,19 @@ class Problem:
 
     def evaluate_from(self, mt: SegmentMetrics) -> tuple[np.ndarray, np.ndarray]:
         """F (5) and feasibility (every constraint of G at 0) from precomputed segment metrics: the one
-        place the feasibility rule is written. Compiled (`_evaluate_kernel`): bit for bit
-        `terms_from`'s terms summed in (5)'s order, the sums as numpy's pairwise summation makes them."""
+        place the terms and the feasibility rule are written (`_evaluate_kernel`)."""
+        return self._evaluated(mt)[1:]
+
+    def _evaluated(self, mt: SegmentMetrics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(terms (m, 6), F (m,), feasible (m,)) in one compiled pass."""
         m = mt.length.shape[0]
+        terms = np.empty((m, len(TERMS)))
         total = np.empty(m)
         feasible = np.empty(m, dtype=np.bool_)
         _evaluate_kernel(mt.length, mt.altitude, mt.inside, mt.under, mt.slope_bad, mt.turn_bad, self.direct_m,
-                         self.z_min, self.z_max - self.z_min, self.threat_norm, float(self.divisions), PE, total,
-                         feasible)
-        return total, feasible
+                         self.z_min, self.z_max - self.z_min, self.threat_norm, float(self.divisions), PE, terms,
+                         total, feasible)
+        return terms, total, feasible
 
     def evaluate(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (5) and feasibility (SPEC §3: no collision, turn or slope penalty, J_threat = 0)."""
@@ -423,9 +416,12 @@ def _pairwise_sum(a, lo, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _evaluate_kernel(length, alt, inside, under, slope, turn, direct_m, z_min, zr, threat_norm, nd, pe, total,
+def _evaluate_kernel(length, alt, inside, under, slope, turn, direct_m, z_min, zr, threat_norm, nd, pe, terms, total,
                      feasible):  # pragma: no cover - compiled
-    """`Problem.evaluate_from` per route: the six terms of `terms_from` and their sum in (5)'s order."""
+    """Per route, the six terms of F in TERMS order — (7) length / |T − S|, (9) the mean of the segments'
+    normalised mean altitudes, (11) J_threat clipped to [0, 1], (13)–(17) the collision, turn and slope
+    penalties — their sum in (5)'s order and feasibility (every constraint of G at 0). The sums are
+    numpy's pairwise summation (`_pairwise_sum`), so the figures are those of numpy's reductions."""
     m, nseg = length.shape
     nw = turn.shape[1]
     buf = np.empty(nseg)
@@ -447,8 +443,19 @@ def _evaluate_kernel(length, alt, inside, under, slope, turn, direct_m, z_min, z
         t_col = pe + u / nd if u > 0 else 0.0
         t_turn = pe + a / nw if a > 0 else 0.0
         t_slope = pe + b / nseg if b > 0 else 0.0
+        terms[p, 0], terms[p, 1], terms[p, 2] = t_len, t_alt, t_threat
+        terms[p, 3], terms[p, 4], terms[p, 5] = t_col, t_turn, t_slope
         total[p] = t_len + t_alt + t_threat + t_col + t_turn + t_slope
         feasible[p] = not (u > 0 or a > 0 or b > 0 or metres_in > 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def group_window(j, b, nw):  # pragma: no cover - compiled
+    """Group j of groups of b waypoints (SPEC §4): its waypoints first..last (1-based route points,
+    first = j·b + 1) and its window, route points lo = max(first − 2, 0) .. hi = min(last + 2, Nw + 1)."""
+    first = j * b + 1
+    last = min(first + b - 1, nw)
+    return first, last, max(first - 2, 0), min(last + 2, nw + 1)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -480,10 +487,7 @@ def _group_kernel(length, alt, inside, under, slope, turn, b, direct_m, z_min, z
     zr = z_max - z_min
     for p in range(m):
         for j in range(g):
-            first = j * b + 1
-            last = min(first + b - 1, nw)
-            lo = max(first - 2, 0)
-            hi = min(last + 2, nw + 1)
+            first, last, lo, hi = group_window(j, b, nw)
             sl = 0.0
             sa = 0.0
             st = 0.0
@@ -774,10 +778,7 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
         br = 0 if one_base else r
         for mi in range(members.shape[0]):
             j = members[mi]
-            first = j * b + 1
-            last = min(first + b - 1, nw)
-            lo = max(first - 2, 0)
-            hi = min(last + 2, nw + 1)
+            first, last, lo, hi = group_window(j, b, nw)
             any_x = False
             for k in range(lo, hi + 1):
                 if k == 0 or k == nw + 1:

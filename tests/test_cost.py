@@ -434,8 +434,9 @@ def test_set_in_costs_are_the_group_costs_of_the_hybrid_routes(zones) -> None:
 
 
 def test_compiled_evaluation_is_the_terms_summed_bit_for_bit(threat_problem) -> None:
-    """`evaluate_from` (compiled) gives F as the six `terms_from` terms summed in (5)'s order, bit for
-    bit, and feasibility as G's rule; its sums are numpy's pairwise summation for every length."""
+    """The compiled terms (`terms_from`) are (7)–(17) as numpy computes them, bit for bit; `evaluate_from`
+    gives F as those six summed in (5)'s order and feasibility as G's rule; its sums are numpy's
+    pairwise summation for every length."""
     from mission_planner.cost import _pairwise_sum
 
     rng = np.random.default_rng(8)
@@ -447,8 +448,17 @@ def test_compiled_evaluation_is_the_terms_summed_bit_for_bit(threat_problem) -> 
         q = Problem(p.scenario, nw, nd)
         swarm = q.lower + rng.random((30, nw, 3)) * (q.upper - q.lower)
         mt = q.metrics(swarm)
+        u, a, b = mt.under.sum(axis=1), mt.turn_bad.sum(axis=1), mt.slope_bad.sum(axis=1)
+        ref = {"length": mt.length.sum(axis=1) / q.direct_m,
+               "altitude": ((mt.altitude - q.z_min) / (q.z_max - q.z_min)).mean(axis=1),
+               "threat": np.clip(mt.inside.sum(axis=1) / q.threat_norm, 0.0, 1.0),
+               "collision": np.where(u > 0, PE + u / q.divisions, 0.0),
+               "turn": np.where(a > 0, PE + a / nw, 0.0),
+               "slope": np.where(b > 0, PE + b / (nw + 1), 0.0)}
         t = q.terms_from(mt)
-        want = t["length"] + t["altitude"] + t["threat"] + t["collision"] + t["turn"] + t["slope"]
+        for name in TERMS:
+            assert np.array_equal(t[name], ref[name]), name
+        want = ref["length"] + ref["altitude"] + ref["threat"] + ref["collision"] + ref["turn"] + ref["slope"]
         total, feasible = q.evaluate_from(mt)
         assert np.array_equal(total, want)
         assert np.array_equal(feasible, ~(q.violations_from(mt) > 0).any(axis=1))

@@ -208,10 +208,7 @@ class _Groups:
         a, b = src[:, :-1], src[:, 1:]
         junction = (a >= 0) & (b >= 0) & (a != b)
         if junction.any():
-            period = _period(slices)
-            phase_of = np.empty(nw, dtype=np.intp)
-            for j, sl in enumerate(slices):
-                phase_of[sl] = j % period
+            phase_of = _group_of(slices, nw) % _period(slices)
             seg = np.arange(nw + 1)
             x_side = np.clip(np.where(a == 1, seg - 1, seg), 0, nw - 1)  # the waypoint that came from x
             rows = np.broadcast_to(np.arange(m)[:, None], x_side.shape)
