@@ -113,16 +113,17 @@ def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict
     from mission_planner.scenario import load_scenario
 
     scen, mission = load_scenario(scenario), read_mission(plan)
-    parm = plan.parent / "flight" / "vehicle.parm"  # what fly set on the SITL: predict with it
-    params = {ln.split()[0]: float(ln.split()[1]) for ln in parm.read_text().splitlines()
-              if ln.strip() and not ln.startswith("#")} if parm.exists() else None
     model = FlightModel.for_mission(scen, mission)
-    model.autopilot_params = params
+    model.autopilot_params = flown_params(plan.parent / "flight")
     report = check_mission(scen, mission, model, failsafe=False)
     if report.predicted is None:
         return
     row["predicted_min_clearance_m"] = report.predicted["min_clearance_m"]
-    predicted = {r["leg"]: r["min_clearance_m"] for r in report.predicted["legs"] if r["min_clearance_m"] is not None}
+    # validate numbers legs by the autopilot's seq: ArduPilot's seq 0 is home (item k is seq k + 1), PX4's
+    # is the first item
+    shift = 0 if model.firmware == "px4" else 1
+    predicted = {r["item"] + shift: r["min_clearance_m"] for r in report.predicted["legs"]
+                 if r["min_clearance_m"] is not None and r.get("item") is not None}
     flown = {leg["to_seq"]: leg["min_clearance_m"] for leg in flown_legs if leg.get("min_clearance_m") is not None}
     both = sorted(set(predicted) & set(flown))
     if not both:
@@ -134,6 +135,27 @@ def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict
     row["legs_compared"] = len(both)
     row["leg_abs_diff_median_m"] = round(statistics.median(per_leg), 1)
     row["leg_abs_diff_max_m"] = round(max(per_leg), 1)
+
+
+def flown_params(flight: Path) -> dict[str, float] | None:
+    """The parameters `fly` set on the SITL (ArduPlane's vehicle.parm `NAME VALUE` lines, PX4's
+    vehicle.params `param set NAME VALUE`): the prediction flies with them."""
+    for name in ("vehicle.parm", "vehicle.params"):
+        path = flight / name
+        if path.exists():
+            out = {}
+            for ln in path.read_text().splitlines():
+                words = ln.split()
+                if not words or words[0].startswith("#"):
+                    continue
+                if words[0] == "param" and len(words) >= 4:
+                    words = words[2:]
+                try:
+                    out[words[0]] = float(words[1])
+                except (IndexError, ValueError):
+                    continue
+            return out
+    return None
 
 
 def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:

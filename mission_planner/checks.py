@@ -275,6 +275,8 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
     theta_deg = np.where(corner, turn_angles_deg(pts), 0.0)
     _judge_turns(pts, corner, theta_deg, v, labels, add, lla)
     judged_legs = _judge_climb(pts, route_stops, horiz, phi_deg, v, labels, add, lla)
+    if model.firmware == "px4":
+        _judge_px4_landing(pts, route_stops, horiz, model, labels, add, lla)
     # Terrain along the flown path: every sample against its floor.
     path = flown_path(scenario, [dataclasses.replace(s, xyz=p) for s, p in zip(route_stops, pts, strict=True)]
                       + [s for s in stops if s.kind == "rtl"], model)
@@ -308,22 +310,31 @@ def check_route(scenario, points, labels: list[str] | None = None, stops: list |
 
 
 def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[str, Any] | None:
-    """The autopilot's predicted track (`tracking.simulate`: ArduPlane's L1 guidance, waypoint switching,
-    altitude slopes and TECS limits) judged: one "tracking" violation per leg that comes lower than
-    min_clearance_m + PREDICTION_TOLERANCE_M, or enters a threat or zone; the last descent into a NAV_LAND
-    below that floor is terminal (the geometric model judges it against its terminal floor). Returns the
-    report's `predicted` section, or None where the firmware's tracking is not modelled (PX4) or the route
-    leaves the DEM. Per waypoint: its planned and predicted altitude where it is reached, their
-    difference, and the leg's predicted minimum clearance."""
-    from mission_planner import tracking
+    """The autopilot's predicted track judged (`tracking.simulate`: ArduPlane's L1 guidance, waypoint
+    switching, altitude slopes and TECS limits; `tracking_px4.simulate`: PX4's NPFG, altitude first order
+    hold, TECS reference rates, acceptance and the circle to a waypoint's altitude): one "tracking" violation
+    per leg that comes lower than min_clearance_m + PREDICTION_TOLERANCE_M, or enters a threat or zone; the
+    last descent into a NAV_LAND below that floor is terminal (the geometric model judges it against its
+    terminal floor). Returns the report's `predicted` section, or None where the firmware's tracking is not
+    modelled or the route leaves the DEM. Per waypoint: its planned and predicted altitude where it is
+    reached, their difference, and the leg's predicted minimum clearance."""
+    from mission_planner import tracking, tracking_px4
     from mission_planner.flight import leading_run_below
 
-    if model.firmware != "ardupilot" or not inside.all():
+    if model.firmware not in ("ardupilot", "px4") or not inside.all():
         return None
     v = scenario.vehicle
     terrain = scenario.terrain
-    ap = tracking.Autopilot.of(v, model.autopilot_params)
-    track = tracking.simulate(stops, ap, terrain)
+    if model.firmware == "px4":
+        ap = tracking_px4.PX4Autopilot.of(v, model.autopilot_params)
+        track = tracking_px4.simulate(stops, ap, terrain)
+        who, described = "PX4", ap.describe()
+    else:
+        ap = tracking.Autopilot.of(v, model.autopilot_params)
+        track = tracking.simulate(stops, ap, terrain)
+        who = "ArduPlane"
+        described = (f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
+                     f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s")
     if not len(track.t_s):
         return None
     ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)
@@ -349,10 +360,10 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
         if clearance[j] < floor - CLEARANCE_TOLERANCE_M:
             where = lla(*track.xyz[j, :2])
             add("tracking", int(k), float(clearance[j]), floor,
-                f"{what(k)} as ArduPlane flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
+                f"{what(k)} as {who} flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
                 f"ground at {_latlon_text(where)}, below min_clearance_m {v.min_clearance_m:g} + the prediction's "
                 f"{tracking.PREDICTION_TOLERANCE_M:g} m tolerance", where)
-    _judge_tracked_airspace(scenario, track.xyz, leg, what, add, lla)
+    _judge_tracked_airspace(scenario, track.xyz, leg, what, add, lla, who)
     best = {"min_clearance_m": None, "min_clearance_lat": None, "min_clearance_lon": None,
             "min_clearance_leg": None}
     if judged.any():
@@ -366,16 +377,15 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
             continue
         i = min(int(np.searchsorted(track.t_s, track.reached_s[k])), len(track.t_s) - 1)
         on = judged & (leg == k)
-        rows.append({"leg": k, "label": _label(labels, k).strip(" ()") or str(k),
+        rows.append({"leg": k, "item": s.item, "label": _label(labels, k).strip(" ()") or str(k),
                      "planned_m": round(float(s.xyz[2]), 1), "predicted_m": round(float(track.xyz[i, 2]), 1),
                      "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1),
                      "min_clearance_m": _num(clearance[on].min()) if on.any() else None})
-    return {"model": f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
-                     f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s",
+    return {"model": described,
             **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}
 
 
-def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla) -> None:
+def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla, who: str = "ArduPlane") -> None:
     """Threat spheres and no-fly / keep-in zones against the predicted track (it swings wider than the turn
     arcs at corners): one "tracking" violation per leg that enters them, with the metres inside."""
     from mission_planner.airspace import ZoneArrays, penetration
@@ -406,7 +416,7 @@ def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, ad
             continue
         where = lla(*mid[sel[np.argmax(inside[sel])], :2])
         hit_names = ", ".join(sorted(set().union(*(names[i] for i in sel))))
-        add("tracking", int(k), total, 0.0, f"{what(k)} as ArduPlane flies it (predicted track) flies {total:.0f} m "
+        add("tracking", int(k), total, 0.0, f"{what(k)} as {who} flies it (predicted track) flies {total:.0f} m "
             f"inside {hit_names}", where)
 
 
@@ -452,6 +462,37 @@ def _judge_climb(pts, route_stops, horiz, phi_deg, v, labels, add, lla) -> np.nd
             add("dive", leg, -phi, v.dive_limit_deg, f"leg {leg}{_leg_label(labels, leg)} dives at {-phi:.1f} deg, "
                 f"steeper than its limit {v.dive_limit_deg:.3g} deg{_rate_note(v, False)}", mid)
     return judged_legs
+
+
+PX4_FW_LND_ANG_DEG = 5.0  # FW_LND_ANG's default
+
+
+def _judge_px4_landing(pts, route_stops, horiz, model, labels, add, lla) -> None:
+    """PX4 refuses a mission whose glide from the waypoint before a NAV_LAND is steeper than FW_LND_ANG + 0.1°
+    (`FeasibilityChecker::checkFixedWindLandApproach`, "Mission rejected: the landing glide slope is steeper
+    than the vehicle setting"), or whose approach waypoint is not above the landing point: PX4 then never
+    arms. Judged as a "dive" of the landing leg."""
+    params = model.autopilot_params or {}
+    try:
+        angle = float(params.get("FW_LND_ANG", PX4_FW_LND_ANG_DEG))
+    except (TypeError, ValueError):
+        angle = PX4_FW_LND_ANG_DEG
+    limit = math.degrees(math.atan(math.tan(math.radians(angle + 0.1))))
+    for leg in range(1, len(pts)):
+        if route_stops[leg].kind != "land" or route_stops[leg - 1].kind not in ("waypoint", "takeoff"):
+            continue
+        drop = float(pts[leg - 1, 2] - pts[leg, 2])
+        glide = math.degrees(math.atan2(drop, max(float(horiz[leg - 1]), 1e-9)))
+        mid = lla(*(0.5 * (pts[leg - 1, :2] + pts[leg, :2])))
+        if drop < 1e-6:
+            add("dive", leg, 0.0, limit, f"leg {leg}{_leg_label(labels, leg)}: the approach waypoint is not above "
+                f"the landing point; PX4 rejects the mission ('the approach waypoint must be above the landing "
+                f"point')", mid)
+        elif glide > limit:
+            add("dive", leg, glide, limit, f"leg {leg}{_leg_label(labels, leg)}: the landing glide is {glide:.1f} deg "
+                f"({drop:.0f} m over {horiz[leg - 1]:.0f} m), steeper than PX4's FW_LND_ANG {angle:g} deg + 0.1; "
+                f"PX4 rejects the mission ('the landing glide slope is steeper than the vehicle setting') and "
+                f"never arms", mid)
 
 
 def _rate_note(v, climb: bool) -> str:

@@ -389,7 +389,7 @@ def flown_path(scenario, stops: list[Stop], model: FlightModel | None = None) ->
             notes.append(f"RTL: straight home at RTL_ALTITUDE {rtl[0].xyz[2] - launch_z:.0f} m above home "
                          f"({rtl[0].xyz[2]:.0f} m AMSL), then a loiter there")
 
-    return _assemble(scenario, pieces, arcs, stop_at, launch_z, model, notes)
+    return _assemble(scenario, pieces, arcs, stop_at, launch_z, model, notes, len(route))
 
 
 def launch_heading(home: np.ndarray, takeoff: np.ndarray, nxt: np.ndarray | None,
@@ -532,7 +532,8 @@ def terrain_following(target: np.ndarray, distance_m: np.ndarray, vehicle) -> np
     return z
 
 
-def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightModel, notes) -> FlownPath:
+def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightModel, notes,
+              n_route: int) -> FlownPath:
     """Concatenate pieces (and arcs), read the DEM under them, and set each sample's floor."""
     v = scenario.vehicle
     terrain = scenario.terrain
@@ -590,8 +591,10 @@ def _assemble(scenario, pieces, arcs, stop_at, launch_z: float, model: FlightMod
         floor[head] = np.clip(np.minimum(err, 0.5 * (xyz[head, 2] - launch_z)), 0.0, None)
     for piece_leg in np.unique(leg[main][phase[main] == LANDING]):
         idx = main[(phase[main] == LANDING) & (leg[main] == piece_leg)]
-        # The touchdown (a NAV_LAND's last sample), or home for PX4's loiter before landing there.
-        z_ref = min(float(xyz[idx[-1], 2]), launch_z)
+        # The touchdown (a NAV_LAND's last sample), or home for PX4's loiter before landing there after
+        # an RTL (the piece after the route's last leg). A NAV_LAND away from home is judged against its
+        # own touchdown, higher or lower than the launch.
+        z_ref = float(xyz[idx[-1], 2]) if piece_leg < n_route else min(float(xyz[idx[-1], 2]), launch_z)
         tail = near_ground(idx[::-1])[::-1]
         terminal[tail] = True
         floor[tail] = np.clip(np.minimum(err, 0.5 * (xyz[tail, 2] - z_ref)), 0.0, None)

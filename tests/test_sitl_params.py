@@ -40,6 +40,8 @@ def test_px4_params_from_vehicle(tmp_path):
     assert p.values["FW_R_LIM"] == 40.0
     assert p.values["FW_T_CLMB_MAX"] == 5.0  # the defaults of max_climb_rate_ms / max_sink_rate_ms
     assert p.values["FW_T_SINK_MAX"] == 5.0
+    # the auto-mode target rates PX4's altitude reference moves at (defaults 3 / 2 m/s): the airframe's
+    assert (p.values["FW_T_CLMB_R_SP"], p.values["FW_T_SINK_R_SP"]) == (5.0, 5.0)
     assert p.values["FW_AIRSPD_TRIM"] == 15.0
     assert p.values["NAV_ACC_RAD"] == v.acceptance_radius_m
     path = p.write(tmp_path / "vehicle.params")
@@ -55,9 +57,10 @@ def test_out_of_range_values_are_clamped_with_a_note():
     assert p.values["FW_R_LIM"] == 35.0  # PX4's minimum
     assert p.values["FW_T_CLMB_MAX"] == 15.0  # 19.3 → PX4's maximum
     assert p.values["FW_T_SINK_MAX"] == 2.0  # 1.6 → PX4's minimum
+    assert (p.values["FW_T_CLMB_R_SP"], p.values["FW_T_SINK_R_SP"]) == (15.0, 1.6)
     assert p.values["FW_AIRSPD_MAX"] == 37.5  # trim above SIH's 20 m/s maximum
     assert p.values["NAV_ACC_RAD"] == 200.0  # the turn radius at 20° bank, 252 m → PX4's maximum
-    assert len(p.notes) == 5
+    assert len(p.notes) == 6
     assert any("FW_R_LIM" in n and "35" in n for n in p.notes)
     assert all(f"# note: {n}" in p.text() for n in p.notes)
 

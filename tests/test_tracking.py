@@ -11,7 +11,6 @@ import pytest
 from mission_planner import tracking
 from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
-from mission_planner.flight import FlightModel
 from mission_planner.logs import read_log
 from tests.conftest import require_shared
 from tests.test_cost import make_scenario, write_geotiff
@@ -111,10 +110,3 @@ def test_the_climb_limit_is_the_rate_the_airframe_holds(plateau):
     report = check_route(slow, _climb_onto_plateau(edge_x, y, 60.0))
     climbs = [x for x in report.violations if x.kind == "climb"]
     assert climbs and "max_climb_rate_ms 2" in climbs[0].message
-
-
-def test_px4_missions_have_no_predicted_track(plateau):
-    """The tracking model is ArduPlane's: for PX4 the report says none was predicted."""
-    sc, edge_x, y = plateau
-    report = check_route(sc, _climb_onto_plateau(edge_x, y, 60.0), model=FlightModel(firmware="px4"))
-    assert report.predicted is None and report.to_dict()["predicted"] is None

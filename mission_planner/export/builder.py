@@ -246,17 +246,36 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
         approach = np.array([lat_a, lon_a, alt_a])
         approach_ground = float(_ground(terrain, lat_a, lon_a)[0])
         replace_goal = True
+        lower_last = 0.0
     else:
         approach, distance, replace_goal = previous, length, False
         approach_ground = float(_ground(terrain, previous[0], previous[1])[0])
         notes.append("landing: the last leg is too short for a "
                      f"{LANDING_GLIDE_DEG:g}° glide; the glide starts at the last waypoint")
+        lowered = float(goal_ground + length * tan_g)
+        if firmware == "px4" and previous[2] > lowered:
+            # PX4 refuses a glide steeper than FW_LND_ANG from the approach waypoint
+            # (`FeasibilityChecker::checkFixedWindLandApproach`): the last waypoint comes down to the glide.
+            drop = float(previous[2] - lowered)
+            approach = np.array([previous[0], previous[1], lowered])
+            notes.append(f"landing: the last waypoint lowered {drop:.0f} m to {lowered:.1f} m AMSL, so that PX4's "
+                         f"glide from it is {LANDING_GLIDE_DEG:g}° (it refuses one steeper than FW_LND_ANG)")
+            lower_last = drop
+        else:
+            lower_last = 0.0
     touchdown = np.array([goal[0], goal[1], goal_ground])
     # The goal waypoint (the last item) is where the route meets the ground: the glide replaces it.
     # DO_LAND_START goes before the approach waypoint (where the last leg is too short, the route's
     # last waypoint, taken out and put back after it).
     items.pop()
     last = None if replace_goal else items.pop()
+    if last is not None and not replace_goal and lower_last > 0.0:
+        # the same drop in any altitude frame (AMSL, above home, above ground), and in QGC's own keys
+        last.z = float(last.z) - lower_last
+        if "Altitude" in last.extra:
+            last.extra["Altitude"] = last.z
+        if "AMSLAltAboveTerrain" in last.extra:
+            last.extra["AMSLAltAboveTerrain"] = round(float(last.extra["AMSLAltAboveTerrain"]) - lower_last, 2)
     _add_land_start(add, items, firmware, approach[0], approach[1], approach[2], approach_ground)
     if last is None:
         add(NAV_WAYPOINT, (0.0, acceptance_m, 0.0, yaw), approach[0], approach[1], approach[2], approach_ground)

@@ -3,8 +3,8 @@
 | vehicle limit                   | ArduPlane        | PX4            |
 |---------------------------------|------------------|----------------|
 | max_bank_deg                    | ROLL_LIMIT_DEG   | FW_R_LIM       |
-| max_climb_rate_ms               | TECS_CLMB_MAX    | FW_T_CLMB_MAX  |
-| max_sink_rate_ms                | TECS_SINK_MAX    | FW_T_SINK_MAX  |
+| max_climb_rate_ms               | TECS_CLMB_MAX    | FW_T_CLMB_MAX, FW_T_CLMB_R_SP |
+| max_sink_rate_ms                | TECS_SINK_MAX    | FW_T_SINK_MAX, FW_T_SINK_R_SP |
 | airspeed_ms                     | AIRSPEED_CRUISE  | FW_AIRSPD_TRIM |
 | acceptance_radius_m             | WP_RADIUS        | NAV_ACC_RAD    |
 | takeoff_pitch_deg               | (NAV_TAKEOFF p1) | FW_TKO_PITCH_MIN |
@@ -35,6 +35,8 @@ RANGES = {
     "FW_R_LIM": (35.0, 65.0),
     "FW_T_CLMB_MAX": (0.5, 15.0),
     "FW_T_SINK_MAX": (2.0, 15.0),
+    "FW_T_CLMB_R_SP": (0.1, 15.0),
+    "FW_T_SINK_R_SP": (0.1, 15.0),
     "FW_AIRSPD_TRIM": (0.5, 40.0),
     "FW_TKO_PITCH_MIN": (0.0, 45.0),
     "NAV_ACC_RAD": (0.05, 200.0),
@@ -116,6 +118,10 @@ def derive_params(vehicle, firmware: str) -> ParamSet:
             "FW_R_LIM": _clamp("FW_R_LIM", bank, notes, "max_bank_deg"),
             "FW_T_CLMB_MAX": _clamp("FW_T_CLMB_MAX", climb, notes, why_c),
             "FW_T_SINK_MAX": _clamp("FW_T_SINK_MAX", sink, notes, why_s),
+            # In auto modes PX4's altitude reference climbs and sinks at these target rates (defaults 3 and
+            # 2 m/s), not at the limits above (`TECSAltitudeReferenceModel::update`): the airframe's rates.
+            "FW_T_CLMB_R_SP": _clamp("FW_T_CLMB_R_SP", climb, notes, why_c),
+            "FW_T_SINK_R_SP": _clamp("FW_T_SINK_R_SP", sink, notes, why_s),
             "FW_AIRSPD_TRIM": _clamp("FW_AIRSPD_TRIM", v, notes, "airspeed_ms"),
             "NAV_ACC_RAD": _clamp("NAV_ACC_RAD", radius, notes, "acceptance_radius_m"),
             # PX4 stores no NAV_TAKEOFF pitch (param1); its fixed-wing takeoff takes this parameter.

@@ -150,7 +150,11 @@ def sih_heading_warning(mission: Mission, home_lat: float, home_lon: float) -> s
 # demand asks for the limit (`tracking.HELD_RATE_SHARE`: the 10th percentile of ArduPlane SITL's saturated
 # climbs, docs/flights.md), where legs asking for more ended tens of metres below the planned line.
 HELD_CLIMB_SHARE = HELD_RATE_SHARE
-CLIMB_PARAMS = {"ardupilot": ("TECS_CLMB_MAX", "AIRSPEED_CRUISE"), "px4": ("FW_T_CLMB_MAX", "FW_AIRSPD_TRIM")}
+# PX4's altitude reference climbs at most at FW_T_CLMB_R_SP in auto modes (default 3 m/s, below FW_T_CLMB_MAX:
+# `TECSAltitudeReferenceModel::update` takes min(target climb rate, FW_T_CLMB_MAX); the mode manager sets the
+# target to FW_T_CLMB_MAX only in takeoffs): its climb limit is the smaller of the two.
+CLIMB_PARAMS = {"ardupilot": (("TECS_CLMB_MAX",), "AIRSPEED_CRUISE"),
+                "px4": (("FW_T_CLMB_MAX", "FW_T_CLMB_R_SP"), "FW_AIRSPD_TRIM")}
 
 
 def climb_warnings(mission: Mission, climb_limit_ms: float, airspeed_ms: float) -> list[str]:
@@ -189,9 +193,11 @@ def _warn_climbs(link: Vehicle, mission: Mission, report: FlightReport, echo) ->
     names = CLIMB_PARAMS.get(link.firmware_name)
     if names is None:
         return
-    limit, speed = (link.get_param(n) for n in names)
-    if limit is None or speed is None:
+    limits = [link.get_param(n) for n in names[0]]
+    speed = link.get_param(names[1])
+    if any(x is None for x in limits) or speed is None:
         return
+    limit = min(float(x) for x in limits)
     for warning in climb_warnings(mission, float(limit), float(speed)):
         report.notes.append(warning)
         echo(f"warning: {warning}")
@@ -257,6 +263,11 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
         params.values["RTL_AUTOLAND"] = 3.0
         params.notes.append("RTL_AUTOLAND 3: the mission has a DO_LAND_START (ArduPlane will not arm with 0); "
                             "RTL still goes home")
+    if sitl == "px4" and not any(i.command == NAV_LAND for i in mission.items):
+        # PX4 1.16 refuses a fixed-wing mission without a landing (MIS_TKO_LAND_REQ 2: "Landing waypoint/pattern
+        # required", `FeasibilityChecker::checkTakeoffLandAvailable`) and then never arms.
+        params.values["MIS_TKO_LAND_REQ"] = 0.0
+        params.notes.append("MIS_TKO_LAND_REQ 0: the mission has no landing (PX4 refuses one without by default)")
     places = terrain_items(mission)
     if sitl == "arduplane" and places:
         # AP_Terrain allocates TERRAIN_CACHE_SZ grids at boot (12 by default): room for the terrain under
@@ -420,7 +431,12 @@ def _arm(link: Vehicle, report: FlightReport, timeout_s: float, echo, sitl: Sitl
             time.sleep(0.05)
         new, seen_texts = _new_texts(link, seen_texts)
         for _, text in new:
-            if text.startswith(("PreArm", "Arm:", "Preflight")) or "pre-arm" in text.lower() or \
+            if text.startswith("Mission rejected"):
+                # PX4's mission feasibility check (`FeasibilityChecker`) refused the uploaded mission; PX4 then
+                # denies arming ("Resolve system health failures first") until another one is uploaded.
+                report.prearm.append(text)
+                raise VehicleRefused(f"PX4 rejected the mission: {text.strip()}", reason="mission_rejected")
+            if text.startswith(("PreArm", "Arm:", "Preflight", "Arming denied")) or "pre-arm" in text.lower() or \
                     "prearm" in text.lower():
                 if text not in shown:
                     shown.add(text)

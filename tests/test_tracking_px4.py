@@ -1,0 +1,149 @@
+"""PX4's predicted track (`mission_planner.tracking_px4`): against a real PX4 SIH flight it was not built
+on, and in the proof, where it catches what PX4's own altitude control does to a climb."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mission_planner import tracking_px4
+from mission_planner.checks import check_route, mission_route
+from mission_planner.export import read_mission
+from mission_planner.flight import FlightModel
+from mission_planner.logs import read_log
+from tests.conftest import require_shared
+from tests.test_cost import make_scenario, write_geotiff
+
+PX4_FLIGHT = "sitl/px4-jacksboro-landing"
+STOCK_RATES = {"FW_T_CLMB_R_SP": 3.0, "FW_T_SINK_R_SP": 2.0}  # PX4's defaults of the auto-mode target rates
+
+
+def test_predicted_track_matches_a_real_px4_sih_flight():
+    """PX4 v1.16.0 SIH airplane over the Jacksboro DEM, stock parameters (FW_AIRSPD_TRIM 15, NAV_ACC_RAD 10,
+    FW_T_CLMB_R_SP 3), flown by someone else: simulated from the log's parameters and from where its takeoff
+    ended, the track reaches every waypoint the aircraft reached within 5 m of the altitude it had there, and
+    each cruise leg's lowest clearance over the DEM is within 5 m of the flown one."""
+    from mission_planner.scenario import load_scenario
+
+    sc = load_scenario("examples/jacksboro.toml")
+    mission = read_mission(require_shared(f"{PX4_FLIGHT}/mission.waypoints"))
+    log = read_log(require_shared(f"{PX4_FLIGHT}/13_06_03.ulg"))
+    ap = tracking_px4.PX4Autopilot().with_params(log.params)
+    assert (ap.airspeed_ms, ap.acc_rad_m, ap.climb_target_ms, ap.sink_target_ms) == (15.0, 10.0, 3.0, 2.0)
+    stops = mission_route(sc, mission).stops
+    reached: dict[int, float] = {}
+    for seq, t in log.reached:
+        reached.setdefault(seq, t)
+    xyz = sc.to_local(np.column_stack([log.lat, log.lon, log.alt_amsl_m]))
+    t0 = reached[0]  # PX4's seq 0 is the takeoff: the track starts where it completed, on the logged course
+    i0 = int(np.searchsorted(log.t_s, t0))
+    psi = math.atan2(xyz[i0 + 5, 1] - xyz[i0 - 5, 1], xyz[i0 + 5, 0] - xyz[i0 - 5, 0])
+    track = tracking_px4.simulate(stops, ap, sc.terrain, start=(*xyz[i0], psi), first=2)
+    seq_of = {k: s.item for k, s in enumerate(stops)}
+    waypoints = [k for k, s in enumerate(stops) if s.kind == "waypoint"]
+    flown_reached = [k for k in waypoints if seq_of[k] in reached]
+    assert len(waypoints) == 5 and len(flown_reached) == 4  # PX4 never reports seq 4 (DO_LAND_START after it)
+    for k in flown_reached:
+        flown_z = xyz[int(np.searchsorted(log.t_s, reached[seq_of[k]])), 2]
+        assert math.isfinite(track.reached_s[k])
+        predicted_z = track.xyz[min(int(np.searchsorted(track.t_s, track.reached_s[k])), len(track.t_s) - 1), 2]
+        assert abs(predicted_z - flown_z) <= 5.0, (k, predicted_z, flown_z)
+    # each cruise leg: the flown samples while PX4 flew toward that item, against the prediction's leg
+    current = np.zeros(len(log.t_s), int)
+    # after seq 3 PX4 flies to 4; seq 4 and the DO_LAND_START (5) complete together, then it flies to 6
+    for done, to in ((0, 1), (1, 2), (2, 3), (3, 4), (5, 6), (6, 7)):
+        current[log.t_s > reached[done]] = to
+    ground_f = sc.terrain.elevation(xyz[:, 0], xyz[:, 1], strict=False)
+    ground_p = sc.terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False)
+    for k in waypoints:
+        flown = np.nanmin((xyz[:, 2] - ground_f)[current == seq_of[k]])
+        predicted = np.nanmin((track.xyz[:, 2] - ground_p)[track.target == k])
+        assert abs(predicted - flown) <= 5.0, (k, predicted, flown)
+
+
+@pytest.fixture(scope="module")
+def plateau(tmp_path_factory):
+    """Flat ground at 300 m with a plateau at 640 m east of easting 503,600 (UTM 33N, 30 m cells)."""
+    z = np.full((200, 200), 300.0)
+    z[:, 120:] = 640.0
+    dem = write_geotiff(tmp_path_factory.mktemp("dem") / "plateau.tif", z)
+    sc = make_scenario(dem, start_alt=400.0, goal_alt=700.0)
+    from pyproj import Transformer
+
+    lon, lat = Transformer.from_crs("EPSG:32633", "EPSG:4326", always_xy=True).transform(503600.0, 4997000.0)
+    edge = sc.to_local(np.array([[lat, lon, 0.0]]))[0]
+    return sc, float(edge[0]), float(edge[1])
+
+
+def _climb(edge_x: float, y: float, run_m: float, margin_m: float) -> np.ndarray:
+    """Level at 360 m, then a straight climb over `run_m` that arrives `margin_m` above the plateau at its
+    edge, then level over it."""
+    top = 640.0 + margin_m
+    return np.array([[edge_x - 1000 - run_m, y, 360.0], [edge_x - run_m, y, 360.0], [edge_x, y, top],
+                     [edge_x + 1500, y, top]])
+
+
+def test_px4_stock_climb_rate_fails_a_climb_its_airframe_flies(plateau):
+    """Planted fault: a 11.3° climb (3.5 m/s at 18 m/s) onto a plateau, 60 m above its edge. The geometric path
+    and the predicted track with the rates `fly` sets (FW_T_CLMB_R_SP = the airframe's 5 m/s) keep the
+    clearance; with PX4's stock FW_T_CLMB_R_SP 3 m/s the altitude reference falls behind, the aircraft
+    arrives ~50 m low, circles the waypoint at the edge to climb (NAV_FW_ALT_RAD) and the predicted track
+    goes into the plateau: the proof fails it, naming PX4 and the leg."""
+    sc, edge_x, y = plateau
+    route = _climb(edge_x, y, 1700.0, 60.0)
+    fly = check_route(sc, route, model=FlightModel(firmware="px4"))
+    assert fly.feasible, [v.message for v in fly.violations]
+    assert fly.min_clearance_m == pytest.approx(60.0, abs=0.5) and 46.0 < fly.predicted["min_clearance_m"] < 60.0
+    assert fly.predicted["model"].startswith("PX4 guidance")
+    stock = check_route(sc, route, model=FlightModel(firmware="px4", autopilot_params=STOCK_RATES))
+    assert not [v for v in stock.violations if v.kind == "clearance"]  # the geometric path is still clear
+    tracked = [v for v in stock.violations if v.kind == "tracking"]
+    assert tracked and tracked[0].index == 2 and "as PX4 flies it" in tracked[0].message
+    assert stock.predicted["min_clearance_m"] < 0.0  # into the plateau
+
+
+def test_px4_circles_a_waypoint_it_reaches_low(plateau):
+    """`handle_setpoint_type`: within the switch distance of a waypoint but more than NAV_FW_ALT_RAD below it,
+    PX4 circles it (NAV_LOITER_RAD) until it is within; the waypoint is reached within 10 m of its altitude."""
+    sc, edge_x, y = plateau
+    route = _climb(edge_x, y, 1700.0, 60.0)
+    stops = mission_route_stops(route)
+    ap = tracking_px4.PX4Autopilot.of(sc.vehicle, STOCK_RATES)
+    track = tracking_px4.simulate(stops, ap, sc.terrain)
+    k = 2  # the climb's end
+    i = int(np.searchsorted(track.t_s, track.reached_s[k]))
+    assert abs(track.xyz[i, 2] - route[2, 2]) <= ap.alt_rad_m + 0.5
+    leg = track.xyz[track.target == k]
+    heading = np.unwrap(np.arctan2(np.diff(leg[:, 1]), np.diff(leg[:, 0])))
+    assert abs(heading[-1] - heading[0]) > 2 * math.pi * 0.9  # a full circle
+    near = np.hypot(leg[:, 0] - route[2, 0], leg[:, 1] - route[2, 1])
+    first_close = int(np.flatnonzero(near < 60.0)[0])
+    assert near[first_close:].max() < 2 * ap.loiter_radius_m + 20.0  # circling there, not flying on
+    fly = tracking_px4.simulate(stops, tracking_px4.PX4Autopilot.of(sc.vehicle), sc.terrain)
+    assert fly.reached_s[k] < track.reached_s[k] - 20.0  # without the circle
+
+
+def mission_route_stops(route: np.ndarray):
+    from mission_planner.flight import Stop
+
+    return [Stop("start", route[0])] + [Stop("waypoint", p) for p in route[1:]]
+
+
+def test_px4_model_reads_the_parameters_fly_sets():
+    """`PX4Autopilot.of` takes the vehicle's rates for both the limits and the auto-mode targets (what
+    `sitl.params` sets), and a parameter dump overrides them by PX4's names."""
+    from mission_planner.sitl.params import derive_params
+
+    class V:
+        airspeed_ms, max_climb_rate_ms, max_sink_rate_ms, acceptance_radius_m, max_bank_deg = 14.0, 3.0, 2.5, 30.0, 40.0
+        takeoff_pitch_deg = 12.0
+
+    ap = tracking_px4.PX4Autopilot.of(V)
+    assert (ap.climb_target_ms, ap.sink_target_ms, ap.climb_max_ms, ap.acc_rad_m) == (3.0, 2.5, 3.0, 30.0)
+    fly = derive_params(V, "px4").values
+    assert fly["FW_T_CLMB_R_SP"] == 3.0 and fly["FW_T_SINK_R_SP"] == 2.5
+    assert tracking_px4.PX4Autopilot.of(V, fly) == ap
+    odd = tracking_px4.PX4Autopilot.of(V, {"FW_T_CLMB_R_SP": "2", "NAV_FW_ALT_RAD": float("nan")})
+    assert odd.climb_target_ms == 2.0 and odd.alt_rad_m == 10.0
