@@ -34,7 +34,7 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
 
 
 def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path,
-            takeoff_heading: float | None = None) -> dict:
+            takeoff_heading: float | None = None, fly_timeout_s: float = 1500.0) -> dict:
     """Plan, fly and validate one mission; the row of the table."""
     name = f"{scenario.stem}-s{seed}-{frame}-{ending}-{sitl}"
     work = out / name
@@ -53,8 +53,8 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
         row["verdict"] = f"not planned (exit {res.returncode})"
         return row
     flight = work / "flight"
-    res = _cli("fly", scenario, plan, "--sitl", sitl, "--out", flight, "--speedup", speedup, "--timeout", 1500,
-               "--no-progress", timeout=1700)
+    res = _cli("fly", scenario, plan, "--sitl", sitl, "--out", flight, "--speedup", speedup, "--timeout",
+               fly_timeout_s, "--no-progress", timeout=fly_timeout_s + 200)
     row["fly_exit"] = res.returncode
     if not (sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))):
         row["verdict"] = f"no log (fly exit {res.returncode}: {(res.stderr or '').strip().splitlines()[-1:]})"
@@ -227,6 +227,7 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=20.0)
     ap.add_argument("--takeoff-heading", type=float, default=None,
                     help="plan --takeoff-heading (default with --sitl px4: 0, since PX4 SIH starts facing north)")
+    ap.add_argument("--fly-timeout", type=float, default=1500.0, help="fly --timeout, wall seconds per flight")
     ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
     ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
     ap.add_argument("--rejudge", action="store_true", help="fly nothing: validate the flights already in --out")
@@ -248,7 +249,8 @@ def main() -> None:
                         continue  # PX4 has no terrain frame
                     heading = args.takeoff_heading if args.takeoff_heading is not None else \
                         (0.0 if args.sitl == "px4" else None)
-                    row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out, heading)
+                    row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out, heading,
+                                  args.fly_timeout)
                     rows.append(row)
                     with results.open("a") as fh:
                         fh.write(json.dumps(row) + "\n")

@@ -26,7 +26,8 @@ from mission_planner.errors import EXIT_TERMINATED, MissionFileError, MissionPla
 @click.option("--timeout", "timeout_s", type=FiniteRange(min=10.0, max=86400.0), default=900.0, show_default=True,
               help="bound on the whole flight, wall-clock seconds")
 @click.option("--speedup", type=FiniteRange(min=1.0, max=100.0), default=10.0, show_default=True,
-              help="simulation speed: ArduPlane SIM_SPEEDUP after arming, PX4_SIM_SPEED_FACTOR")
+              help="simulation speed: ArduPlane SIM_SPEEDUP after arming, PX4_SIM_SPEED_FACTOR (at most 10: PX4's "
+                   "mission transfer times out on simulated time beyond)")
 @click.option("--arm-timeout", "arm_timeout_s", type=FiniteRange(min=5.0, max=3600.0), default=120.0, show_default=True,
               help="how long to keep retrying to arm (pre-arm checks), seconds")
 @click.option("--progress/--no-progress", default=None, help="progress bar (default: on a terminal only)")

@@ -229,6 +229,11 @@ class _Progress:
 
 
 # --- the flight -----------------------------------------------------------------------------------
+# PX4 SITL runs its MAVLink mission timeouts on the simulated clock (lockstep): beyond this speed-up a
+# mission upload from here times out on PX4's side (seen at 20: "Operation timeout", a verify never answered).
+PX4_MAX_SPEEDUP = 10.0
+
+
 def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None = None, out_dir: Path,
         timeout_s: float = 900.0, speedup: float = 10.0, arm_timeout_s: float = 120.0,
         terrain_timeout_s: float = 90.0, progress: bool = False,
@@ -254,6 +259,11 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
     warnings = mission_warnings(mission, want)
     if sitl == "px4":
         warnings += [w for w in [sih_heading_warning(mission, home.lat, home.lon)] if w]
+        if speedup > PX4_MAX_SPEEDUP:
+            warnings.append(f"--speedup {speedup:g} is more than PX4 SITL's mission transfer keeps up with: its "
+                            f"timeouts run on simulated time (`MavlinkMissionManager`: 5 s to answer, 250 ms between "
+                            f"retries), 0.25 s and 12 ms of wall time at 20; flying at {PX4_MAX_SPEEDUP:g}")
+            speedup = PX4_MAX_SPEEDUP
     for warning in warnings:
         echo(f"warning: {warning}")
     params = derive_params(scenario.vehicle, sitl)
