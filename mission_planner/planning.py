@@ -397,7 +397,8 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     passes, again with the next seed (seed + k × ANYTIME_SEED_STEP) and a larger budget (iterations ×
     ANYTIME_GROWTH per run, at most 4 ×), within `time_limit_s` ([planner] time_limit_s) and at most
     `restarts` further runs ([planner] restarts). It stops at the first flyable route; a run is started only
-    when the time left is expected to cover it (the last run's time × the growth). Every run is DCA*PSO (or
+    when the time left is expected to cover it (`expected`: the fastest time per iteration measured so far).
+    Every run is DCA*PSO (or
     the scenario's algorithm) with the paper's objective; only the seed and the budget change. The same seed
     gives the same route wherever no run is cut short by the time limit. The report's "anytime" says what was
     done; `restarts` 0 (or a time limit of 0) is one run, as before. `progress(k, seed, iterations)` is told
@@ -433,28 +434,37 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     planned = plan_route(run_of(0), **kwargs)
     first_s = _time.monotonic() - t
     record(0, planned, first_s)
+
+    def expected(k: int) -> float:
+        """Run k's expected time: the fastest seconds per iteration measured so far times its iterations. The
+        first run alone may include compiling the kernels (a cold cache: ~25 s), so the first restart is
+        started whenever half the limit is left, whatever the first run's time."""
+        per = min(r["seconds"] / max(r["iterations"], 1) for r in runs)
+        if len(runs) == 1 and _time.monotonic() - t0 <= 0.5 * limit:
+            per = min(per, 0.5 * limit / max(run_of(k).planner.iterations, 1) / 2.0)
+        return per * run_of(k).planner.iterations
+
     parallel = 0
     if not planned.feasible and most > 0:
         if jobs >= 2 and most >= 2 and _can_fork():
             parallel = min(jobs, most)
 
-            def fits(k: int) -> bool:  # run k's expected time (the first run's, grown as its iterations) fits
-                return _time.monotonic() - t0 + first_s * min(4.0, ANYTIME_GROWTH ** k) <= limit
+            def fits(k: int) -> bool:  # run k's expected time fits in what is left
+                return _time.monotonic() - t0 + expected(k) <= limit
 
             for k, planned, seconds in _parallel_restarts(run_of, kwargs, most, parallel, fits, progress):
                 record(k, planned, seconds)
                 if planned.feasible:
                     break
         else:
-            k, last_s = 1, first_s
-            while k <= most and _time.monotonic() - t0 + last_s * ANYTIME_GROWTH <= limit:
+            k = 1
+            while k <= most and _time.monotonic() - t0 + expected(k) <= limit:
                 run = run_of(k)
                 if progress is not None:
                     progress(k, run.planner.seed, run.planner.iterations)
                 t = _time.monotonic()
                 planned = plan_route(run, **kwargs)
-                last_s = _time.monotonic() - t
-                record(k, planned, last_s)
+                record(k, planned, _time.monotonic() - t)
                 if planned.feasible:
                     break
                 k += 1
@@ -556,6 +566,16 @@ def _takeoff(scenario, home, points, model, notes) -> tuple[float | None, float]
 
     heading = scenario.mission.takeoff_heading_deg
     takeoff_alt = float(points[0, 2])
+    if model.firmware == "px4" and np.isfinite(home[2]):
+        # PX4 ends a fixed-wing takeoff at the climb's speed and then asks for the trim airspeed: where the
+        # first waypoint is lower, TECS sheds that height and the speed deficit together at the pitch limit
+        # (PX4 SIH: -30° for 18 s, 80 m below the waypoint, onto the ground). So the takeoff climbs no
+        # higher than the first waypoint, and the aircraft climbs on from there.
+        capped = max(float(points[1, 2]), float(home[2]) + scenario.vehicle.min_clearance_m)
+        if capped < takeoff_alt - 0.5:
+            notes.append(f"takeoff: PX4 climbs to {capped:.1f} m AMSL, no higher than the first waypoint (it dives "
+                         "when asked to descend at the takeoff's end)")
+            takeoff_alt = capped
     if np.isfinite(home[2]):
         chosen = choose_takeoff(scenario, home, takeoff_alt, points[1], model, heading_deg=heading)
         if chosen is None:
