@@ -34,7 +34,8 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
 
 
 def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path,
-            takeoff_heading: float | None = None, fly_timeout_s: float = 1500.0) -> dict:
+            takeoff_heading: float | None = None, fly_timeout_s: float = 1500.0,
+            time_limit_s: float | None = None) -> dict:
     """Plan, fly and validate one mission; the row of the table."""
     name = f"{scenario.stem}-s{seed}-{frame}-{ending}-{sitl}"
     work = out / name
@@ -45,6 +46,8 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     plan, report = work / "mission.plan", work / "plan.json"
     started = time.monotonic()
     heading = [] if takeoff_heading is None else ["--takeoff-heading", takeoff_heading]
+    if time_limit_s is not None:
+        heading += ["--time-limit", time_limit_s]
     res = _cli("plan", scenario, "-o", plan, "--seed", seed, "--altitude-frame", frame, "--ending", ending,
                "--firmware", firmware, "--report", report, "--no-progress", *heading, timeout=600)
     rep = json.loads(report.read_text()) if report.exists() else {}
@@ -228,6 +231,8 @@ def main() -> None:
     ap.add_argument("--takeoff-heading", type=float, default=None,
                     help="plan --takeoff-heading (default with --sitl px4: 0, since PX4 SIH starts facing north)")
     ap.add_argument("--fly-timeout", type=float, default=1500.0, help="fly --timeout, wall seconds per flight")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="plan --time-limit (default: plan's; a loaded machine running SITLs needs more)")
     ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
     ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
     ap.add_argument("--rejudge", action="store_true", help="fly nothing: validate the flights already in --out")
@@ -250,7 +255,7 @@ def main() -> None:
                     heading = args.takeoff_heading if args.takeoff_heading is not None else \
                         (0.0 if args.sitl == "px4" else None)
                     row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out, heading,
-                                  args.fly_timeout)
+                                  args.fly_timeout, args.time_limit)
                     rows.append(row)
                     with results.open("a") as fh:
                         fh.write(json.dumps(row) + "\n")

@@ -147,3 +147,49 @@ def test_px4_model_reads_the_parameters_fly_sets():
     assert tracking_px4.PX4Autopilot.of(V, fly) == ap
     odd = tracking_px4.PX4Autopilot.of(V, {"FW_T_CLMB_R_SP": "2", "NAV_FW_ALT_RAD": float("nan")})
     assert odd.climb_target_ms == 2.0 and odd.alt_rad_m == 10.0
+
+
+def test_px4_refuses_a_landing_glide_steeper_than_fw_lnd_ang(plateau):
+    """`FeasibilityChecker::checkFixedWindLandApproach`: PX4 rejects a mission whose glide from the waypoint
+    before the NAV_LAND is steeper than FW_LND_ANG + 0.1° and never arms (seen in PX4 SIH): the proof fails it
+    for PX4, names the angle and the parameter, and leaves ArduPilot's alone."""
+    from mission_planner.flight import Stop
+
+    sc, edge_x, y = plateau
+    x0 = edge_x - 5000
+    pts = np.array([[x0, y, 360.0], [x0 + 1500, y, 360.0], [x0 + 2500, y, 360.0], [x0 + 2900, y, 300.0]])
+    stops = [Stop("start", pts[0]), Stop("waypoint", pts[1]), Stop("waypoint", pts[2]), Stop("land", pts[3])]
+    px4 = check_route(sc, pts, stops=stops, model=FlightModel(firmware="px4"))
+    glide = [v for v in px4.violations if v.kind == "dive" and "FW_LND_ANG" in v.message]
+    assert glide and glide[0].index == 3 and glide[0].value == pytest.approx(math.degrees(math.atan(60 / 400)), abs=0.1)
+    assert glide[0].limit == pytest.approx(5.1)
+    ardupilot = check_route(sc, pts, stops=stops, model=FlightModel(firmware="ardupilot"))
+    assert not [v for v in ardupilot.violations if "FW_LND_ANG" in v.message]
+    gentle = pts.copy()
+    gentle[3, 0] = x0 + 2500 + 60 / math.tan(math.radians(4.5))
+    ok = check_route(sc, gentle, stops=stops, model=FlightModel(firmware="px4"))
+    assert not [v for v in ok.violations if "FW_LND_ANG" in v.message]
+
+
+def test_px4_sih_mission_lands_on_a_glide_px4_accepts_and_never_descends_after_takeoff(tmp_path):
+    """The PX4 SIH example planned for PX4: its last leg is too short for the 4.5° glide, so the last waypoint
+    comes down to it (PX4 would refuse the steeper one), and the takeoff climbs no higher than the first
+    waypoint (PX4 dives when asked to descend at a takeoff's end)."""
+    from click.testing import CliRunner
+
+    from mission_planner.cli import main
+    from mission_planner.geodesy import east_north_m
+    from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
+
+    out = tmp_path / "valley.plan"
+    res = CliRunner().invoke(main, ["plan", "examples/px4_sih_valley.toml", "-o", str(out), "--no-progress", "--seed", "3",
+                                    "--time-limit", "0"])
+    assert res.exit_code == 0, res.output
+    items = read_mission(out).items
+    land = next(i for i in items if i.command == NAV_LAND)
+    before = [i for i in items[: items.index(land)] if i.command == NAV_WAYPOINT][-1]
+    run = math.hypot(*east_north_m((before.x, before.y), (land.x, land.y)))
+    assert math.degrees(math.atan2(before.z - land.z, run)) <= 5.1
+    takeoff = next(i for i in items if i.command == NAV_TAKEOFF)
+    first = next(i for i in items if i.command == NAV_WAYPOINT)
+    assert takeoff.z <= first.z + 1e-6
