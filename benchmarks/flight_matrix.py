@@ -97,7 +97,8 @@ def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
     # both take as where it first is min_clearance_m above the ground).
     cruise = [leg["min_clearance_m"] for leg in legs[1:] if leg.get("min_clearance_m") is not None]
     row["flown_cruise_min_clearance_m"] = min(cruise) if cruise else None
-    row["reached"] = f"{len(v.get('waypoints_reached', []))}/{len(v.get('waypoints_expected', []))}"
+    expected = set(v.get("waypoints_expected", []))  # position items (PX4 also reports a DO_LAND_START reached)
+    row["reached"] = f"{len(expected & set(v.get('waypoints_reached', [])))}/{len(expected)}"
     row["verdict"] = v.get("verdict")
     row["reasons"] = v.get("reasons", [])
     _predicted_legs(row, scenario, plan, legs)
