@@ -291,6 +291,13 @@ def _legs(flown: _Flown, pos_seq, seq_item, reach_time, land_seqs, ground, th, r
             missing.append(f"leg seq {sa}→{sb}: start or end not reached")
             continue
         m = (ft >= reach_time[sa]) & (ft <= reach_time[sb])
+        if seq_item[sa].command == NAV_TAKEOFF and m.any():
+            # After a takeoff both autopilots fly straight to the next item from where the takeoff ended, not
+            # along the line from the takeoff item (ArduPlane `Plane::set_next_WP` without cross-tracking;
+            # PX4 `FixedWingModeManager::control_auto_position`: navigateWaypoint when the previous setpoint
+            # is the takeoff): the leg is measured from there.
+            i0 = int(np.flatnonzero(m)[0])
+            ax, ay = fx[i0], fy[i0]
         if sb in land_seqs:
             terminal |= ft >= reach_time[sa]
             leg["terminal"] = True
