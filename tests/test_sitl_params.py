@@ -171,3 +171,20 @@ def test_fly_warns_where_px4_sih_would_launch_off_the_planned_heading():
     assert warning and "toward 232°" in warning and "takeoff_heading_deg = 0" in warning
     assert sih_heading_warning(with_takeoff(5.0), 36.6, -84.38) is None
     assert sih_heading_warning(with_takeoff(352.0), 36.6, -84.38) is None
+
+
+def test_fly_warns_where_px4_sih_would_meet_its_flat_ground():
+    """PX4 SIH's ground is flat at home: a waypoint below home's altitude (a valley on the DEM) is warned about,
+    naming it; a mission above it is not."""
+    from mission_planner.mission import NAV_TAKEOFF, NAV_WAYPOINT
+    from mission_planner.sitl.sortie import sih_ground_warning
+
+    def mission(alt: float) -> Mission:
+        return Mission(items=[MissionItem(NAV_TAKEOFF, 0, (0, 0, 0, 0), 36.601, -84.38, 551.0),
+                              MissionItem(NAV_WAYPOINT, 0, (0, 0, 0, 0), 36.61, -84.37, 600.0),
+                              MissionItem(NAV_WAYPOINT, 0, (0, 0, 0, 0), 36.62, -84.36, alt)],
+                       home=(36.6, -84.38, 471.0))
+
+    warning = sih_ground_warning(mission(436.0), 471.0)
+    assert warning and "item 2" in warning and "436 m AMSL" in warning and "471 m" in warning
+    assert sih_ground_warning(mission(520.0), 471.0) is None

@@ -146,6 +146,27 @@ def sih_heading_warning(mission: Mission, home_lat: float, home_lon: float) -> s
     return None
 
 
+def sih_ground_warning(mission: Mission, home_alt_m: float) -> str | None:
+    """PX4 SIH simulates a flat ground at its home altitude (`Sih::equations_of_motion`: the "fake ground" at
+    SIH_LOC_H0), whatever the DEM: items planned at or below it (valleys lower than home) are flown into that
+    ground. The warning naming the lowest item, or None."""
+    from mission_planner.mission import positions_amsl
+
+    try:
+        pos = positions_amsl(mission)
+    except ValueError:
+        return None
+    low = [(alt, i) for i, _, _, alt in pos if mission.items[i].command not in (NAV_TAKEOFF, NAV_LAND)
+           and alt < home_alt_m + 10.0]
+    if not low:
+        return None
+    alt, i = min(low)
+    return (f"PX4 SIH's ground is flat at the home altitude {home_alt_m:.0f} m AMSL (it knows no DEM): item {i} is "
+            f"planned at {alt:.0f} m AMSL and {len(low)} position item(s) within 10 m of that ground or below; the "
+            "aircraft will meet SIH's ground there (start the scenario on the lowest ground it crosses, as "
+            "examples/px4_sih_valley.toml does)")
+
+
 # The share of its climb-rate limit (TECS_CLMB_MAX / FW_T_CLMB_MAX) an aircraft holds where the height
 # demand asks for the limit (`tracking.HELD_RATE_SHARE`: the 10th percentile of ArduPlane SITL's saturated
 # climbs, docs/flights.md), where legs asking for more ended tens of metres below the planned line.
@@ -258,7 +279,8 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
     home = home_for(scenario, mission)
     warnings = mission_warnings(mission, want)
     if sitl == "px4":
-        warnings += [w for w in [sih_heading_warning(mission, home.lat, home.lon)] if w]
+        sih = [sih_heading_warning(mission, home.lat, home.lon), sih_ground_warning(mission, home.alt)]
+        warnings += [w for w in sih if w]
         if speedup > PX4_MAX_SPEEDUP:
             warnings.append(f"--speedup {speedup:g} is more than PX4 SITL's mission transfer keeps up with: its "
                             f"timeouts run on simulated time (`MavlinkMissionManager`: 5 s to answer, 250 ms between "
