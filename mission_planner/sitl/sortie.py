@@ -448,6 +448,39 @@ def _wait_terrain(link: Vehicle, mission: Mission, report: FlightReport, timeout
                        f"({report.terrain}); not switching to AUTO")
 
 
+def px4_tecs_ready_s(mission: Mission, climb_rate_ms: float) -> float:
+    """The PX4 boot time after which its TECS altitude reference has caught up with the takeoff altitude.
+    PX4 (UM-iRaL/PX4-Autopilot-2026) initialises TECS at its first update after boot, before the estimator
+    has an altitude (`TECSAltitudeReferenceModel::update` takes a NaN altitude as 0), and resets it only after
+    a pause of DT_MAX (`TECS::update`): the reference then climbs from 0 m AMSL at FW_T_CLMB_R_SP. Armed
+    before it is up, the aircraft follows it down at the end of its takeoff (PX4 SIH: from 312 m onto the
+    ground at -30° pitch). A real vehicle sits on the ground long enough; a SITL armed at once does not."""
+    from mission_planner.mission import positions_amsl
+
+    try:
+        pos = positions_amsl(mission)
+    except ValueError:
+        pos = []
+    top = max([alt for _, _, _, alt in pos[:2]] + ([float(mission.home[2])] if mission.home else [0.0]))
+    return top / max(climb_rate_ms, 0.1) * 1.1 + 5.0
+
+
+def _wait_px4_tecs(link: Vehicle, mission: Mission, report: FlightReport, timeout_s: float, echo) -> None:
+    """Wait (simulated time) until `px4_tecs_ready_s` before arming a PX4 SITL."""
+    rates = [link.get_param(n) for n in ("FW_T_CLMB_R_SP", "FW_T_CLMB_MAX")]
+    rate = min(float(r) for r in rates if r is not None) if any(r is not None for r in rates) else 3.0
+    ready = px4_tecs_ready_s(mission, rate)
+    if link.state.boot_s >= ready:
+        return
+    echo(f"waiting until PX4's boot time {ready:.0f} s (now {link.state.boot_s:.0f} s): its TECS altitude reference "
+         f"climbs from 0 m at {rate:g} m/s after boot and must reach the takeoff altitude before the flight")
+    report.notes.append(f"armed after PX4's boot time {ready:.0f} s (its TECS altitude reference starts at 0 m)")
+    deadline = time.monotonic() + timeout_s
+    while link.state.boot_s < ready and time.monotonic() < deadline:
+        link.check()
+        time.sleep(0.2)
+
+
 def _arm(link: Vehicle, report: FlightReport, timeout_s: float, echo, sitl: SitlProcess | None) -> None:
     deadline = time.monotonic() + timeout_s
     seen_texts = 0
@@ -517,6 +550,8 @@ def _follow(link: Vehicle, mission: Mission, report: FlightReport, sitl: SitlPro
         _wait_terrain(link, mission, report, min(terrain_timeout_s, max(1.0, deadline - time.monotonic())), echo)
     if not link.is_ardupilot:
         _set_auto(link)
+        if sitl is not None:
+            _wait_px4_tecs(link, mission, report, max(1.0, deadline - time.monotonic()), echo)
     t_arm = time.monotonic()
     _arm(link, report, min(arm_timeout_s, max(1.0, deadline - time.monotonic())), echo, sitl)
     report.timings_s["arm"] = round(time.monotonic() - t_arm, 1)
