@@ -566,16 +566,6 @@ def _takeoff(scenario, home, points, model, notes) -> tuple[float | None, float]
 
     heading = scenario.mission.takeoff_heading_deg
     takeoff_alt = float(points[0, 2])
-    if model.firmware == "px4" and np.isfinite(home[2]):
-        # PX4 ends a fixed-wing takeoff at the climb's speed and then asks for the trim airspeed: where the
-        # first waypoint is lower, TECS sheds that height and the speed deficit together at the pitch limit
-        # (PX4 SIH: -30° for 18 s, 80 m below the waypoint, onto the ground). So the takeoff climbs no
-        # higher than the first waypoint, and the aircraft climbs on from there.
-        capped = max(float(points[1, 2]), float(home[2]) + scenario.vehicle.min_clearance_m)
-        if capped < takeoff_alt - 0.5:
-            notes.append(f"takeoff: PX4 climbs to {capped:.1f} m AMSL, no higher than the first waypoint (it dives "
-                         "when asked to descend at the takeoff's end)")
-            takeoff_alt = capped
     if np.isfinite(home[2]):
         chosen = choose_takeoff(scenario, home, takeoff_alt, points[1], model, heading_deg=heading)
         if chosen is None:

@@ -171,25 +171,22 @@ def test_px4_refuses_a_landing_glide_steeper_than_fw_lnd_ang(plateau):
     assert not [v for v in ok.violations if "FW_LND_ANG" in v.message]
 
 
-def test_px4_sih_mission_lands_on_a_glide_px4_accepts_and_never_descends_after_takeoff(tmp_path):
+def test_px4_sih_mission_lands_on_a_glide_px4_accepts(tmp_path):
     """The PX4 SIH example planned for PX4: its last leg is too short for the 4.5° glide, so the last waypoint
-    comes down to it (PX4 would refuse the steeper one), and the takeoff climbs no higher than the first
-    waypoint (PX4 dives when asked to descend at a takeoff's end)."""
+    comes down to it (PX4 would refuse the steeper one, and did in SIH)."""
     from click.testing import CliRunner
 
     from mission_planner.cli import main
     from mission_planner.geodesy import east_north_m
-    from mission_planner.mission import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
+    from mission_planner.mission import NAV_LAND, NAV_WAYPOINT
 
     out = tmp_path / "valley.plan"
-    res = CliRunner().invoke(main, ["plan", "examples/px4_sih_valley.toml", "-o", str(out), "--no-progress", "--seed", "3",
-                                    "--time-limit", "0"])
+    res = CliRunner().invoke(main, ["plan", "examples/px4_sih_valley.toml", "-o", str(out), "--no-progress",
+                                    "--seed", "3", "--time-limit", "0"])
     assert res.exit_code == 0, res.output
     items = read_mission(out).items
     land = next(i for i in items if i.command == NAV_LAND)
     before = [i for i in items[: items.index(land)] if i.command == NAV_WAYPOINT][-1]
     run = math.hypot(*east_north_m((before.x, before.y), (land.x, land.y)))
     assert math.degrees(math.atan2(before.z - land.z, run)) <= 5.1
-    takeoff = next(i for i in items if i.command == NAV_TAKEOFF)
-    first = next(i for i in items if i.command == NAV_WAYPOINT)
-    assert takeoff.z <= first.z + 1e-6
+    assert "the last waypoint lowered" in res.output
