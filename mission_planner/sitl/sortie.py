@@ -250,6 +250,8 @@ class _Progress:
 
 
 # --- the flight -----------------------------------------------------------------------------------
+# ArduPlane MASK_LOG_ATTITUDE_MED | GPS | CMD | TECS (ArduPlane/defines.h)
+ARDUPLANE_LOG_BITMASK = (1 << 1) | (1 << 2) | (1 << 8) | (1 << 11)
 # PX4 SITL runs its MAVLink mission timeouts on the simulated clock (lockstep): beyond this speed-up a
 # mission upload from here times out on PX4's side (seen at 20: "Operation timeout", a verify never answered).
 PX4_MAX_SPEEDUP = 10.0
@@ -300,6 +302,16 @@ def fly(scenario, mission: Mission, *, sitl: str | None = None, url: str | None 
         # required", `FeasibilityChecker::checkTakeoffLandAvailable`) and then never arms.
         params.values["MIS_TKO_LAND_REQ"] = 0.0
         params.notes.append("MIS_TKO_LAND_REQ 0: the mission has no landing (PX4 refuses one without by default)")
+    if sitl == "arduplane":
+        # ArduPlane logs 0xffff by default (IMU, fast attitude, compass, RC...): 1.3 GB for a 6.4-hour SITL
+        # flight, past what validate reads. What validate and the flight matrix read (GPS, POS and ATT at 10 Hz
+        # with ATTITUDE_MED, CMD, TECS; MODE, ARM, EV and MSG are always logged; ArduPlane/defines.h MASK_LOG_*)
+        # and no EKF3 streaming logs (EK3_LOG_LEVEL 3, AP_NavEKF3.cpp), as PX4 gets its topic list.
+        params.values["LOG_BITMASK"] = float(ARDUPLANE_LOG_BITMASK)
+        params.values["EK3_LOG_LEVEL"] = 3.0
+        params.notes.append(f"LOG_BITMASK {ARDUPLANE_LOG_BITMASK}, EK3_LOG_LEVEL 3: attitude at 10 Hz, GPS, commands "
+                            "and TECS (what validate reads; ArduPlane's 0xffff also logs IMU, compass, RC and the "
+                            "EKF at high rates)")
     places = terrain_items(mission)
     if sitl == "arduplane" and places:
         # AP_Terrain allocates TERRAIN_CACHE_SZ grids at boot (12 by default): room for the terrain under
