@@ -264,3 +264,17 @@ def test_every_readable_fixture_plan_encodes_for_the_wire():
     survey = read_mission(require_shared("fixtures/plans/mavsdk__qgroundcontrol_sample_with_survey.plan"))
     cam = [w for w in wire_items(survey, MISSION_TYPE_MISSION, False) if w.command == 530]
     assert cam and (cam[0].x, cam[0].y) == (0, 0)
+
+
+def test_arduplane_keeps_a_waypoint_acceptance_radius_in_whole_metres():
+    """`AP_Mission::mavlink_int_to_mission_cmd` (ArduPlane): param2 and param3 as one byte each, no delay.
+    49.4 m comes back 49 (a false verify failure on ArduPlane SITL); 48 or a changed pass-by is a difference."""
+    from dataclasses import replace
+
+    home = encode_item(MissionItem(16, 5, (0, 0, 0, 0), -35.363261, 149.16523, 584.0))
+    wp = encode_item(MissionItem(16, 6, (2.0, 49.4, 300.0, 0), -35.3570197, 149.1642903, 100.0))
+    back = replace(wp, frame=3, param1=0.0, param2=49.0, param3=255.0)
+    assert compare_items([home, wp], [home, back], ardupilot=True) == []
+    assert compare_items([home, wp], [home, replace(back, param2=48.0)], ardupilot=True)
+    assert compare_items([home, wp], [home, replace(back, param3=254.0)], ardupilot=True)
+    assert compare_items([home, wp], [home, back], px4=True)  # PX4 keeps floats: not its rewrite

@@ -108,6 +108,10 @@ def build_mission(scenario: Any, route_lla: Any, *, firmware: str = "ardupilot",
     vehicle = scenario.vehicle
     frame = ALTITUDE_FRAMES[altitude_frame]
     acceptance_m = float(vehicle.acceptance_radius_m)
+    if firmware == "ardupilot":
+        # ArduPlane stores a waypoint's acceptance radius in whole metres, 0-255 (`AP_Mission::
+        # mavlink_int_to_mission_cmd`: uint16 acp = param2, MIN(0xFF, acp)): write what it keeps
+        acceptance_m = float(min(255, max(1, round(acceptance_m))))
     step_m = float(getattr(terrain, "resolution_m", None) or DEFAULT_SAMPLE_M)
     notes: list[str] = []
 

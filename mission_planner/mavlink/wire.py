@@ -132,9 +132,21 @@ def ardupilot_returned(wire: WireItem) -> WireItem:
         # (seen in ArduPlane SITL: a DO_DIGICAM_CONTROL sent in frame 2 came back 0).
         frame = FRAME_GLOBAL
     out = replace(wire, frame=frame)
+    if wire.command == NAV_WAYPOINT:
+        # ArduPlane keeps a waypoint's acceptance radius (param2) and pass-by distance (param3) as one byte each
+        # of cmd.p1 (`mavlink_int_to_mission_cmd`: uint16 from the float, truncated, MIN(0xFF, ...)) and no
+        # delay (param1): 49.4 m comes back 49 (seen on ArduPlane SITL, a false verify failure)
+        out = replace(out, param1=0.0, param2=_ap_byte(wire.param2), param3=_ap_byte(wire.param3))
     if wire.command == NAV_LAND:
         out = replace(out, param4=-1.0 if (not math.isnan(wire.param4) and wire.param4 < 0) else 1.0)
     return out
+
+
+def _ap_byte(value: float) -> float:
+    """A float parameter as ArduPlane's one-byte field keeps it: truncated to a whole number, at most 255."""
+    if not math.isfinite(value) or value < 0:
+        return value
+    return float(min(255, math.trunc(value)))
 
 
 FRAME_TO_INT = {v: k for k, v in FRAME_FROM_INT.items()}
