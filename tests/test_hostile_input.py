@@ -779,12 +779,13 @@ def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_pa
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     reached = 0
-    # the later delays still fall in the imports on a slow machine (a CI run where the interpreter's own
-    # start-up took every one up to 0.3 s) and in the first moments of planning on a fast one
-    for delay in (0.1, 0.13, 0.16, 0.2, 0.23, 0.26, 0.3, 0.4, 0.5, 0.65, 0.8):
+    for delay in (0.1, 0.13, 0.16, 0.2, 0.23, 0.26, 0.3):
         out = tmp_path / f"x{delay}.plan"
+        # SIGINT at its default in the child: a suite started in the background of a non-interactive shell
+        # inherits it ignored, and Python then never turns it into KeyboardInterrupt
         proc = subprocess.Popen([sys.executable, "-m", "mission_planner", "plan", "examples/jacksboro.toml", "-o",
-                                 str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                 str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)

@@ -185,7 +185,12 @@ def test_tampered_item_is_never_reported_as_success(lossy_vehicle):
 
 
 def test_ctrl_c_cancels_with_mission_ack(lossy_vehicle):
+    import signal
+
     timer = threading.Timer(1.5, _thread.interrupt_main)
+    # Ctrl-C as a terminal delivers it: a suite started in the background inherits SIGINT ignored, and
+    # interrupt_main then does nothing
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     with FaultyRelay(lossy_vehicle.port, Faults(delay_s=0.05)) as relay:
         timer.start()
         try:
@@ -193,6 +198,7 @@ def test_ctrl_c_cancels_with_mission_ack(lossy_vehicle):
                 upload(Mission(items=waypoints(200)), relay.url, timeout_s=30)
         finally:
             timer.cancel()
+            signal.signal(signal.SIGINT, previous)
         time.sleep(0.2)
     assert info.value.exit_code == 130
     acks = [d for d in relay.to_vehicle if d[0] == 0xFD and d[7:10] == b"\x2f\x00\x00"]
