@@ -321,20 +321,16 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     from mission_planner import tracking, tracking_px4
     from mission_planner.flight import leading_run_below
 
-    if model.firmware not in ("ardupilot", "px4") or not inside.all():
+    models = {"ardupilot": (tracking.Autopilot, tracking.simulate),
+              "px4": (tracking_px4.PX4Autopilot, tracking_px4.simulate)}
+    if model.firmware not in models or not inside.all():
         return None
     v = scenario.vehicle
     terrain = scenario.terrain
-    if model.firmware == "px4":
-        ap = tracking_px4.PX4Autopilot.of(v, model.autopilot_params)
-        track = tracking_px4.simulate(stops, ap, terrain)
-        who, described = "PX4", ap.describe()
-    else:
-        ap = tracking.Autopilot.of(v, model.autopilot_params)
-        track = tracking.simulate(stops, ap, terrain)
-        who = "ArduPlane"
-        described = (f"ArduPlane guidance, TECS {ap.climb_max_ms:g}/{ap.sink_max_ms:g} m/s, "
-                     f"WP_RADIUS {ap.wp_radius_m:g} m, NAVL1_PERIOD {ap.l1_period_s:g} s")
+    autopilot, simulate = models[model.firmware]
+    ap = autopilot.of(v, model.autopilot_params)
+    track = simulate(stops, ap, terrain)
+    who = ap.NAME
     if not len(track.t_s):
         return None
     ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)
@@ -381,11 +377,11 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
                      "planned_m": round(float(s.xyz[2]), 1), "predicted_m": round(float(track.xyz[i, 2]), 1),
                      "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1),
                      "min_clearance_m": _num(clearance[on].min()) if on.any() else None})
-    return {"model": described,
+    return {"model": ap.describe(),
             **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}
 
 
-def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla, who: str = "ArduPlane") -> None:
+def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla, who: str) -> None:
     """Threat spheres and no-fly / keep-in zones against the predicted track (it swings wider than the turn
     arcs at corners): one "tracking" violation per leg that enters them, with the metres inside."""
     from mission_planner.airspace import ZoneArrays, penetration
@@ -477,7 +473,7 @@ def _judge_px4_landing(pts, route_stops, horiz, model, labels, add, lla) -> None
         angle = float(params.get("FW_LND_ANG", PX4_FW_LND_ANG_DEG))
     except (TypeError, ValueError):
         angle = PX4_FW_LND_ANG_DEG
-    limit = math.degrees(math.atan(math.tan(math.radians(angle + 0.1))))
+    limit = angle + 0.1
     for leg in range(1, len(pts)):
         if route_stops[leg].kind != "land" or route_stops[leg - 1].kind not in ("waypoint", "takeoff"):
             continue

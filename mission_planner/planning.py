@@ -417,9 +417,11 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     runs: list[dict] = []
     best, chosen = None, 0  # the first run with the fewest violations (a flyable one has none), its number
 
+    def iterations_of(k: int) -> int:
+        return int(round(pl.iterations * min(4.0, ANYTIME_GROWTH ** k)))
+
     def run_of(k: int):
-        iterations = int(round(pl.iterations * min(4.0, ANYTIME_GROWTH ** k)))
-        return scenario.with_planner(seed=pl.seed + k * ANYTIME_SEED_STEP, iterations=iterations)
+        return scenario.with_planner(seed=pl.seed + k * ANYTIME_SEED_STEP, iterations=iterations_of(k))
 
     def record(k: int, planned: PlanResult, seconds: float) -> None:
         nonlocal best, chosen
@@ -437,12 +439,12 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
 
     def expected(k: int) -> float:
         """Run k's expected time: the fastest seconds per iteration measured so far times its iterations. The
-        first run alone may include compiling the kernels (a cold cache: ~25 s), so the first restart is
-        started whenever half the limit is left, whatever the first run's time."""
-        per = min(r["seconds"] / max(r["iterations"], 1) for r in runs)
+        first run alone may include compiling the kernels (a cold cache: ~25 s), so while only it is measured
+        and half the limit is left, a restart is expected to take at most a quarter of the limit."""
+        seconds = min(r["seconds"] / max(r["iterations"], 1) for r in runs) * iterations_of(k)
         if len(runs) == 1 and _time.monotonic() - t0 <= 0.5 * limit:
-            per = min(per, 0.5 * limit / max(run_of(k).planner.iterations, 1) / 2.0)
-        return per * run_of(k).planner.iterations
+            seconds = min(seconds, 0.25 * limit)
+        return seconds
 
     parallel = 0
     if not planned.feasible and most > 0:

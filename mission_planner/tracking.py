@@ -109,10 +109,11 @@ def _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _turn(psi, bank, lat_acc, v, lim):  # pragma: no cover - compiled
-    """The bank toward atan(a/g) within ±lim (first order, ROLL_TAU_S) and the heading it turns: (psi, bank)."""
+def _turn(psi, bank, lat_acc, v, lim, tau):  # pragma: no cover - compiled
+    """The bank toward atan(a/g) within ±lim (first order, time constant tau: ROLL_TAU_S for ArduPlane,
+    FW_R_TC for PX4) and the heading it turns: (psi, bank)."""
     bank_dem = max(-lim, min(lim, math.atan(lat_acc / G)))
-    bank += (bank_dem - bank) * min(1.0, DT_S / ROLL_TAU_S)
+    bank += (bank_dem - bank) * min(1.0, DT_S / tau)
     psi = (psi + G * math.tan(bank) / v * DT_S + math.pi) % (2 * math.pi) - math.pi
     return psi, bank
 
@@ -156,13 +157,15 @@ class Autopilot:
               "ALT_SLOPE_MAXHGT": "alt_slope_maxhgt_m", "CLIMB_SLOPE_HGT": "climb_slope_hgt_m",
               "TECS_HDEM_TCONST": "hdem_tconst_s", "TECS_TIME_CONST": "time_const_s"}
 
+    NAME = "ArduPlane"
+
     def with_params(self, params: dict) -> Autopilot:
         """This autopilot with the values of a parameter dump (names as ArduPlane's) where it has them."""
-        import dataclasses
+        return with_params(self, params)
 
-        new = {attr: abs(float(params[name])) for name, attr in self.PARAMS.items()
-               if name in params and math.isfinite(float(params[name]))}
-        return dataclasses.replace(self, **new)
+    def describe(self) -> str:
+        return (f"ArduPlane guidance, TECS {self.climb_max_ms:g}/{self.sink_max_ms:g} m/s, "
+                f"WP_RADIUS {self.wp_radius_m:g} m, NAVL1_PERIOD {self.l1_period_s:g} s")
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> Autopilot:
@@ -171,6 +174,42 @@ class Autopilot:
                  sink_max_ms=vehicle.max_sink_rate_ms, wp_radius_m=vehicle.acceptance_radius_m,
                  roll_limit_deg=vehicle.max_bank_deg)
         return ap.with_params(params) if params else ap
+
+
+def with_params(ap, params: dict):
+    """`ap` (an autopilot dataclass with PARAMS: parameter name → field) with the finite numeric values of a
+    parameter dump where it has them (a value that is not a number is left out)."""
+    import dataclasses
+
+    new = {}
+    for name, attr in ap.PARAMS.items():
+        if name in params:
+            try:
+                value = float(params[name])
+            except (TypeError, ValueError):
+                continue
+            if math.isfinite(value):
+                new[attr] = abs(value)
+    return dataclasses.replace(ap, **new)
+
+
+def launch_state(pts: list[np.ndarray], takeoff_first: bool) -> tuple[float, float, float, float, int]:
+    """Where a predicted track starts without a given state: at the takeoff's end (stop 1 after home) or at the
+    first stop, heading along the climb-out (else toward the next stop); (x, y, z, heading, first stop flown to)."""
+    k0 = 1 if takeoff_first else 0
+    a = pts[k0]
+    prev = pts[k0 - 1] if k0 > 0 else a
+    nxt = pts[min(k0 + 1, len(pts) - 1)]
+    psi = _bearing(prev[0], prev[1], a[0], a[1]) if math.hypot(*(a[:2] - prev[:2])) > 1 else \
+        _bearing(a[0], a[1], nxt[0], nxt[1])
+    return float(a[0]), float(a[1]), float(a[2]), psi, k0 + 1
+
+
+def time_limit(pts: list[np.ndarray], airspeed_ms: float, max_time_s: float | None) -> float:
+    """The simulated time a mission is flown for at most: three times its length at the airspeed, plus 20
+    minutes (or `max_time_s`)."""
+    total = sum(math.hypot(*(pts[i][:2] - pts[i - 1][:2])) for i in range(1, len(pts)))
+    return max_time_s or (3.0 * total / max(airspeed_ms, 1.0) + 1200.0)
 
 
 @dataclass
@@ -248,7 +287,8 @@ class _Sim:
 
     def step(self, lat_acc: float, target_z: float, aim: int) -> None:
         v = self.speed()
-        self.psi, self.bank = _turn(self.psi, self.bank, float(lat_acc), v, math.radians(self.ap.roll_limit_deg))
+        self.psi, self.bank = _turn(self.psi, self.bank, float(lat_acc), v, math.radians(self.ap.roll_limit_deg),
+                                    ROLL_TAU_S)
         self.height(target_z)
         vh = v  # the vertical speed is small beside the airspeed: the path is flown at v over the ground
         self.x += vh * math.cos(self.psi) * DT_S
@@ -317,7 +357,7 @@ def _leg(st, prm, ax, ay, bx, by, bz, offset, accept, loiter_r, home_z, limit, k
                 offset = (bz - z) / max(1.0 - q, 1e-3)  # rebuilt from where it is
                 target = bz - offset * (1.0 - q)
         lat = _l1_line(x, y, psi, v, ax, ay, bx, by, damping, period)
-        psi, bank = _turn(psi, bank, lat, v, lim)
+        psi, bank = _turn(psi, bank, lat, v, lim, ROLL_TAU_S)
         z, h_in_prev, h_rl, h_lpf = _tecs(target, z, h_in_prev, h_rl, h_lpf, climb, sink, hdem, tconst, held)
         x += v * math.cos(psi) * DT_S
         y += v * math.sin(psi) * DT_S
@@ -371,19 +411,10 @@ def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
     reached = np.full(len(stops), np.nan)
     notes: list[str] = []
     if start is None:
-        k0 = 1 if len(stops) > 1 and kinds[0] == "home" and kinds[1] == "takeoff" else 0
-        a = pts[k0]
-        prev = pts[k0 - 1] if k0 > 0 else a
-        psi = _bearing(prev[0], prev[1], a[0], a[1]) if math.hypot(*(a[:2] - prev[:2])) > 1 else \
-            _bearing(a[0], a[1], pts[k0 + 1][0], pts[k0 + 1][1])
-        sim.start(a[0], a[1], a[2], psi)
-        reached[: k0 + 1] = 0.0
-        first = k0 + 1
-    else:
-        sim.start(*start)
-        reached[: first] = 0.0
-    total = sum(math.hypot(*(pts[i][:2] - pts[i - 1][:2])) for i in range(1, len(pts)))
-    limit = max_time_s or (3.0 * total / max(ap.airspeed_ms, 1.0) + 1200.0)
+        *start, first = launch_state(pts, len(stops) > 1 and kinds[0] == "home" and kinds[1] == "takeoff")
+    sim.start(*start)
+    reached[: first] = 0.0
+    limit = time_limit(pts, ap.airspeed_ms, max_time_s)
     crosstrack = False  # the first leg is flown from where the aircraft is (`Plane::set_next_WP`)
     prev_xyz = np.array([sim.x, sim.y, sim.z])
     k = first

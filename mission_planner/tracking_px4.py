@@ -42,14 +42,23 @@ an RTL flies home at the RTL altitude and circles once there (RTL_TYPE 0's climb
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from mission_planner.tracking import DT_S, HELD_RATE_SHARE, LOITER_EXIT_DEG, G, Track, eas2tas
+from mission_planner.tracking import (
+    DT_S,
+    HELD_RATE_SHARE,
+    LOITER_EXIT_DEG,
+    Track,
+    _turn,
+    eas2tas,
+    launch_state,
+    time_limit,
+    with_params,
+)
 
 P_GAIN = 0.8885  # AirspeedDirectionController p_gain_ [rad/s]
 KINDS = {"home": 0, "start": 0, "takeoff": 1, "waypoint": 2, "loiter": 3, "land": 4, "rtl": 5}
@@ -90,18 +99,11 @@ class PX4Autopilot:
               "FW_R_TC": "roll_time_const_s", "FW_T_ALT_TC": "alt_tc_s", "FW_T_HRATE_FF": "hrate_ff",
               "FW_T_VERT_ACC": "vert_acc_ms2", "FW_LND_ANG": "land_angle_deg"}
 
+    NAME = "PX4"
+
     def with_params(self, params: dict) -> PX4Autopilot:
         """This autopilot with the values of a parameter dump (PX4's names) where it has them."""
-        new = {}
-        for name, attr in self.PARAMS.items():
-            if name in params:
-                try:
-                    value = float(params[name])
-                except (TypeError, ValueError):
-                    continue
-                if math.isfinite(value):
-                    new[attr] = abs(value)
-        return dataclasses.replace(self, **new)
+        return with_params(self, params)
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> PX4Autopilot:
@@ -241,11 +243,8 @@ def _mission(pts, kinds, radii, st, prm, first, limit, out, reached):  # pragma:
                         lat = _guide(x, y, psi, v, tx, ty, ax + along * tx, ay + along * ty, 0.0, bound)
                 else:
                     lat = _guide(x, y, psi, v, dx / max(dxy, 1e-6), dy / max(dxy, 1e-6), bx, by, 0.0, bound)
-            # roll and heading
-            amax = G * math.tan(lim)
-            lat = max(-amax, min(amax, lat))
-            bank += (math.atan(lat / G) - bank) * min(1.0, DT_S / max(r_tc, DT_S))
-            psi = (psi + G * math.tan(bank) / v * DT_S + math.pi) % (2 * math.pi) - math.pi
+            # roll and heading (the lateral acceleration within g·tan(FW_R_LIM) is the bank within FW_R_LIM)
+            psi, bank = _turn(psi, bank, lat, v, lim, max(r_tc, DT_S))
             # TECS: the reference trajectory toward the setpoint, then the height-rate loop
             delta = sp - ref_z
             target_v = math.copysign(min(math.sqrt(2.0 * vacc * abs(delta)), abs(delta) / DT_S), delta)
@@ -310,20 +309,10 @@ def simulate(stops, ap: PX4Autopilot, terrain=None, start: tuple[float, float, f
     radii = np.array([float(s.radius_m or 0.0) for s in stops])
     reached = np.full(len(stops), np.nan)
     if start is None:
-        k0 = 1 if len(stops) > 1 and kinds[0] == 0 and kinds[1] == 1 else 0
-        a = pts[k0]
-        prev = pts[k0 - 1] if k0 > 0 else a
-        nxt = pts[min(k0 + 1, len(pts) - 1)]
-        psi = math.atan2(a[1] - prev[1], a[0] - prev[0]) if math.hypot(*(a[:2] - prev[:2])) > 1 else \
-            math.atan2(nxt[1] - a[1], nxt[0] - a[0])
-        x0 = (float(a[0]), float(a[1]), float(a[2]), psi)
-        reached[: k0 + 1] = 0.0
-        first = k0 + 1
-    else:
-        x0 = tuple(float(v) for v in start)
-        reached[:first] = 0.0
-    total = float(np.hypot(*np.diff(pts[:, :2], axis=0).T).sum()) if len(pts) > 1 else 0.0
-    limit = max_time_s or (3.0 * total / max(ap.airspeed_ms, 1.0) + 1200.0)
+        *start, first = launch_state(list(pts), len(stops) > 1 and kinds[0] == 0 and kinds[1] == 1)
+    x0 = tuple(float(v) for v in start)
+    reached[:first] = 0.0
+    limit = time_limit(list(pts), ap.airspeed_ms, max_time_s)
     st = np.array([0.0, x0[0], x0[1], x0[2], x0[3], 0.0, x0[2], 0.0])
     notes: list[str] = []
     if first >= len(stops):

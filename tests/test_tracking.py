@@ -12,8 +12,8 @@ from mission_planner import tracking
 from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
 from mission_planner.logs import read_log
-from tests.conftest import require_shared
-from tests.test_cost import make_scenario, write_geotiff
+from tests.conftest import climb_onto_plateau, require_shared
+from tests.test_cost import make_scenario
 
 WM = "sitl/arduplane-white-mountains"
 
@@ -58,40 +58,18 @@ def test_predicted_track_matches_a_real_arduplane_sitl_flight():
     assert abs(predicted_min - flown_min) <= 3.0, (predicted_min, flown_min)
 
 
-@pytest.fixture(scope="module")
-def plateau(tmp_path_factory):
-    """Flat ground at 300 m with a plateau at 640 m east of easting 503,600 (UTM 33N, 30 m cells)."""
-    z = np.full((200, 200), 300.0)
-    z[:, 120:] = 640.0
-    dem = write_geotiff(tmp_path_factory.mktemp("dem") / "plateau.tif", z)
-    sc = make_scenario(dem, start_alt=400.0, goal_alt=700.0)
-    from pyproj import Transformer
-
-    lon, lat = Transformer.from_crs("EPSG:32633", "EPSG:4326", always_xy=True).transform(503600.0, 4997000.0)
-    edge = sc.to_local(np.array([[lat, lon, 0.0]]))[0]
-    return sc, float(edge[0]), float(edge[1])
-
-
-def _climb_onto_plateau(edge_x: float, y: float, margin_m: float) -> np.ndarray:
-    """Level at 360 m (60 m above the flat ground), then a straight 8–9° climb that arrives `margin_m`
-    above the plateau right at its edge, then level over it."""
-    top = 640.0 + margin_m
-    return np.array([[edge_x - 3200, y, 360.0], [edge_x - 2200, y, 360.0], [edge_x, y, top],
-                     [edge_x + 1500, y, top]])
-
-
 def test_a_climb_that_arrives_at_a_ridge_at_the_limit_fails_on_the_predicted_track(plateau):
     """Planted fault: the straight path clears the plateau edge by 45 m (limit 40), but TECS follows the
     climb a few seconds behind (TECS_HDEM_TCONST), so the aircraft crosses the edge ~5 m lower: the proof
     fails it on the predicted track (which must keep 40 m + the 6 m tolerance), and passes it with 60 m."""
     sc, edge_x, y = plateau
-    low = check_route(sc, _climb_onto_plateau(edge_x, y, 45.0))
+    low = check_route(sc, climb_onto_plateau(edge_x, y, 45.0))
     assert not [v for v in low.violations if v.kind == "clearance"]  # the geometric path is clear
     tracked = [v for v in low.violations if v.kind == "tracking"]
     assert tracked and all(v.value < 46.0 for v in tracked), low.violations  # 40 m + the 6 m tolerance
     assert tracked[0].index in (2, 3) and "predicted track" in tracked[0].message
     assert low.min_clearance_m == pytest.approx(45.0, abs=0.5) and low.predicted["min_clearance_m"] < 41.0
-    high = check_route(sc, _climb_onto_plateau(edge_x, y, 60.0))
+    high = check_route(sc, climb_onto_plateau(edge_x, y, 60.0))
     assert high.feasible, [v.message for v in high.violations]
     assert high.min_clearance_m == pytest.approx(60.0, abs=0.5)
     assert 45.0 <= high.predicted["min_clearance_m"] < 57.0  # the lag over the edge, measured
@@ -107,6 +85,6 @@ def test_the_climb_limit_is_the_rate_the_airframe_holds(plateau):
     v = slow.vehicle
     assert v.climb_limit_deg == pytest.approx(math.degrees(math.asin(0.9 * 2.0 / v.true_airspeed_ms)))
     assert v.climb_limit_deg < 6.0 < v.max_climb_deg
-    report = check_route(slow, _climb_onto_plateau(edge_x, y, 60.0))
+    report = check_route(slow, climb_onto_plateau(edge_x, y, 60.0))
     climbs = [x for x in report.violations if x.kind == "climb"]
     assert climbs and "max_climb_rate_ms 2" in climbs[0].message

@@ -13,8 +13,7 @@ from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
 from mission_planner.flight import FlightModel
 from mission_planner.logs import read_log
-from tests.conftest import require_shared
-from tests.test_cost import make_scenario, write_geotiff
+from tests.conftest import climb_onto_plateau, require_shared
 
 PX4_FLIGHT = "sitl/px4-jacksboro-landing"
 STOCK_RATES = {"FW_T_CLMB_R_SP": 3.0, "FW_T_SINK_R_SP": 2.0}  # PX4's defaults of the auto-mode target rates
@@ -63,28 +62,6 @@ def test_predicted_track_matches_a_real_px4_sih_flight():
         assert abs(predicted - flown) <= 5.0, (k, predicted, flown)
 
 
-@pytest.fixture(scope="module")
-def plateau(tmp_path_factory):
-    """Flat ground at 300 m with a plateau at 640 m east of easting 503,600 (UTM 33N, 30 m cells)."""
-    z = np.full((200, 200), 300.0)
-    z[:, 120:] = 640.0
-    dem = write_geotiff(tmp_path_factory.mktemp("dem") / "plateau.tif", z)
-    sc = make_scenario(dem, start_alt=400.0, goal_alt=700.0)
-    from pyproj import Transformer
-
-    lon, lat = Transformer.from_crs("EPSG:32633", "EPSG:4326", always_xy=True).transform(503600.0, 4997000.0)
-    edge = sc.to_local(np.array([[lat, lon, 0.0]]))[0]
-    return sc, float(edge[0]), float(edge[1])
-
-
-def _climb(edge_x: float, y: float, run_m: float, margin_m: float) -> np.ndarray:
-    """Level at 360 m, then a straight climb over `run_m` that arrives `margin_m` above the plateau at its
-    edge, then level over it."""
-    top = 640.0 + margin_m
-    return np.array([[edge_x - 1000 - run_m, y, 360.0], [edge_x - run_m, y, 360.0], [edge_x, y, top],
-                     [edge_x + 1500, y, top]])
-
-
 def test_px4_stock_climb_rate_fails_a_climb_its_airframe_flies(plateau):
     """Planted fault: a 11.3° climb (3.5 m/s at 18 m/s) onto a plateau, 60 m above its edge. The geometric path
     and the predicted track with the rates `fly` sets (FW_T_CLMB_R_SP = the airframe's 5 m/s) keep the
@@ -92,7 +69,7 @@ def test_px4_stock_climb_rate_fails_a_climb_its_airframe_flies(plateau):
     arrives ~50 m low, circles the waypoint at the edge to climb (NAV_FW_ALT_RAD) and the predicted track
     goes into the plateau: the proof fails it, naming PX4 and the leg."""
     sc, edge_x, y = plateau
-    route = _climb(edge_x, y, 1700.0, 60.0)
+    route = climb_onto_plateau(edge_x, y, 60.0, run_m=1700.0)
     fly = check_route(sc, route, model=FlightModel(firmware="px4"))
     assert fly.feasible, [v.message for v in fly.violations]
     assert fly.min_clearance_m == pytest.approx(60.0, abs=0.5) and 46.0 < fly.predicted["min_clearance_m"] < 60.0
@@ -108,7 +85,7 @@ def test_px4_circles_a_waypoint_it_reaches_low(plateau):
     """`handle_setpoint_type`: within the switch distance of a waypoint but more than NAV_FW_ALT_RAD below it,
     PX4 circles it (NAV_LOITER_RAD) until it is within; the waypoint is reached within 10 m of its altitude."""
     sc, edge_x, y = plateau
-    route = _climb(edge_x, y, 1700.0, 60.0)
+    route = climb_onto_plateau(edge_x, y, 60.0, run_m=1700.0)
     stops = mission_route_stops(route)
     ap = tracking_px4.PX4Autopilot.of(sc.vehicle, STOCK_RATES)
     track = tracking_px4.simulate(stops, ap, sc.terrain)

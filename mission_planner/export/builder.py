@@ -244,13 +244,13 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
     height = float(goal[2] - goal_ground)
     distance = height / (tan_g + slope) if tan_g + slope > 1e-6 else math.inf
     notes = []
+    lower_last = 0.0  # how far the last waypoint comes down to the glide (a short last leg, PX4)
     if distance < 0.9 * length:
         lat_a, lon_a = _offset(goal[0], goal[1], -east / length * distance, -north / length * distance)
         alt_a = float(goal[2] - slope * distance)
         approach = np.array([lat_a, lon_a, alt_a])
         approach_ground = float(_ground(terrain, lat_a, lon_a)[0])
         replace_goal = True
-        lower_last = 0.0
     else:
         approach, distance, replace_goal = previous, length, False
         approach_ground = float(_ground(terrain, previous[0], previous[1])[0])
@@ -265,15 +265,13 @@ def _add_landing(terrain, route, goal_ground, step_m, acceptance_m, add, legs, f
             notes.append(f"landing: the last waypoint lowered {drop:.0f} m to {lowered:.1f} m AMSL, so that PX4's "
                          f"glide from it is {LANDING_GLIDE_DEG:g}° (it refuses one steeper than FW_LND_ANG)")
             lower_last = drop
-        else:
-            lower_last = 0.0
     touchdown = np.array([goal[0], goal[1], goal_ground])
     # The goal waypoint (the last item) is where the route meets the ground: the glide replaces it.
     # DO_LAND_START goes before the approach waypoint (where the last leg is too short, the route's
     # last waypoint, taken out and put back after it).
     items.pop()
     last = None if replace_goal else items.pop()
-    if last is not None and not replace_goal and lower_last > 0.0:
+    if lower_last > 0.0:  # (only where the last waypoint was taken out: `last`)
         # the same drop in any altitude frame (AMSL, above home, above ground), and in QGC's own keys
         last.z = float(last.z) - lower_last
         if "Altitude" in last.extra:

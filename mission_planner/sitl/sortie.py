@@ -46,6 +46,7 @@ from mission_planner.mission import (
     NAV_RETURN_TO_LAUNCH,
     NAV_TAKEOFF,
     Mission,
+    positions_amsl,
 )
 from mission_planner.sitl.params import derive_params
 from mission_planner.sitl.runner import SitlProcess, home_for, require_binary
@@ -150,8 +151,6 @@ def sih_ground_warning(mission: Mission, home_alt_m: float) -> str | None:
     """PX4 SIH simulates a flat ground at its home altitude (`Sih::equations_of_motion`: the "fake ground" at
     SIH_LOC_H0), whatever the DEM: items planned at or below it (valleys lower than home) are flown into that
     ground. The warning naming the lowest item, or None."""
-    from mission_planner.mission import positions_amsl
-
     try:
         pos = positions_amsl(mission)
     except ValueError:
@@ -183,8 +182,6 @@ def climb_warnings(mission: Mission, climb_limit_ms: float, airspeed_ms: float) 
     HELD_CLIMB_SHARE of the autopilot's climb-rate limit (the takeoff's own climb excepted): there the
     aircraft falls behind the planned line, and the proof's clearance is not what is flown. Terrain-frame
     legs are left out (their target follows the ground)."""
-    from mission_planner.mission import positions_amsl
-
     if not (climb_limit_ms > 0 and airspeed_ms > 0):
         return []
     try:
@@ -209,16 +206,21 @@ def climb_warnings(mission: Mission, climb_limit_ms: float, airspeed_ms: float) 
             "holds; it will fall behind the planned line there (docs/flights.md)" for need, i, j, dz, h in worst[:3]]
 
 
+def _climb_limit(link: Vehicle) -> float | None:
+    """The vehicle's climb-rate limit in missions (CLIMB_PARAMS: the smaller of PX4's two), None where it does
+    not give every parameter."""
+    names = CLIMB_PARAMS.get(link.firmware_name)
+    limits = [link.get_param(n) for n in names[0]] if names else [None]
+    return None if any(x is None for x in limits) else min(float(x) for x in limits)
+
+
 def _warn_climbs(link: Vehicle, mission: Mission, report: FlightReport, echo) -> None:
     """Read the vehicle's climb limit and cruise speed, and warn where the mission needs more."""
     names = CLIMB_PARAMS.get(link.firmware_name)
-    if names is None:
+    limit = _climb_limit(link)
+    speed = link.get_param(names[1]) if names else None
+    if limit is None or speed is None:
         return
-    limits = [link.get_param(n) for n in names[0]]
-    speed = link.get_param(names[1])
-    if any(x is None for x in limits) or speed is None:
-        return
-    limit = min(float(x) for x in limits)
     for warning in climb_warnings(mission, float(limit), float(speed)):
         report.notes.append(warning)
         echo(f"warning: {warning}")
@@ -467,8 +469,6 @@ def px4_tecs_ready_s(mission: Mission, climb_rate_ms: float) -> float:
     a pause of DT_MAX (`TECS::update`): the reference then climbs from 0 m AMSL at FW_T_CLMB_R_SP. Armed
     before it is up, the aircraft follows it down at the end of its takeoff (PX4 SIH: from 312 m onto the
     ground at -30° pitch). A real vehicle sits on the ground long enough; a SITL armed at once does not."""
-    from mission_planner.mission import positions_amsl
-
     try:
         pos = positions_amsl(mission)
     except ValueError:
@@ -479,8 +479,7 @@ def px4_tecs_ready_s(mission: Mission, climb_rate_ms: float) -> float:
 
 def _wait_px4_tecs(link: Vehicle, mission: Mission, report: FlightReport, timeout_s: float, echo) -> None:
     """Wait (simulated time) until `px4_tecs_ready_s` before arming a PX4 SITL."""
-    rates = [link.get_param(n) for n in ("FW_T_CLMB_R_SP", "FW_T_CLMB_MAX")]
-    rate = min(float(r) for r in rates if r is not None) if any(r is not None for r in rates) else 3.0
+    rate = _climb_limit(link) or 3.0  # FW_T_CLMB_R_SP's default where the vehicle does not say
     ready = px4_tecs_ready_s(mission, rate)
     if link.state.boot_s >= ready:
         return
