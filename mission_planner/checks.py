@@ -195,6 +195,12 @@ class CheckReport:
             gap_text = f"; largest gap at a waypoint {gap['diff_m']:+.1f} m (item {gap['label']})" if gap else ""
             lines.append(f"  predicted track ({p['model']}): min clearance {_fmt(p['min_clearance_m'])} m{at}"
                          f"{gap_text}")
+            if p.get("takeoff_ends"):
+                ends = ", ".join(f"{_fmt(e['min_clearance_m'])} m "
+                                 + (f"climbing out at {e['climb_deg']:g}°" if e["climb_deg"] is not None
+                                    else "ending the takeoff at its item") for e in p["takeoff_ends"])
+                lines.append(f"  takeoff climb-out predicted at {p['takeoff_climb_deg']:g}°; the first legs also "
+                             f"judged from other takeoff ends: min clearance {ends}")
         if self.failsafe is not None:
             f = self.failsafe
             need = "no RTL altitude covers it (the climb is too steep for the terrain ahead)" \
@@ -333,32 +339,64 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     who = ap.NAME
     if not len(track.t_s):
         return None
-    ground = np.asarray(terrain.elevation(track.xyz[:, 0], track.xyz[:, 1], strict=False), float)
-    clearance = track.xyz[:, 2] - ground
     nlegs = len([s for s in stops if s.kind != "rtl"]) - 1
-    leg = np.where(track.target < 0, nlegs + 1, track.target)
-    judged = np.isfinite(clearance)
     floor = float(v.min_clearance_m) + tracking.PREDICTION_TOLERANCE_M
     lands = [k for k, s in enumerate(stops) if s.kind == "land"]
-    for k in lands:
-        idx = np.flatnonzero(leg == k)
-        if idx.size:  # the descent to touchdown, from where it last was at the floor (the geometric model
-            # judges it against its terminal floor)
-            tail = idx[::-1][: leading_run_below(clearance[idx[::-1]], floor)]
-            judged[tail] = False
+
+    def judged_clearance(tr):
+        """The track's clearance, the leg each step flies, and which steps are judged (the last descent into
+        a NAV_LAND below the floor is not: the geometric model judges it against its terminal floor)."""
+        ground = np.asarray(terrain.elevation(tr.xyz[:, 0], tr.xyz[:, 1], strict=False), float)
+        clear = tr.xyz[:, 2] - ground
+        legs = np.where(tr.target < 0, nlegs + 1, tr.target)
+        ok = np.isfinite(clear)
+        for k in lands:
+            idx = np.flatnonzero(legs == k)
+            if idx.size:
+                tail = idx[::-1][: leading_run_below(clear[idx[::-1]], floor)]
+                ok[tail] = False
+        return clear, legs, ok
+
+    clearance, leg, judged = judged_clearance(track)
 
     def what(k) -> str:
         return f"leg {k}{_leg_label(labels, int(k))}" if k <= nlegs else "the return to launch"
 
-    for k in np.unique(leg[judged]):
-        idx = np.flatnonzero(judged & (leg == k))
-        j = int(idx[np.argmin(clearance[idx])])
-        if clearance[j] < floor - CLEARANCE_TOLERANCE_M:
-            where = lla(*track.xyz[j, :2])
-            add("tracking", int(k), float(clearance[j]), floor,
-                f"{what(k)} as {who} flies it (predicted track) comes down to {clearance[j]:.1f} m above the "
-                f"ground at {_latlon_text(where)}, below min_clearance_m {v.min_clearance_m:g} + the prediction's "
-                f"{tracking.PREDICTION_TOLERANCE_M:g} m tolerance", where)
+    flagged: set[int] = set()
+
+    def judge_low(xyz, clear, legs, ok, how: str) -> None:
+        for k in np.unique(legs[ok]):
+            idx = np.flatnonzero(ok & (legs == k))
+            j = int(idx[np.argmin(clear[idx])])
+            if clear[j] < floor - CLEARANCE_TOLERANCE_M and int(k) not in flagged:
+                flagged.add(int(k))
+                where = lla(*xyz[j, :2])
+                add("tracking", int(k), float(clear[j]), floor,
+                    f"{what(k)} as {who} flies it ({how}) comes down to {clear[j]:.1f} m above the "
+                    f"ground at {_latlon_text(where)}, below min_clearance_m {v.min_clearance_m:g} + the "
+                    f"prediction's {tracking.PREDICTION_TOLERANCE_M:g} m tolerance", where)
+
+    judge_low(track.xyz, clearance, leg, judged, "predicted track")
+    # Where the takeoff ends is the airframe's: also the steepest climb-out (a descending first leg starts
+    # down sooner) and the geometric model's shallowest (at the takeoff item), over the first legs after it
+    # (later legs start from the planned waypoints and no longer depend on it).
+    takeoff_ends = []
+    if len(stops) > 2 and stops[0].kind == "home" and stops[1].kind == "takeoff":
+        head = stops[: min(len(stops), 6)]
+        for end in ("earliest", "latest"):
+            climb = tracking.takeoff_climb(ap, stops, end)
+            other = simulate(head, ap, terrain, takeoff=end)
+            if not len(other.t_s):
+                continue
+            c, lg, ok = judged_clearance(other)
+            if len(head) < len(stops):
+                ok &= lg < len(head) - 1
+            how = (f"climbing out at {climb:.1f}°" if climb is not None else "ending the takeoff at its item")
+            judge_low(other.xyz, c, lg, ok, f"predicted track {how}")
+            _judge_tracked_airspace(scenario, other.xyz[ok], lg[ok], what, add, lla, f"{who} {how}")
+            if ok.any():
+                takeoff_ends.append({"end": end, "climb_deg": None if climb is None else round(climb, 1),
+                                     "min_clearance_m": _num(c[ok].min()), "legs": int(lg[ok].max()) - 1})
     _judge_tracked_airspace(scenario, track.xyz, leg, what, add, lla, who)
     best = {"min_clearance_m": None, "min_clearance_lat": None, "min_clearance_lon": None,
             "min_clearance_leg": None}
@@ -377,8 +415,10 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
                      "planned_m": round(float(s.xyz[2]), 1), "predicted_m": round(float(track.xyz[i, 2]), 1),
                      "diff_m": round(float(track.xyz[i, 2] - s.xyz[2]), 1),
                      "min_clearance_m": _num(clearance[on].min()) if on.any() else None})
-    return {"model": ap.describe(),
-            **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "notes": track.notes}
+    climb = tracking.takeoff_climb(ap, stops, "predicted")
+    return {"model": ap.describe(), "takeoff_climb_deg": round(climb, 1) if takeoff_ends else None,
+            **best, "duration_s": round(float(track.t_s[-1]), 1), "legs": rows, "takeoff_ends": takeoff_ends,
+            "notes": track.notes}
 
 
 def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, add, lla, who: str) -> None:

@@ -32,10 +32,21 @@ From the firmware (ArduPlane 4.7, skybrush-io/ardupilot 6a8c9b91):
 - **Speed**: AIRSPEED_CRUISE is an equivalent airspeed; the aircraft flies the true airspeed
   EAS·EAS2TAS (ISA density at its altitude, `AP_Baro::get_EAS2TAS`) over the ground (no wind).
 
-Not modelled: wind, the takeoff climb (the track starts where `flight.takeoff_climb_end` ends it), the
-landing flare (a NAV_LAND is flown as a glide to its point). Terrain following: a terrain-frame leg's
-target is the DEM under the aircraft plus the interpolated height plus ArduPlane's look-ahead for
-rising ground, `Plane::lookahead_adjustment`.
+- **Where the takeoff ends**: `Plane::verify_takeoff` — complete once the altitude above home exceeds the
+  NAV_TAKEOFF's, on the course held since the run began (`steer_state.hold_course_cd`), whatever the item's
+  position; the next leg starts from there (`next_WP_loc = prev_WP_loc = current_loc`, no cross-tracking).
+  The climb to it: `Plane::takeoff_calc_pitch` holds the pitch at least at the NAV_TAKEOFF's (param 1,
+  `get_takeoff_pitch_min_cd`) at full throttle (`AP_TECS` in the TAKEOFF stage: throttle max, pitch for
+  speed), so the climb's flight-path angle is the airframe's at that pitch: the predicted track starts where
+  a climb at the takeoff pitch ends it (`Autopilot.takeoff_angles`), and `checks` also judges a climb
+  `TAKEOFF_STEEPER_DEG` steeper (the earliest end: a descending first leg starts down sooner) and the
+  geometric model's shallowest one (at the takeoff item, `flight.takeoff_climb_end`).
+
+Not modelled: wind, the takeoff's speed gain (ArduPlane SITL reached 28 m/s at full throttle and traded it
+for height after the takeoff: flown higher than predicted on a climbing first leg), the landing flare (a
+NAV_LAND is flown as a glide to its point). Terrain following: a terrain-frame leg's target is the DEM
+under the aircraft plus the interpolated height plus ArduPlane's look-ahead for rising ground,
+`Plane::lookahead_adjustment`.
 """
 
 from __future__ import annotations
@@ -59,6 +70,10 @@ PREDICTION_TOLERANCE_M = 6.0
 # The share of the TECS rate limits a leg may ask for: below what is held, so that the energy loop has
 # room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
+# How much steeper than its takeoff pitch an aircraft may climb out: ArduPlane SITL held 15° of pitch and
+# climbed at 18.8–20.2° (docs/flights.md round 5: 9 takeoffs, airspeed rising to 28 m/s at full throttle);
+# the earliest takeoff end the proof judges is at the takeoff pitch plus this.
+TAKEOFF_STEEPER_DEG = 7.0
 DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 0.2 s is within ~1 m of 0.05 s)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
 LOITER_EXIT_DEG = 10.0
@@ -150,6 +165,7 @@ class Autopilot:
     time_const_s: float = 5.0  # TECS_TIME_CONST
     climb_fraction: float = HELD_RATE_SHARE  # of the rate limits, what the aircraft holds (SITL flights)
     speed_factor: float = 1.0  # true airspeed over EAS·EAS2TAS(ISA): a warmer day, TECS's speed drift
+    takeoff_pitch_deg: float = 15.0  # the NAV_TAKEOFF's param 1 (the builder writes [vehicle] takeoff_pitch_deg)
 
     PARAMS = {"AIRSPEED_CRUISE": "airspeed_ms", "TECS_CLMB_MAX": "climb_max_ms", "TECS_SINK_MAX": "sink_max_ms",
               "WP_RADIUS": "wp_radius_m", "WP_LOITER_RAD": "loiter_radius_m", "NAVL1_PERIOD": "l1_period_s",
@@ -167,12 +183,18 @@ class Autopilot:
         return (f"ArduPlane guidance, TECS {self.climb_max_ms:g}/{self.sink_max_ms:g} m/s, "
                 f"WP_RADIUS {self.wp_radius_m:g} m, NAVL1_PERIOD {self.l1_period_s:g} s")
 
+    def takeoff_angles(self, home_z: float) -> tuple[float, float]:
+        """The takeoff climb's flight-path angle, degrees: as predicted (the NAV_TAKEOFF's pitch, which
+        `Plane::takeoff_calc_pitch` holds at least, at full throttle) and the steepest judged."""
+        pitch = self.takeoff_pitch_deg if self.takeoff_pitch_deg > 0 else 4.0  # do_takeoff: 4° if unset
+        return pitch, min(pitch + TAKEOFF_STEEPER_DEG, 45.0)
+
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> Autopilot:
         """The autopilot `fly` sets up for a scenario's [vehicle] (sitl.params), overridden by `params`."""
         ap = cls(airspeed_ms=vehicle.airspeed_ms, climb_max_ms=vehicle.max_climb_rate_ms,
                  sink_max_ms=vehicle.max_sink_rate_ms, wp_radius_m=vehicle.acceptance_radius_m,
-                 roll_limit_deg=vehicle.max_bank_deg)
+                 roll_limit_deg=vehicle.max_bank_deg, takeoff_pitch_deg=vehicle.takeoff_pitch_deg)
         return ap.with_params(params) if params else ap
 
 
@@ -193,16 +215,39 @@ def with_params(ap, params: dict):
     return dataclasses.replace(ap, **new)
 
 
-def launch_state(pts: list[np.ndarray], takeoff_first: bool) -> tuple[float, float, float, float, int]:
-    """Where a predicted track starts without a given state: at the takeoff's end (stop 1 after home) or at the
-    first stop, heading along the climb-out (else toward the next stop); (x, y, z, heading, first stop flown to)."""
+TAKEOFF_ENDS = ("predicted", "earliest", "latest")
+
+
+def launch_state(pts: list[np.ndarray], takeoff_first: bool, climb_deg: float | None = None
+                 ) -> tuple[float, float, float, float, int]:
+    """Where a predicted track starts without a given state: at the takeoff's end or at the first stop, heading
+    along the climb-out (else toward the next stop); (x, y, z, heading, first stop flown to). The takeoff
+    (stop 1 after home, on the ground) ends where a climb at `climb_deg` from home along the course to the
+    takeoff item reaches the item's altitude — before or past the item: both autopilots end it on altitude
+    alone (`Plane::verify_takeoff`, PX4 `MissionBlock::is_mission_item_reached_or_completed`) — or, with
+    `climb_deg` None, at the item (where `flight.takeoff_climb_end` put it)."""
     k0 = 1 if takeoff_first else 0
     a = pts[k0]
     prev = pts[k0 - 1] if k0 > 0 else a
     nxt = pts[min(k0 + 1, len(pts) - 1)]
     psi = _bearing(prev[0], prev[1], a[0], a[1]) if math.hypot(*(a[:2] - prev[:2])) > 1 else \
         _bearing(a[0], a[1], nxt[0], nxt[1])
-    return float(a[0]), float(a[1]), float(a[2]), psi, k0 + 1
+    x, y = float(a[0]), float(a[1])
+    if takeoff_first and climb_deg is not None and climb_deg > 0:
+        run = max(0.0, float(a[2] - prev[2])) / math.tan(math.radians(min(climb_deg, 89.0)))
+        x, y = float(prev[0]) + run * math.cos(psi), float(prev[1]) + run * math.sin(psi)
+    return x, y, float(a[2]), psi, k0 + 1
+
+
+def takeoff_climb(ap, stops, takeoff: str) -> float | None:
+    """The takeoff climb angle a track starts from: `takeoff` is "predicted" (the autopilot's), "earliest"
+    (the steepest the proof judges) or "latest" (None: at the takeoff item, the geometric model's end)."""
+    if takeoff not in TAKEOFF_ENDS:
+        raise ValueError(f"takeoff must be one of {TAKEOFF_ENDS}, not {takeoff!r}")
+    if takeoff == "latest":
+        return None
+    predicted, earliest = ap.takeoff_angles(float(np.asarray(stops[0].xyz, float)[2]))
+    return predicted if takeoff == "predicted" else earliest
 
 
 def time_limit(pts: list[np.ndarray], airspeed_ms: float, max_time_s: float | None) -> float:
@@ -380,10 +425,11 @@ _CACHE_SIZE = 8
 
 
 def simulate(stops, ap: Autopilot, terrain, start: tuple[float, float, float, float] | None = None,
-             first: int | None = None, max_time_s: float | None = None) -> Track:
+             first: int | None = None, max_time_s: float | None = None, takeoff: str = "predicted") -> Track:
     """Fly `stops` (`flight.Stop`, as `checks.mission_route` makes them) through ArduPlane's guidance.
 
-    The track starts at the takeoff's end (the stop after home) on the launch course, or at `start`
+    The track starts at the takeoff's end (`launch_state`: where the climb of `takeoff_climb(ap, stops,
+    takeoff)` reaches the altitude of the stop after home) on the launch course, or at `start`
     (x, y, z, heading in radians from east, counter-clockwise) flying toward stop `first`. `terrain`
     (`terrain.Terrain`) gives the DEM under terrain-frame items. It ends at a NAV_LAND's point, or one circle at home
     after an RTL, or after the last stop. Without terrain-frame stops the track does not depend on the
@@ -392,10 +438,10 @@ def simulate(stops, ap: Autopilot, terrain, start: tuple[float, float, float, fl
     key = None
     if all(s.agl_m is None for s in stops):
         key = (tuple((s.kind, np.asarray(s.xyz, float).tobytes(), float(s.radius_m)) for s in stops),
-               tuple(getattr(ap, f) for f in ap.__dataclass_fields__), start, first, max_time_s)
+               tuple(getattr(ap, f) for f in ap.__dataclass_fields__), start, first, max_time_s, takeoff)
         if key in _CACHE:
             return _CACHE[key]
-    track = _simulate(stops, ap, terrain, start, first, max_time_s)
+    track = _simulate(stops, ap, terrain, start, first, max_time_s, takeoff)
     if key is not None:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
@@ -403,7 +449,7 @@ def simulate(stops, ap: Autopilot, terrain, start: tuple[float, float, float, fl
     return track
 
 
-def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
+def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s, takeoff="predicted") -> Track:
     kinds = [s.kind for s in stops]
     pts = [np.asarray(s.xyz, float) for s in stops]
     home_z = float(pts[0][2])
@@ -411,7 +457,8 @@ def _simulate(stops, ap: Autopilot, terrain, start, first, max_time_s) -> Track:
     reached = np.full(len(stops), np.nan)
     notes: list[str] = []
     if start is None:
-        *start, first = launch_state(pts, len(stops) > 1 and kinds[0] == "home" and kinds[1] == "takeoff")
+        *start, first = launch_state(pts, len(stops) > 1 and kinds[0] == "home" and kinds[1] == "takeoff",
+                                     takeoff_climb(ap, stops, takeoff))
     sim.start(*start)
     reached[: first] = 0.0
     limit = time_limit(pts, ap.airspeed_ms, max_time_s)

@@ -36,12 +36,20 @@ ArduPlane's.
 - **Speed**: FW_AIRSPD_TRIM is a calibrated airspeed; the aircraft flies the true airspeed (ISA) over
   the ground (no wind).
 
-Not modelled: wind, the takeoff (the track starts where `flight.takeoff_climb_end` ends it), the flare;
+- **Where the takeoff ends**: `MissionBlock::is_mission_item_reached_or_completed` — a fixed-wing takeoff
+  is reached once the altitude exceeds the item's, wherever the aircraft is; `control_auto_takeoff` climbs
+  on the line from the launch point toward the takeoff item at the climb-rate target FW_T_CLMB_MAX, at the
+  takeoff airspeed (FW_TKO_AIRSPD, else FW_AIRSPD_MIN): the flight-path angle asin(FW_T_CLMB_MAX / true
+  takeoff airspeed) (`PX4Autopilot.takeoff_angles`); the proof also judges a climb 10 % faster and the
+  geometric model's end at the takeoff item. The first leg after it flies straight to the waypoint.
+
+Not modelled: wind, the takeoff's ground run, the flare;
 an RTL flies home at the RTL altitude and circles once there (RTL_TYPE 0's climb in place is not).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -56,6 +64,7 @@ from mission_planner.tracking import (
     _turn,
     eas2tas,
     launch_state,
+    takeoff_climb,
     time_limit,
     with_params,
 )
@@ -88,6 +97,8 @@ class PX4Autopilot:
     hrate_ff: float = 0.3  # FW_T_HRATE_FF
     vert_acc_ms2: float = 7.0  # FW_T_VERT_ACC
     land_angle_deg: float = 5.0  # FW_LND_ANG
+    takeoff_airspeed_ms: float = -1.0  # FW_TKO_AIRSPD (≤ 0: FW_AIRSPD_MIN)
+    airspeed_min_ms: float = 10.0  # FW_AIRSPD_MIN
     climb_fraction: float = HELD_RATE_SHARE  # of the rate limits, what the aircraft holds
     speed_factor: float = 1.0
 
@@ -97,13 +108,20 @@ class PX4Autopilot:
               "NPFG_PERIOD": "period_s", "NPFG_DAMPING": "damping", "NPFG_ROLL_TC": "roll_tc_s",
               "NPFG_SW_DST_MLT": "switch_mult", "NPFG_PERIOD_SF": "period_sf", "FW_R_LIM": "roll_limit_deg",
               "FW_R_TC": "roll_time_const_s", "FW_T_ALT_TC": "alt_tc_s", "FW_T_HRATE_FF": "hrate_ff",
-              "FW_T_VERT_ACC": "vert_acc_ms2", "FW_LND_ANG": "land_angle_deg"}
+              "FW_T_VERT_ACC": "vert_acc_ms2", "FW_LND_ANG": "land_angle_deg",
+              "FW_TKO_AIRSPD": "takeoff_airspeed_ms", "FW_AIRSPD_MIN": "airspeed_min_ms"}
 
     NAME = "PX4"
 
     def with_params(self, params: dict) -> PX4Autopilot:
-        """This autopilot with the values of a parameter dump (PX4's names) where it has them."""
-        return with_params(self, params)
+        """This autopilot with the values of a parameter dump (PX4's names) where it has them (FW_TKO_AIRSPD ≤ 0
+        keeps its meaning: the takeoff flies at FW_AIRSPD_MIN)."""
+        ap = with_params(self, params)
+        try:
+            unset = float(params.get("FW_TKO_AIRSPD", 1.0)) <= 0
+        except (TypeError, ValueError):
+            unset = False
+        return dataclasses.replace(ap, takeoff_airspeed_ms=-1.0) if unset else ap
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> PX4Autopilot:
@@ -114,6 +132,13 @@ class PX4Autopilot:
                  sink_target_ms=vehicle.max_sink_rate_ms, acc_rad_m=vehicle.acceptance_radius_m,
                  roll_limit_deg=vehicle.max_bank_deg)
         return ap.with_params(params) if params else ap
+
+    def takeoff_angles(self, home_z: float) -> tuple[float, float]:
+        """The takeoff climb's flight-path angle, degrees: as predicted (FW_T_CLMB_MAX at the takeoff airspeed,
+        `control_auto_takeoff`) and the steepest judged (the climb 10 % faster)."""
+        eas = self.takeoff_airspeed_ms if self.takeoff_airspeed_ms > 0 else self.airspeed_min_ms
+        tas = max(eas * eas2tas(home_z), 1.0)
+        return tuple(min(math.degrees(math.asin(min(1.0, f * self.climb_max_ms / tas))), 45.0) for f in (1.0, 1.1))
 
     def describe(self) -> str:
         return (f"PX4 guidance (NPFG, altitude first order hold, TECS reference {self.climb_target_ms:g}/"
@@ -297,10 +322,11 @@ def _mission(pts, kinds, radii, st, prm, first, limit, out, reached):  # pragma:
 
 
 def simulate(stops, ap: PX4Autopilot, terrain=None, start: tuple[float, float, float, float] | None = None,
-             first: int | None = None, max_time_s: float | None = None) -> Track:
+             first: int | None = None, max_time_s: float | None = None, takeoff: str = "predicted") -> Track:
     """Fly `stops` (`flight.Stop`, as `checks.mission_route` makes them) through PX4's guidance.
 
-    As `tracking.simulate`: from the takeoff's end (the stop after home) on the launch course, or from
+    As `tracking.simulate`: from the takeoff's end (`takeoff`: "predicted", "earliest" or "latest", as
+    `tracking.takeoff_climb`) on the launch course, or from
     `start` (x, y, z, heading in radians from east, counter-clockwise) toward stop `first`; it ends at
     a NAV_LAND's point, one circle at home after an RTL or at a final loiter, or after the last stop.
     PX4 flies no terrain-frame items (`terrain` is not read)."""
@@ -309,7 +335,8 @@ def simulate(stops, ap: PX4Autopilot, terrain=None, start: tuple[float, float, f
     radii = np.array([float(s.radius_m or 0.0) for s in stops])
     reached = np.full(len(stops), np.nan)
     if start is None:
-        *start, first = launch_state(list(pts), len(stops) > 1 and kinds[0] == 0 and kinds[1] == 1)
+        *start, first = launch_state(list(pts), len(stops) > 1 and kinds[0] == 0 and kinds[1] == 1,
+                                     takeoff_climb(ap, stops, takeoff))
     x0 = tuple(float(v) for v in start)
     reached[:first] = 0.0
     limit = time_limit(list(pts), ap.airspeed_ms, max_time_s)

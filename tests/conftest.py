@@ -56,3 +56,15 @@ def climb_onto_plateau(edge_x: float, y: float, margin_m: float, run_m: float = 
     top = 640.0 + margin_m
     return np.array([[edge_x - 1000 - run_m, y, 360.0], [edge_x - run_m, y, 360.0], [edge_x, y, top],
                      [edge_x + 1500, y, top]])
+
+
+def logged_takeoff_end(log, seq: int) -> tuple[float, float]:
+    """Where a logged flight's takeoff ended (mission item `seq` reached): its distance from where the log
+    starts (the aircraft on the ground at home) and its height above that point."""
+    import numpy as np
+    from pyproj import Geod
+
+    t = min(t for s, t in log.reached if s == seq)
+    i = int(np.searchsorted(log.t_s, t))
+    _, _, dist = Geod(ellps="WGS84").inv(log.lon[0], log.lat[0], log.lon[i], log.lat[i])
+    return float(dist), float(log.alt_amsl_m[i] - np.median(log.alt_amsl_m[:20]))

@@ -12,7 +12,7 @@ from mission_planner import tracking
 from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
 from mission_planner.logs import read_log
-from tests.conftest import climb_onto_plateau, require_shared
+from tests.conftest import climb_onto_plateau, logged_takeoff_end, require_shared
 from tests.test_cost import make_scenario
 
 WM = "sitl/arduplane-white-mountains"
@@ -56,6 +56,63 @@ def test_predicted_track_matches_a_real_arduplane_sitl_flight():
     on = track.target <= waypoints[-1]
     predicted_min = np.nanmin(track.xyz[on, 2] - sc.terrain.elevation(track.xyz[on, 0], track.xyz[on, 1], strict=False))
     assert abs(predicted_min - flown_min) <= 3.0, (predicted_min, flown_min)
+
+
+@pytest.mark.parametrize("flight", [WM, "sitl/arduplane-cmac-box"])
+def test_real_arduplane_takeoffs_end_between_the_earliest_and_latest_judged(flight):
+    """Two ArduPlane SITL flights flown by someone else (NAV_TAKEOFF pitch 15°, to 100 m and 50 m): each
+    takeoff completed (`Plane::verify_takeoff`) between where the proof's steepest climb-out (pitch +
+    TAKEOFF_STEEPER_DEG) and the geometric model's shallowest (the takeoff item) end it."""
+    from mission_planner.flight import takeoff_climb_end
+    from mission_planner.scenario import Vehicle
+
+    log = read_log(require_shared(f"{flight}/00000001.BIN"))
+    dist, height = logged_takeoff_end(log, 1)
+    assert height > 45.0
+    ap = tracking.Autopilot(takeoff_pitch_deg=15.0).with_params(log.params)
+    predicted, earliest = ap.takeoff_angles(0.0)
+    assert (predicted, earliest) == (15.0, 15.0 + tracking.TAKEOFF_STEEPER_DEG)
+    latest = takeoff_climb_end(np.zeros(3), np.array([1.0, 0.0]), height, Vehicle(airspeed_ms=22.0))[0]
+    assert height / math.tan(math.radians(earliest)) <= dist <= latest, (dist, latest)
+
+
+def test_a_descent_after_an_early_takeoff_end_into_a_ridge_fails_the_proof(tmp_path):
+    """Planted fault: a takeoff to 200 m, then a 150 m descent to the first waypoint over a ridge. Climbing
+    out at the takeoff pitch (15°, the prediction) or at the geometric model's 12° the aircraft crosses the
+    ridge 49+ m above it; an airframe that climbs out at 22° ends the takeoff 250 m sooner, starts down
+    sooner and crosses it below 46 m: the proof fails the mission on that climb-out (the old model, which
+    started every track at the takeoff item, passed it); 10 m lower, the same route is feasible."""
+    from pyproj import Transformer
+
+    from mission_planner.flight import Stop, takeoff_climb_end
+    from tests.test_cost import write_geotiff
+
+    def check(ridge_top: float):
+        z = np.full((200, 200), 300.0)
+        z[:, 70] = ridge_top  # a north-south ridge 1,200 m east of home
+        sc = make_scenario(write_geotiff(tmp_path / f"ridge{ridge_top:.0f}.tif", z), start_alt=400, goal_alt=400)
+        to_lonlat = Transformer.from_crs("EPSG:32633", "EPSG:4326", always_xy=True).transform
+        pts = []
+        for east, alt in ((500915.0, 300.0), (503915.0, 350.0), (505415.0, 350.0)):
+            lon, lat = to_lonlat(east, 4997000.0)
+            pts.append(sc.to_local(np.array([[lat, lon, alt]]))[0])
+        home, wp2, wp3 = pts
+        item = takeoff_climb_end(home, np.array([1.0, 0.0]), 500.0, sc.vehicle)
+        route = np.array([home, item, wp2, wp3])
+        kinds = ("home", "takeoff", "waypoint", "waypoint")
+        return check_route(sc, route, stops=[Stop(k, p) for k, p in zip(kinds, route, strict=True)])
+
+    high = check(424.0)
+    assert not [v for v in high.violations if v.kind == "clearance"]  # the geometric path is clear
+    tracked = [v for v in high.violations if v.kind == "tracking"]
+    assert len(tracked) == 1 and tracked[0].index == 2, high.violations
+    assert "climbing out at 22.0°" in tracked[0].message and tracked[0].value < 46.0
+    ends = {e["end"]: e for e in high.predicted["takeoff_ends"]}
+    assert ends["earliest"]["min_clearance_m"] < 46.0 <= min(high.predicted["min_clearance_m"],
+                                                             ends["latest"]["min_clearance_m"])
+    assert high.predicted["takeoff_climb_deg"] == 15.0
+    low = check(414.0)
+    assert low.feasible, [v.message for v in low.violations]
 
 
 def test_a_climb_that_arrives_at_a_ridge_at_the_limit_fails_on_the_predicted_track(plateau):

@@ -13,7 +13,7 @@ from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
 from mission_planner.flight import FlightModel
 from mission_planner.logs import read_log
-from tests.conftest import climb_onto_plateau, require_shared
+from tests.conftest import climb_onto_plateau, logged_takeoff_end, require_shared
 
 PX4_FLIGHT = "sitl/px4-jacksboro-landing"
 STOCK_RATES = {"FW_T_CLMB_R_SP": 3.0, "FW_T_SINK_R_SP": 2.0}  # PX4's defaults of the auto-mode target rates
@@ -60,6 +60,24 @@ def test_predicted_track_matches_a_real_px4_sih_flight():
         flown = np.nanmin((xyz[:, 2] - ground_f)[current == seq_of[k]])
         predicted = np.nanmin((track.xyz[:, 2] - ground_p)[track.target == k])
         assert abs(predicted - flown) <= 5.0, (k, predicted, flown)
+
+
+def test_a_real_px4_takeoff_ends_between_the_earliest_and_latest_judged():
+    """The independent PX4 v1.16 SIH flight (stock FW_T_CLMB_MAX 5 m/s, FW_AIRSPD_MIN 10, takeoff to 300 m):
+    the takeoff was reached (`MissionBlock`: on altitude alone) between where the proof's steepest climb
+    (FW_T_CLMB_MAX + 10 % at the takeoff airspeed) and the takeoff item (where the geometric model ends it)."""
+    from pyproj import Geod
+
+    mission = read_mission(require_shared(f"{PX4_FLIGHT}/mission.waypoints"))
+    log = read_log(require_shared(f"{PX4_FLIGHT}/13_06_03.ulg"))
+    dist, height = logged_takeoff_end(log, 0)
+    item = next(it for it in mission.items if it.command == 22)  # NAV_TAKEOFF
+    _, _, to_item = Geod(ellps="WGS84").inv(mission.home[1], mission.home[0], item.y, item.x)
+    ap = tracking_px4.PX4Autopilot().with_params(log.params)
+    assert ap.takeoff_airspeed_ms < 0 and ap.airspeed_min_ms == 10.0 and ap.climb_max_ms == 5.0
+    predicted, earliest = ap.takeoff_angles(float(np.median(log.alt_amsl_m[:20])))
+    assert 25.0 < predicted < earliest < 35.0
+    assert height / math.tan(math.radians(earliest)) <= dist <= to_item, (dist, to_item)
 
 
 def test_px4_stock_climb_rate_fails_a_climb_its_airframe_flies(plateau):
