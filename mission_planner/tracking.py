@@ -35,12 +35,14 @@ From the firmware (ArduPlane 4.7, skybrush-io/ardupilot 6a8c9b91):
 - **Where the takeoff ends**: `Plane::verify_takeoff` — complete once the altitude above home exceeds the
   NAV_TAKEOFF's, on the course held since the run began (`steer_state.hold_course_cd`), whatever the item's
   position; the next leg starts from there (`next_WP_loc = prev_WP_loc = current_loc`, no cross-tracking).
-  The climb to it: `Plane::takeoff_calc_pitch` holds the pitch at least at the NAV_TAKEOFF's (param 1,
-  `get_takeoff_pitch_min_cd`) at full throttle (`AP_TECS` in the TAKEOFF stage: throttle max, pitch for
-  speed), so the climb's flight-path angle is the airframe's at that pitch: the predicted track starts where
-  a climb at the takeoff pitch ends it (`Autopilot.takeoff_angles`), and `checks` also judges a climb
-  `TAKEOFF_STEEPER_DEG` steeper (the earliest end: a descending first leg starts down sooner) and the
-  geometric model's shallowest one (at the takeoff item, `flight.takeoff_climb_end`).
+  The climb to it: full throttle, the pitch at least the NAV_TAKEOFF's (param 1, `Plane::
+  get_takeoff_pitch_min_cd`) and at most TECS_PITCH_MAX (PTCH_LIM_MAX_DEG where 0; never below the minimum,
+  `AP_TECS::_update_pitch_limits`), TECS pitching for speed (`_SKE_weighting` 2 in the TAKEOFF stage). The
+  prediction climbs at the angle TECS_CLMB_MAX makes at the cruise airspeed (the parameter is defined as the
+  climb the airframe makes at full throttle there) within that pitch range (`Autopilot.takeoff_angles`), and
+  `checks` also judges a climb `TAKEOFF_STEEPER_DEG` steeper than the pitch maximum (the earliest end: a
+  descending first leg starts down sooner) and the geometric model's shallowest one (at the takeoff item,
+  `flight.takeoff_climb_end`).
 
 Not modelled: wind, the takeoff's speed gain (ArduPlane SITL reached 28 m/s at full throttle and traded it
 for height after the takeoff: flown higher than predicted on a climbing first leg), the landing flare (a
@@ -70,9 +72,9 @@ PREDICTION_TOLERANCE_M = 6.0
 # The share of the TECS rate limits a leg may ask for: below what is held, so that the energy loop has
 # room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
-# How much steeper than its takeoff pitch an aircraft may climb out: ArduPlane SITL held 15° of pitch and
-# climbed at 18.8–20.2° (docs/flights.md round 5: 9 takeoffs, airspeed rising to 28 m/s at full throttle);
-# the earliest takeoff end the proof judges is at the takeoff pitch plus this.
+# How much steeper than its pitch an aircraft may climb out: ArduPlane SITL, pitch held at TECS_PITCH_MAX
+# 15°, climbed at 18.8–20.2° from lift-off (docs/flights.md round 5: 16 takeoffs, the airspeed rising to
+# 28 m/s at full throttle); the earliest takeoff end the proof judges is at the pitch maximum plus this.
 TAKEOFF_STEEPER_DEG = 7.0
 DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 0.2 s is within ~1 m of 0.05 s)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
@@ -166,12 +168,15 @@ class Autopilot:
     climb_fraction: float = HELD_RATE_SHARE  # of the rate limits, what the aircraft holds (SITL flights)
     speed_factor: float = 1.0  # true airspeed over EAS·EAS2TAS(ISA): a warmer day, TECS's speed drift
     takeoff_pitch_deg: float = 15.0  # the NAV_TAKEOFF's param 1 (the builder writes [vehicle] takeoff_pitch_deg)
+    pitch_max_deg: float = 15.0  # TECS_PITCH_MAX (0: PTCH_LIM_MAX_DEG)
+    pitch_lim_max_deg: float = 20.0  # PTCH_LIM_MAX_DEG
 
     PARAMS = {"AIRSPEED_CRUISE": "airspeed_ms", "TECS_CLMB_MAX": "climb_max_ms", "TECS_SINK_MAX": "sink_max_ms",
               "WP_RADIUS": "wp_radius_m", "WP_LOITER_RAD": "loiter_radius_m", "NAVL1_PERIOD": "l1_period_s",
               "NAVL1_DAMPING": "l1_damping", "ROLL_LIMIT_DEG": "roll_limit_deg", "ALT_SLOPE_MIN": "alt_slope_min_m",
               "ALT_SLOPE_MAXHGT": "alt_slope_maxhgt_m", "CLIMB_SLOPE_HGT": "climb_slope_hgt_m",
-              "TECS_HDEM_TCONST": "hdem_tconst_s", "TECS_TIME_CONST": "time_const_s"}
+              "TECS_HDEM_TCONST": "hdem_tconst_s", "TECS_TIME_CONST": "time_const_s",
+              "TECS_PITCH_MAX": "pitch_max_deg", "PTCH_LIM_MAX_DEG": "pitch_lim_max_deg"}
 
     NAME = "ArduPlane"
 
@@ -184,10 +189,13 @@ class Autopilot:
                 f"WP_RADIUS {self.wp_radius_m:g} m, NAVL1_PERIOD {self.l1_period_s:g} s")
 
     def takeoff_angles(self, home_z: float) -> tuple[float, float]:
-        """The takeoff climb's flight-path angle, degrees: as predicted (the NAV_TAKEOFF's pitch, which
-        `Plane::takeoff_calc_pitch` holds at least, at full throttle) and the steepest judged."""
-        pitch = self.takeoff_pitch_deg if self.takeoff_pitch_deg > 0 else 4.0  # do_takeoff: 4° if unset
-        return pitch, min(pitch + TAKEOFF_STEEPER_DEG, 45.0)
+        """The takeoff climb's flight-path angle, degrees: as predicted (TECS_CLMB_MAX at the cruise airspeed,
+        within the takeoff's pitch range) and the steepest judged (the pitch maximum + TAKEOFF_STEEPER_DEG)."""
+        low = self.takeoff_pitch_deg if self.takeoff_pitch_deg > 0 else 4.0  # do_takeoff: 4° if unset
+        high = max(low, self.pitch_max_deg if self.pitch_max_deg > 0 else self.pitch_lim_max_deg)
+        tas = max(self.airspeed_ms * self.speed_factor * eas2tas(home_z), 1.0)
+        climb = math.degrees(math.asin(min(1.0, self.climb_max_ms / tas)))
+        return min(max(climb, low), high), min(high + TAKEOFF_STEEPER_DEG, 45.0)
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> Autopilot:

@@ -60,9 +60,9 @@ def test_predicted_track_matches_a_real_arduplane_sitl_flight():
 
 @pytest.mark.parametrize("flight", [WM, "sitl/arduplane-cmac-box"])
 def test_real_arduplane_takeoffs_end_between_the_earliest_and_latest_judged(flight):
-    """Two ArduPlane SITL flights flown by someone else (NAV_TAKEOFF pitch 15°, to 100 m and 50 m): each
-    takeoff completed (`Plane::verify_takeoff`) between where the proof's steepest climb-out (pitch +
-    TAKEOFF_STEEPER_DEG) and the geometric model's shallowest (the takeoff item) end it."""
+    """Two ArduPlane SITL flights flown by someone else (NAV_TAKEOFF pitch 15°, TECS_PITCH_MAX 15°, to 100 m and
+    50 m): each takeoff completed (`Plane::verify_takeoff`) between where the proof's steepest climb-out (the
+    pitch maximum + TAKEOFF_STEEPER_DEG) and the geometric model's shallowest (the takeoff item) end it."""
     from mission_planner.flight import takeoff_climb_end
     from mission_planner.scenario import Vehicle
 
@@ -74,6 +74,20 @@ def test_real_arduplane_takeoffs_end_between_the_earliest_and_latest_judged(flig
     assert (predicted, earliest) == (15.0, 15.0 + tracking.TAKEOFF_STEEPER_DEG)
     latest = takeoff_climb_end(np.zeros(3), np.array([1.0, 0.0]), height, Vehicle(airspeed_ms=22.0))[0]
     assert height / math.tan(math.radians(earliest)) <= dist <= latest, (dist, latest)
+
+
+def test_arduplane_takeoff_climb_is_tecs_clmb_max_within_its_pitch_range():
+    """`takeoff_angles`: the climb TECS_CLMB_MAX makes at the cruise airspeed, held within [NAV_TAKEOFF pitch,
+    max(it, TECS_PITCH_MAX or PTCH_LIM_MAX_DEG)]; the steepest judged is that maximum + TAKEOFF_STEEPER_DEG."""
+    steep = tracking.TAKEOFF_STEEPER_DEG
+    slow = tracking.Autopilot(airspeed_ms=14.0, climb_max_ms=3.0, takeoff_pitch_deg=8.0)  # the SIH scenarios
+    climb = math.degrees(math.asin(3.0 / (14.0 * tracking.eas2tas(256.0))))
+    assert slow.takeoff_angles(256.0) == pytest.approx((climb, 15.0 + steep))
+    assert 8.0 < climb < 15.0
+    assert tracking.Autopilot(takeoff_pitch_deg=8.0, climb_max_ms=1.0).takeoff_angles(0.0)[0] == 8.0  # the floor
+    assert tracking.Autopilot(takeoff_pitch_deg=20.0).takeoff_angles(0.0) == (20.0, 20.0 + steep)  # above the max
+    unset = tracking.Autopilot(climb_max_ms=9.0).with_params({"TECS_PITCH_MAX": 0, "PTCH_LIM_MAX_DEG": 25})
+    assert unset.takeoff_angles(0.0) == pytest.approx((25.0, 25.0 + steep))
 
 
 def test_a_descent_after_an_early_takeoff_end_into_a_ridge_fails_the_proof(tmp_path):
