@@ -73,8 +73,9 @@ PREDICTION_TOLERANCE_M = 6.0
 # room to catch up after each change of slope.
 PLANNED_RATE_SHARE = 0.90
 # How much steeper than its pitch an aircraft may climb out: ArduPlane SITL, pitch held at TECS_PITCH_MAX
-# 15°, climbed at 18.8–20.2° from lift-off (docs/flights.md round 5: 16 takeoffs, the airspeed rising to
-# 28 m/s at full throttle); the earliest takeoff end the proof judges is at the pitch maximum plus this.
+# 15°, climbed at 18.8–20.2° from lift-off (docs/flights.md round 5: 14 flights of rounds 4–5 and the two
+# of ../shared/sitl, the airspeed rising to 28 m/s at full throttle); the earliest takeoff end the proof
+# judges is at the pitch maximum plus this.
 TAKEOFF_STEEPER_DEG = 7.0
 DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 0.2 s is within ~1 m of 0.05 s)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
