@@ -201,3 +201,40 @@ def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
     positions = [k for k, item in enumerate(mission.items, start=1) if item.is_position]
     assert [s for s in verdict["waypoints_reached"] if s in positions] == positions
     assert not _leftover_sitl(out)
+
+
+def _benchmark(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.timeout(200)
+def test_a_dive_after_an_early_takeoff_end_fails_the_proof_and_flies_below_the_floor(arduplane, tmp_path):
+    """Planted (benchmarks/planted_early_takeoff.py): a hilltop takeoff to 160 m, then a 9.4° descent. Judged
+    from the takeoff item, as the proof did before the takeoff's end was modelled, its track keeps 60 m; the
+    proof now fails it on the first leg. Flown anyway, ArduPlane ends its takeoff early, starts down at once
+    and comes below min_clearance_m — between the proof's predicted and steepest climb-out tracks."""
+    scenario, plan = _benchmark("planted_early_takeoff").write_case(tmp_path)
+    chk = _cli("check", scenario, plan, "--json")
+    assert chk.returncode == 1, chk.stdout + chk.stderr
+    rep = json.loads(chk.stdout)
+    ends = {e["end"]: e["min_clearance_m"] for e in rep["predicted"]["takeoff_ends"]}
+    assert rep["min_clearance_m"] >= 40.0 and ends["latest"] >= 46.0  # all that the earlier proof judged: clear
+    assert [(v["kind"], v["index"]) for v in rep["violations"]] == [("tracking", 2)]
+    out = tmp_path / "flight"
+    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+               "--no-progress")
+    _check_flight(out, res)
+    val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
+               timeout=120)
+    flown = json.loads(val.stdout)
+    assert flown["verdict"] == "fail" and flown["min_clearance_m"] < 40.0, flown["reasons"]
+    assert ends["earliest"] <= flown["min_clearance_m"] <= rep["predicted"]["min_clearance_m"]
+    at = flown["min_clearance_at"]
+    north = (at["lat"] - rep["predicted"]["min_clearance_lat"]) * 111_000
+    assert abs(north) < 150.0  # where the proof puts the leg's minimum
+    assert not _leftover_sitl(out)
