@@ -1,15 +1,21 @@
 """A planted fault: a dive right after the takeoff, which only an early takeoff end flies into the hillside.
 
-    python benchmarks/planted_early_takeoff.py [--out DIR] [--fly] [--speedup 20]
+    python benchmarks/planted_early_takeoff.py [--firmware arduplane|px4] [--out DIR] [--fly] [--speedup S]
 
-On the built-in Jacksboro DEM: home on a hilltop (36.64128, -84.30509, 793.6 m), a takeoff to 160 m on
-174° true, then a 9.4° descent to a waypoint 2.1 km out and a level leg to a final loiter. The geometric
-path keeps 41.5 m outside the terminal segments, and the autopilot's track started where the geometric
-model ends the climb (the takeoff item, 753 m out at 12°) keeps 60.5 m: the proof as it was before the
-takeoff's end was modelled passed it. ArduPlane ends a takeoff on altitude alone (`Plane::verify_takeoff`)
-and climbs out steeper than 12°, so it starts the descent sooner: the proof now judges the first legs from
-the predicted end (its pitch, 15°) and the steepest one (22°) and must fail it (exit 1, "tracking" on leg
-2). With `--fly` the mission is flown anyway in ArduPlane SITL (`fly --sitl arduplane`, the SITL binary
+Two cases on the built-in Jacksboro DEM, each a takeoff, a descent to a waypoint and a level leg to a final
+loiter, straight ahead:
+
+- **arduplane** (examples/jacksboro.toml's vehicle): home on a hilltop (36.64128, -84.30509, 793.6 m), a
+  takeoff to 160 m on 174° true, then a 9.4° descent to 2.1 km out.
+- **px4** (examples/px4_sih_valley.toml's vehicle, SIH's north launch): home at 36.58913, -84.19788 (314.8 m),
+  a takeoff to 200 m, then a 7.3° descent to 2.1 km out over rising ground (never below home: SIH's ground).
+
+Both keep `min_clearance_m` on the geometric path, and the autopilot's track started where the geometric
+model ends the climb (the takeoff item) keeps 60–72 m: the proof as it was before the takeoff's end was
+modelled passed them. Both autopilots end a takeoff on altitude alone (`Plane::verify_takeoff`, PX4
+`MissionBlock`), sooner than that, and start down at once: the proof now judges the first legs from the
+predicted and the steepest takeoff end and must fail both (exit 1, "tracking" on leg 2). With `--fly` the
+mission is flown anyway in SITL (`fly --sitl arduplane` at --speedup 20, `--sitl px4` at 10; the SITL binary
 needed) and `validate` measures what the aircraft really kept over the DEM. Prints each figure.
 """
 
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,13 +32,17 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-HOME_LAT, HOME_LON = 36.64127607, -84.30508989
-HEADING_DEG = 174.0  # true; the frame angle 276° from east
-TAKEOFF_M, OUT_M, DIVE_DEG = 160.0, 2105.9, 9.4
+# scenario, home lat/lon, launch heading (true), takeoff height, waypoint distance from home, dive, NAV_TAKEOFF
+# param 1, final loiter radius, SITL speed-up
+CASES = {
+    "arduplane": ("jacksboro.toml", 36.64127607, -84.30508989, 174.0, 160.0, 2105.9, 9.4, 15.0, 60.0, 20.0),
+    "px4": ("px4_sih_valley.toml", 36.58913213, -84.19788070, 0.0, 200.0, 2122.7, 7.3, 8.0, 80.0, 10.0),
+}
 
 
-def write_case(out: Path) -> tuple[Path, Path]:
-    """The scenario (the Jacksboro example with its start moved to the hilltop) and the mission (.plan)."""
+def write_case(out: Path, firmware: str = "arduplane") -> tuple[Path, Path]:
+    """The scenario (the example with its start moved to the case's home and its launch heading set) and the
+    mission (.plan) of one case."""
     from mission_planner.export.qgc_plan import plan_text
     from mission_planner.flight import takeoff_climb_end
     from mission_planner.mission import (
@@ -44,37 +55,42 @@ def write_case(out: Path) -> tuple[Path, Path]:
     )
     from mission_planner.scenario import load_scenario
 
-    text = (ROOT / "examples" / "jacksboro.toml").read_text()
-    text = text.replace("[start]\nlat = 36.60\nlon = -84.38\n", f"[start]\nlat = {HOME_LAT}\nlon = {HOME_LON}\n")
-    text = text.replace('[mission]\nfirmware = "ardupilot"\n',
-                        f'[mission]\nfirmware = "ardupilot"\ntakeoff_heading_deg = {HEADING_DEG:g}\n')
+    example, lat, lon, heading, takeoff_m, out_m, dive_deg, pitch, loiter_m, _ = CASES[firmware]
+    text = (ROOT / "examples" / example).read_text()
+    text = re.sub(r"\[start\]\nlat = [-0-9.]+\nlon = [-0-9.]+\n", f"[start]\nlat = {lat}\nlon = {lon}\n", text)
+    text = re.sub(r"\ntakeoff_heading_deg = [-0-9.]+\n", "\n", text)
+    text = text.replace(f'[mission]\nfirmware = "{_firmware_key(firmware)}"\n',
+                        f'[mission]\nfirmware = "{_firmware_key(firmware)}"\ntakeoff_heading_deg = {heading:g}\n')
+    assert f"lat = {lat}" in text and "takeoff_heading_deg" in text, "the example's layout changed"
     out.mkdir(parents=True, exist_ok=True)
-    scenario_path = out / "planted_early_takeoff.toml"
+    scenario_path = out / f"planted_early_takeoff_{firmware}.toml"
     scenario_path.write_text(text)
     sc = load_scenario(scenario_path)
-    home = sc.to_local(np.array([[HOME_LAT, HOME_LON, 0.0]]))[0]
+    home = sc.to_local(np.array([[lat, lon, 0.0]]))[0]
     home[2] = float(sc.terrain.elevation(home[:1], home[1:2], strict=False)[0])
-    psi = math.radians(90.0 - HEADING_DEG)
+    psi = math.radians(90.0 - heading)
     u = np.array([math.cos(psi), math.sin(psi)])
-    item = takeoff_climb_end(home, u, home[2] + TAKEOFF_M, sc.vehicle)
+    item = takeoff_climb_end(home, u, home[2] + takeoff_m, sc.vehicle)
     run = float(np.hypot(*(item[:2] - home[:2])))
-    z2 = home[2] + TAKEOFF_M - (OUT_M - run) * math.tan(math.radians(DIVE_DEG))
-    wp2 = np.array([*(home[:2] + u * OUT_M), z2])
-    wp3 = np.array([*(home[:2] + u * (OUT_M + 1200.0)), z2])
-    lla = sc.to_geodetic(np.array([home, item, wp2, wp3]))
+    z2 = home[2] + takeoff_m - (out_m - run) * math.tan(math.radians(dive_deg))
+    pts = [home, item, np.array([*(home[:2] + u * out_m), z2]), np.array([*(home[:2] + u * (out_m + 1200.0)), z2])]
+    lla = sc.to_geodetic(np.array(pts))
     nan = float("nan")
 
     def item_at(cmd, k, params):
-        return MissionItem(cmd, FRAME_GLOBAL, params, float(lla[k][0]), float(lla[k][1]),
-                           round(float([home, item, wp2, wp3][k][2]), 2))
+        return MissionItem(cmd, FRAME_GLOBAL, params, float(lla[k][0]), float(lla[k][1]), round(float(pts[k][2]), 2))
 
-    items = [item_at(NAV_TAKEOFF, 1, (15.0, 0, 0, nan)), item_at(NAV_WAYPOINT, 2, (0, 0, 0, nan)),
-             item_at(NAV_WAYPOINT, 3, (0, 0, 0, nan)), item_at(NAV_LOITER_UNLIM, 3, (0, 0, 60.0, nan))]
+    items = [item_at(NAV_TAKEOFF, 1, (pitch, 0, 0, nan)), item_at(NAV_WAYPOINT, 2, (0, 0, 0, nan)),
+             item_at(NAV_WAYPOINT, 3, (0, 0, 0, nan)), item_at(NAV_LOITER_UNLIM, 3, (0, 0, loiter_m, nan))]
     mission = Mission(items=items, home=(float(lla[0][0]), float(lla[0][1]), round(float(home[2]), 2)),
-                      firmware="ardupilot", cruise_speed_ms=sc.vehicle.airspeed_ms)
-    plan_path = out / "planted_early_takeoff.plan"
+                      firmware=_firmware_key(firmware), cruise_speed_ms=sc.vehicle.airspeed_ms)
+    plan_path = out / f"planted_early_takeoff_{firmware}.plan"
     plan_path.write_text(plan_text(mission))
     return scenario_path, plan_path
+
+
+def _firmware_key(firmware: str) -> str:
+    return "ardupilot" if firmware == "arduplane" else "px4"
 
 
 def _cli(*args, timeout: float = 900) -> subprocess.CompletedProcess:
@@ -84,11 +100,12 @@ def _cli(*args, timeout: float = 900) -> subprocess.CompletedProcess:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--firmware", choices=sorted(CASES), default="arduplane")
     ap.add_argument("--out", type=Path, default=Path("planted-early-takeoff"))
-    ap.add_argument("--fly", action="store_true", help="fly it in ArduPlane SITL and validate the log")
-    ap.add_argument("--speedup", type=float, default=20.0)
+    ap.add_argument("--fly", action="store_true", help="fly it in SITL and validate the log")
+    ap.add_argument("--speedup", type=float, default=None, help="SITL speed-up (default 20 ArduPlane, 10 PX4)")
     args = ap.parse_args()
-    scenario, plan = write_case(args.out)
+    scenario, plan = write_case(args.out, args.firmware)
     res = _cli("check", scenario, plan, "--json")
     rep = json.loads(res.stdout)
     pred = rep["predicted"]
@@ -102,11 +119,11 @@ def main() -> None:
         print(f"  {v['kind']} leg {v['index']}: {v['message']}")
     if not args.fly:
         return
-    flight = args.out / "flight"
-    fly = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", flight, "--speedup", args.speedup,
-               "--timeout", 600, "--no-progress")
+    flight = args.out / f"flight-{args.firmware}"
+    fly = _cli("fly", scenario, plan, "--sitl", args.firmware, "--out", flight, "--speedup",
+               args.speedup or CASES[args.firmware][-1], "--timeout", 600, "--no-progress")
     print(f"fly exit {fly.returncode}")
-    logs = sorted(flight.glob("*.BIN"))
+    logs = sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))
     if not logs:
         print((fly.stderr or fly.stdout).strip()[-400:])
         return

@@ -218,7 +218,7 @@ def test_a_dive_after_an_early_takeoff_end_fails_the_proof_and_flies_below_the_f
     from the takeoff item, as the proof did before the takeoff's end was modelled, its track keeps 60 m; the
     proof now fails it on the first leg. Flown anyway, ArduPlane ends its takeoff early, starts down at once
     and comes below min_clearance_m — between the proof's predicted and steepest climb-out tracks."""
-    scenario, plan = _benchmark("planted_early_takeoff").write_case(tmp_path)
+    scenario, plan = _benchmark("planted_early_takeoff").write_case(tmp_path, "arduplane")
     chk = _cli("check", scenario, plan, "--json")
     assert chk.returncode == 1, chk.stdout + chk.stderr
     rep = json.loads(chk.stdout)

@@ -4,6 +4,7 @@ was not tuned on, and in the proof, where it catches what the geometric path doe
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from tests.conftest import climb_onto_plateau, logged_takeoff_end, require_share
 from tests.test_cost import make_scenario
 
 WM = "sitl/arduplane-white-mountains"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_predicted_track_matches_a_real_arduplane_sitl_flight():
@@ -127,6 +129,33 @@ def test_a_descent_after_an_early_takeoff_end_into_a_ridge_fails_the_proof(tmp_p
     assert high.predicted["takeoff_climb_deg"] == 15.0
     low = check(414.0)
     assert low.feasible, [v.message for v in low.violations]
+
+
+@pytest.mark.parametrize("firmware", ["arduplane", "px4"])
+def test_the_planted_dives_after_an_early_takeoff_end_fail_the_proof(firmware, tmp_path):
+    """benchmarks/planted_early_takeoff.py's two missions, which ArduPlane SITL and PX4 SIH flew 28 m above the
+    DEM (docs/flights.md round 5): all that the proof judged before the takeoff's end was modelled (the geometric
+    path and the track from the takeoff item) keeps min_clearance_m; the proof now fails each on leg 2, at the
+    place where the aircraft came lowest."""
+    import importlib.util
+
+    from mission_planner.checks import check_mission
+    from mission_planner.flight import FlightModel
+    from mission_planner.scenario import load_scenario
+
+    spec = importlib.util.spec_from_file_location("planted", ROOT / "benchmarks" / "planted_early_takeoff.py")
+    planted = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(planted)
+    scenario_path, plan_path = planted.write_case(tmp_path, firmware)
+    sc, mission = load_scenario(scenario_path), read_mission(plan_path)
+    report = check_mission(sc, mission, FlightModel.for_mission(sc, mission), failsafe=False)
+    ends = {e["end"]: e["min_clearance_m"] for e in report.predicted["takeoff_ends"]}
+    assert report.min_clearance_m >= 40.0 and ends["latest"] >= 46.0
+    assert [(v.kind, v.index) for v in report.violations] == [("tracking", 2)]
+    assert min(report.predicted["min_clearance_m"], ends["earliest"]) < 40.0
+    flown_lowest = {"arduplane": (36.63333, -84.30404), "px4": (36.60166, -84.19787)}[firmware]
+    assert abs(report.predicted["min_clearance_lat"] - flown_lowest[0]) < 0.001
+    assert abs(report.predicted["min_clearance_lon"] - flown_lowest[1]) < 0.001
 
 
 def test_a_climb_that_arrives_at_a_ridge_at_the_limit_fails_on_the_predicted_track(plateau):
