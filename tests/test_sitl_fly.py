@@ -226,7 +226,7 @@ def test_a_dive_after_an_early_takeoff_end_fails_the_proof_and_flies_below_the_f
     assert rep["min_clearance_m"] >= 40.0 and ends["latest"] >= 46.0  # all that the earlier proof judged: clear
     assert [(v["kind"], v["index"]) for v in rep["violations"]] == [("tracking", 2)]
     out = tmp_path / "flight"
-    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 20, "--timeout", 150,
+    res = _cli("fly", scenario, plan, "--sitl", "arduplane", "--out", out, "--speedup", 40, "--timeout", 150,
                "--no-progress")
     _check_flight(out, res)
     val = _cli("validate", "--plan", plan, "--log", sorted(out.glob("*.BIN"))[-1], "--scenario", scenario, "--json",
