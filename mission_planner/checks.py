@@ -379,10 +379,11 @@ def _judge_tracking(scenario, stops, model, inside, labels, add, lla) -> dict[st
     judge_low(track.xyz, clearance, leg, judged, "predicted track")
     # Where the takeoff ends is the airframe's: also the steepest climb-out (a descending first leg starts
     # down sooner) and the geometric model's shallowest (at the takeoff item), over the first legs after it
-    # (later legs start from the planned waypoints and no longer depend on it).
+    # (TAKEOFF_LEGS_JUDGED; later legs start from the planned waypoints and no longer depend on it). The stop
+    # beyond them is flown too, so that the last judged leg ends as it does in the whole mission.
     takeoff_ends = []
     if len(stops) > 2 and stops[0].kind == "home" and stops[1].kind == "takeoff":
-        head = stops[: min(len(stops), 6)]
+        head = stops[: min(len(stops), 2 + TAKEOFF_LEGS_JUDGED + 1)]  # home, takeoff, the legs, one stop beyond
         for end in ("earliest", "latest"):
             climb = tracking.takeoff_climb(ap, stops, end)
             other = simulate(head, ap, terrain, takeoff=end)
@@ -562,6 +563,7 @@ def _judge_threats(scenario, pts, d, length3, labels, add, lla) -> None:
 
 
 CLEARANCE_TOLERANCE_M = 1e-3  # a millimetre: float noise at the launch point is not a violation
+TAKEOFF_LEGS_JUDGED = 3  # legs after the takeoff judged from the earliest and the latest takeoff end too
 PHASE_TEXT = {"cruise": "", "turn": "the turn arc at ", "takeoff": "the takeoff climb-out on ",
               "departure": "the turn after the takeoff on ", "landing": "the landing approach on ",
               "loiter": "the loiter circle on ", "rtl": "the return to launch after "}

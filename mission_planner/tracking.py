@@ -209,9 +209,11 @@ class Autopilot:
 
 def with_params(ap, params: dict):
     """`ap` (an autopilot dataclass with PARAMS: parameter name → field) with the finite numeric values of a
-    parameter dump where it has them (a value that is not a number is left out)."""
+    parameter dump where it has them (a value that is not a number is left out), as magnitudes except the
+    parameters in its SIGNED, whose sign means something (PX4's FW_TKO_AIRSPD ≤ 0: "use FW_AIRSPD_MIN")."""
     import dataclasses
 
+    signed = getattr(ap, "SIGNED", frozenset())
     new = {}
     for name, attr in ap.PARAMS.items():
         if name in params:
@@ -220,7 +222,7 @@ def with_params(ap, params: dict):
             except (TypeError, ValueError):
                 continue
             if math.isfinite(value):
-                new[attr] = abs(value)
+                new[attr] = value if name in signed else abs(value)
     return dataclasses.replace(ap, **new)
 
 

@@ -49,7 +49,6 @@ an RTL flies home at the RTL altitude and circles once there (RTL_TYPE 0's climb
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -111,17 +110,13 @@ class PX4Autopilot:
               "FW_T_VERT_ACC": "vert_acc_ms2", "FW_LND_ANG": "land_angle_deg",
               "FW_TKO_AIRSPD": "takeoff_airspeed_ms", "FW_AIRSPD_MIN": "airspeed_min_ms"}
 
+    SIGNED = frozenset({"FW_TKO_AIRSPD"})  # ≤ 0: the takeoff flies at FW_AIRSPD_MIN
+
     NAME = "PX4"
 
     def with_params(self, params: dict) -> PX4Autopilot:
-        """This autopilot with the values of a parameter dump (PX4's names) where it has them (FW_TKO_AIRSPD ≤ 0
-        keeps its meaning: the takeoff flies at FW_AIRSPD_MIN)."""
-        ap = with_params(self, params)
-        try:
-            unset = float(params.get("FW_TKO_AIRSPD", 1.0)) <= 0
-        except (TypeError, ValueError):
-            unset = False
-        return dataclasses.replace(ap, takeoff_airspeed_ms=-1.0) if unset else ap
+        """This autopilot with the values of a parameter dump (PX4's names) where it has them."""
+        return with_params(self, params)
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> PX4Autopilot:

@@ -68,3 +68,15 @@ def logged_takeoff_end(log, seq: int) -> tuple[float, float]:
     i = int(np.searchsorted(log.t_s, t))
     _, _, dist = Geod(ellps="WGS84").inv(log.lon[0], log.lat[0], log.lon[i], log.lat[i])
     return float(dist), float(log.alt_amsl_m[i] - np.median(log.alt_amsl_m[:20]))
+
+
+def load_benchmark(name: str):
+    """A script of benchmarks/ as a module (they are scripts, not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from mission_planner.sitl.runner import find_binary
+from tests.conftest import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "jacksboro.toml"
@@ -203,22 +204,13 @@ def test_fly_arduplane_landing_pattern_then_validate(arduplane, tmp_path):
     assert not _leftover_sitl(out)
 
 
-def _benchmark(name: str):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.timeout(200)
 def test_a_dive_after_an_early_takeoff_end_fails_the_proof_and_flies_below_the_floor(arduplane, tmp_path):
     """Planted (benchmarks/planted_early_takeoff.py): a hilltop takeoff to 160 m, then a 9.4° descent. Judged
     from the takeoff item, as the proof did before the takeoff's end was modelled, its track keeps 60 m; the
     proof now fails it on the first leg. Flown anyway, ArduPlane ends its takeoff early, starts down at once
     and comes below min_clearance_m — between the proof's predicted and steepest climb-out tracks."""
-    scenario, plan = _benchmark("planted_early_takeoff").write_case(tmp_path, "arduplane")
+    scenario, plan = load_benchmark("planted_early_takeoff").write_case(tmp_path, "arduplane")
     chk = _cli("check", scenario, plan, "--json")
     assert chk.returncode == 1, chk.stdout + chk.stderr
     rep = json.loads(chk.stdout)

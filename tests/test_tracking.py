@@ -4,7 +4,6 @@ was not tuned on, and in the proof, where it catches what the geometric path doe
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,11 +12,10 @@ from mission_planner import tracking
 from mission_planner.checks import check_route, mission_route
 from mission_planner.export import read_mission
 from mission_planner.logs import read_log
-from tests.conftest import climb_onto_plateau, logged_takeoff_end, require_shared
+from tests.conftest import climb_onto_plateau, load_benchmark, logged_takeoff_end, require_shared
 from tests.test_cost import make_scenario
 
 WM = "sitl/arduplane-white-mountains"
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_predicted_track_matches_a_real_arduplane_sitl_flight():
@@ -137,16 +135,11 @@ def test_the_planted_dives_after_an_early_takeoff_end_fail_the_proof(firmware, t
     DEM (docs/flights.md round 5): all that the proof judged before the takeoff's end was modelled (the geometric
     path and the track from the takeoff item) keeps min_clearance_m; the proof now fails each on leg 2, at the
     place where the aircraft came lowest."""
-    import importlib.util
-
     from mission_planner.checks import check_mission
     from mission_planner.flight import FlightModel
     from mission_planner.scenario import load_scenario
 
-    spec = importlib.util.spec_from_file_location("planted", ROOT / "benchmarks" / "planted_early_takeoff.py")
-    planted = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(planted)
-    scenario_path, plan_path = planted.write_case(tmp_path, firmware)
+    scenario_path, plan_path = load_benchmark("planted_early_takeoff").write_case(tmp_path, firmware)
     sc, mission = load_scenario(scenario_path), read_mission(plan_path)
     report = check_mission(sc, mission, FlightModel.for_mission(sc, mission), failsafe=False)
     ends = {e["end"]: e["min_clearance_m"] for e in report.predicted["takeoff_ends"]}
