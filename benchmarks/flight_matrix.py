@@ -9,7 +9,9 @@ simulated, `mission_planner.tracking`), the flown minimum clearance measured ove
 autopilot's own log (`validate`, outside the terminal segments), flown − predicted, the largest
 cross-track error, the items reached and the verdict.
 Targets (issue "What is planned is what is flown"): every item reached, flown clearance ≥
-min_clearance_m on every flight, |predicted − flown| ≤ 5 m. Needs the SITL binary (`arduplane` /
+min_clearance_m on every flight, |predicted − flown| ≤ 5 m. The prediction ends the takeoff with the SITL
+airframe's climb-out measured on other flights (`SITL_TAKEOFF_CLIMB_DEG`; `--takeoff-climb modelled`: from
+the autopilot's parameters alone), as `[vehicle] takeoff_climb_deg` would for a real airframe. Needs the SITL binary (`arduplane` /
 `px4` on PATH, sitl/README.md); each flight runs in its own private network namespace.
 """
 
@@ -25,6 +27,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_DIFF_M = 5.0
+# The SITL airframes' takeoff climb-out (`[vehicle] takeoff_climb_deg`, from the start of the run to the takeoff
+# altitude), measured by `validate` on flights outside this matrix: ArduPlane SITL's `plane` on the two of
+# ../shared/sitl flown by someone else (16.83° to 50 m, 18.44° to 100 m: their mean); PX4 SIH airframe 10041
+# with the parameters `fly` sets, on the planted early-takeoff flight (`planted_early_takeoff.py --firmware px4
+# --fly`, 13.54° to 200 m). Both climb out unlike their parameters say (ArduPlane SITL at full throttle far
+# above TECS_CLMB_MAX; SIH at 12.5 m/s, not FW_AIRSPD_MIN): the airframe's, as the climb rate is.
+SITL_TAKEOFF_CLIMB_DEG = {"ardupilot": 17.6, "px4": 13.5}
+TAKEOFF_CLIMB = {"measured": SITL_TAKEOFF_CLIMB_DEG, "modelled": {}}
 
 
 def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
@@ -35,7 +45,7 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
 
 def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speedup: float, out: Path,
             takeoff_heading: float | None = None, fly_timeout_s: float = 1500.0,
-            time_limit_s: float | None = None) -> dict:
+            time_limit_s: float | None = None, takeoff_climb: dict | None = None) -> dict:
     """Plan, fly and validate one mission; the row of the table."""
     name = f"{scenario.stem}-s{seed}-{frame}-{ending}-{sitl}"
     work = out / name
@@ -48,6 +58,8 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     heading = [] if takeoff_heading is None else ["--takeoff-heading", takeoff_heading]
     if time_limit_s is not None:
         heading += ["--time-limit", time_limit_s]
+    if (takeoff_climb or {}).get(firmware) is not None:
+        heading += ["--takeoff-climb", takeoff_climb[firmware]]  # planned with it, as predicted
     res = _cli("plan", scenario, "-o", plan, "--seed", seed, "--altitude-frame", frame, "--ending", ending,
                "--firmware", firmware, "--report", report, "--no-progress", *heading, timeout=600)
     rep = json.loads(report.read_text()) if report.exists() else {}
@@ -62,7 +74,7 @@ def fly_one(scenario: Path, seed: int, frame: str, ending: str, sitl: str, speed
     if not (sorted(flight.glob("*.BIN")) + sorted(flight.glob("*.ulg"))):
         row["verdict"] = f"no log (fly exit {res.returncode}: {(res.stderr or '').strip().splitlines()[-1:]})"
         return row
-    judge(row, scenario, plan, flight)
+    judge(row, scenario, plan, flight, takeoff_climb)
     row["wall_s"] = round(time.monotonic() - started, 1)
     return row
 
@@ -76,8 +88,9 @@ def _planned(rep: dict) -> dict:
             "min_clearance_limit_m": (check.get("limits") or {}).get("min_clearance_m")}
 
 
-def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
-    """`validate` of the flight's autopilot log against the plan over the scenario's DEM, into `row`."""
+def judge(row: dict, scenario: Path, plan: Path, flight: Path, takeoff_climb: dict | None = None) -> dict:
+    """`validate` of the flight's autopilot log against the plan over the scenario's DEM, into `row`; the
+    prediction with the airframe's takeoff climb-out of `takeoff_climb` (firmware → degrees) where it has one."""
     fj = flight / "flight.json"
     info = json.loads(fj.read_text()) if fj.exists() else {}
     row["completed"] = bool(info.get("completed"))
@@ -101,14 +114,17 @@ def judge(row: dict, scenario: Path, plan: Path, flight: Path) -> dict:
     row["reached"] = f"{len(expected & set(v.get('waypoints_reached', [])))}/{len(expected)}"
     row["verdict"] = v.get("verdict")
     row["reasons"] = v.get("reasons", [])
-    _predicted_legs(row, scenario, plan, legs)
+    row["takeoff_climb_flown_deg"] = (v.get("takeoff") or {}).get("climb_deg")
+    _predicted_legs(row, scenario, plan, legs, (takeoff_climb or {}).get(row["firmware"]))
     return row
 
 
-def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict]) -> None:
-    """The predicted track of the mission as this checkout's proof makes it (`check_mission`), leg by leg
-    beside the flown legs (validate's, seq a → b against the prediction's leg ending at stop b): the
-    minimum over the waypoint legs both have, their difference, and the spread of the per-leg differences."""
+def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict],
+                    takeoff_climb_deg: float | None = None) -> None:
+    """The predicted track of the mission as this checkout's proof makes it (`check_mission`, with the
+    airframe's measured takeoff climb-out `takeoff_climb_deg` where given), leg by leg beside the flown legs
+    (validate's, seq a → b against the prediction's leg ending at stop b): the minimum over the waypoint legs
+    both have, their difference, and the spread of the per-leg differences."""
     import statistics
 
     from mission_planner.checks import check_mission
@@ -117,12 +133,16 @@ def _predicted_legs(row: dict, scenario: Path, plan: Path, flown_legs: list[dict
     from mission_planner.scenario import load_scenario
 
     scen, mission = load_scenario(scenario), read_mission(plan)
+    if takeoff_climb_deg is not None and scen.vehicle.takeoff_climb_deg is None:
+        scen.vehicle.takeoff_climb_deg = float(takeoff_climb_deg)
+    row["takeoff_climb_deg"] = scen.vehicle.takeoff_climb_deg
     model = FlightModel.for_mission(scen, mission)
     model.autopilot_params = flown_params(plan.parent / "flight")
     report = check_mission(scen, mission, model, failsafe=False)
     if report.predicted is None:
         return
     row["predicted_min_clearance_m"] = report.predicted["min_clearance_m"]
+    row["takeoff_climb_predicted_deg"] = report.predicted.get("takeoff_climb_deg")
     # validate numbers legs by the autopilot's seq: ArduPilot's seq 0 is home (item k is seq k + 1), PX4's
     # is the first item
     shift = 0 if model.firmware == "px4" else 1
@@ -162,7 +182,7 @@ def flown_params(flight: Path) -> dict[str, float] | None:
     return None
 
 
-def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:
+def rejudge(out: Path, scenarios: dict[str, Path], takeoff_climb: dict | None = None) -> list[dict]:
     """The rows of every flight already under `out` (each folder's plan.json and flight/), validated anew."""
     rows = []
     for work in sorted(p for p in out.iterdir() if (p / "plan.json").exists()):
@@ -174,7 +194,7 @@ def rejudge(out: Path, scenarios: dict[str, Path]) -> list[dict]:
                **_planned(rep)}
         if (work / "flight").is_dir() and (sorted((work / "flight").glob("*.BIN"))
                                            + sorted((work / "flight").glob("*.ulg"))):
-            judge(row, scenarios[stem], work / "mission.plan", work / "flight")
+            judge(row, scenarios[stem], work / "mission.plan", work / "flight", takeoff_climb)
         else:
             row["verdict"] = "not flown"
         rows.append(row)
@@ -188,14 +208,15 @@ def _fmt(v, nd=1):
 def table(rows: list[dict]) -> list[str]:
     lines = ["| mission | firmware | proof min clearance m | predicted, waypoint legs m | flown, waypoint legs m | "
              "flown − predicted m | per-leg abs diff median / max m | flown min clearance m | max cross-track m | "
-             "reached | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "takeoff climb-out predicted / flown ° | reached | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         spread = "—" if r.get("leg_abs_diff_median_m") is None else \
             f"{r['leg_abs_diff_median_m']:.1f} / {r['leg_abs_diff_max_m']:.1f}"
         lines.append(f"| {r['mission']} | {r['firmware']} | {_fmt(r.get('proof_min_clearance_m'))} | "
                      f"{_fmt(r.get('predicted_legs_min_m'))} | {_fmt(r.get('flown_legs_min_m'))} | "
                      f"{_fmt(r.get('diff_m'))} | {spread} | {_fmt(r.get('flown_min_clearance_m'))} | "
-                     f"{_fmt(r.get('max_cross_track_m'), 0)} | {r.get('reached', '—')} | {r.get('verdict')} |")
+                     f"{_fmt(r.get('max_cross_track_m'), 0)} | {_fmt(r.get('takeoff_climb_predicted_deg'))} / "
+                     f"{_fmt(r.get('takeoff_climb_flown_deg'))} | {r.get('reached', '—')} | {r.get('verdict')} |")
     return lines
 
 
@@ -218,6 +239,13 @@ def summary(rows: list[dict]) -> list[str]:
     if diffs:
         out.append(f"flown - predicted: min {diffs[0]:+.1f} m, median {diffs[len(diffs) // 2]:+.1f} m, "
                    f"max {diffs[-1]:+.1f} m")
+    for fw in sorted({r["firmware"] for r in flown}):
+        climbs = sorted(r["takeoff_climb_flown_deg"] for r in flown
+                        if r["firmware"] == fw and r.get("takeoff_climb_flown_deg") is not None)
+        told = sorted({r.get("takeoff_climb_predicted_deg") for r in flown if r["firmware"] == fw} - {None})
+        if climbs:
+            out.append(f"{fw} takeoff climb-out flown {climbs[0]:.1f}–{climbs[-1]:.1f}° "
+                       f"(predicted {', '.join(f'{c:g}' for c in told) or '—'}°)")
     return out
 
 
@@ -237,9 +265,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("flight-matrix"))
     ap.add_argument("--markdown", type=Path, help="also write the table and summary here")
     ap.add_argument("--rejudge", action="store_true", help="fly nothing: validate the flights already in --out")
+    ap.add_argument("--takeoff-climb", choices=sorted(TAKEOFF_CLIMB), default="measured",
+                    help="the prediction's takeoff climb-out: the SITL airframes' measured on other flights "
+                         "(SITL_TAKEOFF_CLIMB_DEG; a scenario's own [vehicle] takeoff_climb_deg wins), or "
+                         "modelled from the autopilot's parameters")
     args = ap.parse_args()
     if args.rejudge:
-        rows = rejudge(args.out, {s.stem: s.resolve() for s in args.scenario})
+        rows = rejudge(args.out, {s.stem: s.resolve() for s in args.scenario}, TAKEOFF_CLIMB[args.takeoff_climb])
         print("\n".join([*table(rows), "", *summary(rows)]))
         if args.markdown:
             args.markdown.write_text("\n".join([*table(rows), "", *(f"- {s}" for s in summary(rows))]) + "\n")
@@ -256,7 +288,7 @@ def main() -> None:
                     heading = args.takeoff_heading if args.takeoff_heading is not None else \
                         (0.0 if args.sitl == "px4" else None)
                     row = fly_one(scenario.resolve(), seed, frame, ending, args.sitl, args.speedup, args.out, heading,
-                                  args.fly_timeout, args.time_limit)
+                                  args.fly_timeout, args.time_limit, TAKEOFF_CLIMB[args.takeoff_climb])
                     rows.append(row)
                     with results.open("a") as fh:
                         fh.write(json.dumps(row) + "\n")

@@ -109,6 +109,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "min_clearance_m": Key(NUM, 40.0, "minimum height above the terrain along every leg, m (D_safe)",
                                0, 5000),
         "takeoff_pitch_deg": Key(NUM, 15.0, "NAV_TAKEOFF minimum pitch, deg", 0, 45),
+        "takeoff_climb_deg": Key(NUM, None, "the airframe's takeoff climb-out, deg: from the start of the takeoff "
+                                 "run (its ground roll included) to the takeoff altitude, as `validate` measures "
+                                 "it on a flight; the prediction ends the takeoff there (default: from the "
+                                 "autopilot's parameters, TECS_CLMB_MAX / FW_T_CLMB_MAX at the takeoff airspeed)",
+                                 1, 45),
         "acceptance_radius_m": Key(NUM, None, "waypoint acceptance radius, m (default: the turn radius, "
                                    "at least 10 m)", 0.5, 5000),
     },
@@ -178,6 +183,7 @@ class Vehicle:
     min_clearance_m: float = 40.0
     takeoff_pitch_deg: float = 15.0
     acceptance_radius_m: float | None = None
+    takeoff_climb_deg: float | None = None  # measured on a flight (`validate`); None: from the autopilot's params
     max_climb_rate_ms: float = 5.0
     max_sink_rate_ms: float = 5.0
     ceiling_amsl_m: float = 0.0  # the highest altitude it flies (the flight space's top): set by the scenario

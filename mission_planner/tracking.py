@@ -77,6 +77,12 @@ PLANNED_RATE_SHARE = 0.90
 # of ../shared/sitl, the airspeed rising to 28 m/s at full throttle); the earliest takeoff end the proof
 # judges is at the pitch maximum plus this.
 TAKEOFF_STEEPER_DEG = 7.0
+# How far a takeoff climb-out measured on one flight (`[vehicle] takeoff_climb_deg`, from the start of the run
+# to the takeoff altitude) strays on others of the same airframe: ArduPlane SITL's 14 flights of rounds 4–5
+# spread over 17.5–19.2° (takeoffs to 60–80 m; the two of ../shared/sitl 16.8° to 50 m, 18.4° to 100 m: a
+# longer climb dilutes the ground roll), PX4 SIH's 15 over 13.1–13.3°. With a measured climb-out the proof
+# judges it this much steeper and shallower too (beside the pitch maximum's and the takeoff item's ends).
+TAKEOFF_MEASURED_SPREAD_DEG = 3.0
 DT_S = 0.2  # simulation step (ArduPlane runs its navigation at 10–50 Hz; 0.2 s is within ~1 m of 0.05 s)
 ROLL_TAU_S = 0.6  # first-order roll response to the demanded bank (fitted on SITL flights)
 LOITER_EXIT_DEG = 10.0
@@ -171,6 +177,7 @@ class Autopilot:
     takeoff_pitch_deg: float = 15.0  # the NAV_TAKEOFF's param 1 (the builder writes [vehicle] takeoff_pitch_deg)
     pitch_max_deg: float = 15.0  # TECS_PITCH_MAX (0: PTCH_LIM_MAX_DEG)
     pitch_lim_max_deg: float = 20.0  # PTCH_LIM_MAX_DEG
+    takeoff_climb_deg: float = 0.0  # the airframe's, measured ([vehicle] takeoff_climb_deg); 0: from the above
 
     PARAMS = {"AIRSPEED_CRUISE": "airspeed_ms", "TECS_CLMB_MAX": "climb_max_ms", "TECS_SINK_MAX": "sink_max_ms",
               "WP_RADIUS": "wp_radius_m", "WP_LOITER_RAD": "loiter_radius_m", "NAVL1_PERIOD": "l1_period_s",
@@ -196,15 +203,26 @@ class Autopilot:
         high = max(low, self.pitch_max_deg if self.pitch_max_deg > 0 else self.pitch_lim_max_deg)
         tas = max(self.airspeed_ms * self.speed_factor * eas2tas(home_z), 1.0)
         climb = math.degrees(math.asin(min(1.0, self.climb_max_ms / tas)))
-        return min(max(climb, low), high), min(high + TAKEOFF_STEEPER_DEG, 45.0)
+        return measured_takeoff(self.takeoff_climb_deg, min(max(climb, low), high),
+                                min(high + TAKEOFF_STEEPER_DEG, 45.0))
 
     @classmethod
     def of(cls, vehicle, params: dict | None = None) -> Autopilot:
         """The autopilot `fly` sets up for a scenario's [vehicle] (sitl.params), overridden by `params`."""
         ap = cls(airspeed_ms=vehicle.airspeed_ms, climb_max_ms=vehicle.max_climb_rate_ms,
                  sink_max_ms=vehicle.max_sink_rate_ms, wp_radius_m=vehicle.acceptance_radius_m,
-                 roll_limit_deg=vehicle.max_bank_deg, takeoff_pitch_deg=vehicle.takeoff_pitch_deg)
+                 roll_limit_deg=vehicle.max_bank_deg, takeoff_pitch_deg=vehicle.takeoff_pitch_deg,
+                 takeoff_climb_deg=getattr(vehicle, "takeoff_climb_deg", None) or 0.0)
         return ap.with_params(params) if params else ap
+
+
+def measured_takeoff(measured: float, predicted: float, earliest: float) -> tuple[float, float]:
+    """The takeoff angles (predicted, steepest judged) with the airframe's climb-out measured on a flight
+    (`measured` > 0, `[vehicle] takeoff_climb_deg`): predicted at it, the steepest at least
+    TAKEOFF_MEASURED_SPREAD_DEG above it; without one, the autopilot's own."""
+    if measured > 0:
+        return measured, max(earliest, min(measured + TAKEOFF_MEASURED_SPREAD_DEG, 45.0))
+    return predicted, earliest
 
 
 def with_params(ap, params: dict):
@@ -251,13 +269,23 @@ def launch_state(pts: list[np.ndarray], takeoff_first: bool, climb_deg: float | 
 
 
 def takeoff_climb(ap, stops, takeoff: str) -> float | None:
-    """The takeoff climb angle a track starts from: `takeoff` is "predicted" (the autopilot's), "earliest"
-    (the steepest the proof judges) or "latest" (None: at the takeoff item, the geometric model's end)."""
+    """The takeoff climb angle a track starts from: `takeoff` is "predicted" (the autopilot's, or the
+    airframe's measured climb-out), "earliest" (the steepest the proof judges) or "latest" (None: at the
+    takeoff item, the geometric model's end; or a measured climb-out's shallow end where that lies beyond)."""
     if takeoff not in TAKEOFF_ENDS:
         raise ValueError(f"takeoff must be one of {TAKEOFF_ENDS}, not {takeoff!r}")
+    home = np.asarray(stops[0].xyz, float)
     if takeoff == "latest":
+        # At the takeoff item — or later, where a measured climb-out, made TAKEOFF_MEASURED_SPREAD_DEG shallower,
+        # reaches its altitude beyond it.
+        measured = getattr(ap, "takeoff_climb_deg", 0.0)
+        if measured > 0 and len(stops) > 1:
+            item = np.asarray(stops[1].xyz, float)
+            at_item = math.degrees(math.atan2(float(item[2] - home[2]), max(math.hypot(*(item[:2] - home[:2])), 1e-9)))
+            if measured - TAKEOFF_MEASURED_SPREAD_DEG < at_item:
+                return max(measured - TAKEOFF_MEASURED_SPREAD_DEG, 0.5)
         return None
-    predicted, earliest = ap.takeoff_angles(float(np.asarray(stops[0].xyz, float)[2]))
+    predicted, earliest = ap.takeoff_angles(float(home[2]))
     return predicted if takeoff == "predicted" else earliest
 
 

@@ -63,6 +63,7 @@ from mission_planner.tracking import (
     _turn,
     eas2tas,
     launch_state,
+    measured_takeoff,
     takeoff_climb,
     time_limit,
     with_params,
@@ -100,6 +101,7 @@ class PX4Autopilot:
     airspeed_min_ms: float = 10.0  # FW_AIRSPD_MIN
     climb_fraction: float = HELD_RATE_SHARE  # of the rate limits, what the aircraft holds
     speed_factor: float = 1.0
+    takeoff_climb_deg: float = 0.0  # the airframe's, measured ([vehicle] takeoff_climb_deg); 0: from the above
 
     PARAMS = {"FW_AIRSPD_TRIM": "airspeed_ms", "FW_T_CLMB_MAX": "climb_max_ms", "FW_T_SINK_MAX": "sink_max_ms",
               "FW_T_CLMB_R_SP": "climb_target_ms", "FW_T_SINK_R_SP": "sink_target_ms", "NAV_ACC_RAD": "acc_rad_m",
@@ -125,7 +127,8 @@ class PX4Autopilot:
         ap = cls(airspeed_ms=vehicle.airspeed_ms, climb_max_ms=vehicle.max_climb_rate_ms,
                  sink_max_ms=vehicle.max_sink_rate_ms, climb_target_ms=vehicle.max_climb_rate_ms,
                  sink_target_ms=vehicle.max_sink_rate_ms, acc_rad_m=vehicle.acceptance_radius_m,
-                 roll_limit_deg=vehicle.max_bank_deg)
+                 roll_limit_deg=vehicle.max_bank_deg,
+                 takeoff_climb_deg=getattr(vehicle, "takeoff_climb_deg", None) or 0.0)
         return ap.with_params(params) if params else ap
 
     def takeoff_angles(self, home_z: float) -> tuple[float, float]:
@@ -133,7 +136,9 @@ class PX4Autopilot:
         `control_auto_takeoff`) and the steepest judged (the climb 10 % faster)."""
         eas = self.takeoff_airspeed_ms if self.takeoff_airspeed_ms > 0 else self.airspeed_min_ms
         tas = max(eas * eas2tas(home_z), 1.0)
-        return tuple(min(math.degrees(math.asin(min(1.0, f * self.climb_max_ms / tas))), 45.0) for f in (1.0, 1.1))
+        predicted, earliest = (min(math.degrees(math.asin(min(1.0, f * self.climb_max_ms / tas))), 45.0)
+                               for f in (1.0, 1.1))
+        return measured_takeoff(self.takeoff_climb_deg, predicted, earliest)
 
     def describe(self) -> str:
         return (f"PX4 guidance (NPFG, altitude first order hold, TECS reference {self.climb_target_ms:g}/"

@@ -104,6 +104,19 @@ def test_ardupilot_default_mission() -> None:
     assert any("item 0" in n for n in notes)  # ArduPilot's home-as-item-0 is said
 
 
+@pytest.mark.parametrize("measured, angle", [(8.0, 8.0), (17.6, 12.0)])
+def test_the_takeoff_sits_where_a_shallower_measured_climb_out_reaches_its_altitude(measured, angle) -> None:
+    """`[vehicle] takeoff_climb_deg`: an airframe measured climbing out shallower than the takeoff pitch and
+    climb limit (12°) reaches the takeoff altitude further out, and the takeoff item (where the geometric model
+    ends the climb it judges) goes there; a steeper one leaves it where the 12° climb ends."""
+    sc = stand_in()
+    sc.vehicle.takeoff_climb_deg = measured
+    takeoff = build_mission(sc, ROUTE)[0].items[0]
+    east, north = _en((47.0, 8.5), (takeoff.x, takeoff.y))
+    assert math.hypot(east, north) == pytest.approx((380.0 - ground(47.0, 8.5)) / math.tan(math.radians(angle)),
+                                                    rel=1e-3)
+
+
 def test_relative_and_terrain_frames_convert_with_the_dem() -> None:
     home_ground = ground(47.0, 8.5)
     rel, _ = build_mission(stand_in(), ROUTE, altitude_frame="relative")

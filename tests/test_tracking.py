@@ -90,6 +90,63 @@ def test_arduplane_takeoff_climb_is_tecs_clmb_max_within_its_pitch_range():
     assert unset.takeoff_angles(0.0) == pytest.approx((25.0, 25.0 + steep))
 
 
+def test_a_measured_takeoff_climb_out_is_predicted_and_judged_around_it():
+    """`[vehicle] takeoff_climb_deg` (the airframe's climb-out, as `validate` measures it): the prediction ends
+    the takeoff there, for both autopilots; the steepest end judged stays at least TAKEOFF_MEASURED_SPREAD_DEG
+    above it (and never below the autopilot's own steepest); the shallowest moves past the takeoff item where
+    the measured climb-out, that much shallower, reaches the altitude beyond it."""
+    from mission_planner import tracking_px4
+    from mission_planner.flight import Stop
+
+    steep, spread = tracking.TAKEOFF_STEEPER_DEG, tracking.TAKEOFF_MEASURED_SPREAD_DEG
+    assert tracking.Autopilot(takeoff_climb_deg=17.6).takeoff_angles(0.0) == (17.6, 15.0 + steep)
+    assert tracking.Autopilot(takeoff_climb_deg=25.0).takeoff_angles(0.0) == (25.0, 25.0 + spread)
+    px4_own = tracking_px4.PX4Autopilot().takeoff_angles(0.0)
+    assert tracking_px4.PX4Autopilot(takeoff_climb_deg=13.5).takeoff_angles(0.0) == (13.5, px4_own[1])
+    assert tracking_px4.PX4Autopilot(takeoff_climb_deg=40.0).takeoff_angles(0.0) == (40.0, 40.0 + spread)
+    assert tracking.Autopilot().takeoff_angles(0.0)[0] == 15.0  # none measured: the autopilot's own
+    # A takeoff item where a 12° climb reaches 200 m (the geometric model's end)
+    run = 200.0 / math.tan(math.radians(12.0))
+    stops = [Stop("home", np.zeros(3)), Stop("takeoff", np.array([run, 0.0, 200.0])),
+             Stop("waypoint", np.array([run + 3000.0, 0.0, 200.0]))]
+    for measured, latest in ((17.6, None), (14.0, 14.0 - spread), (10.0, 10.0 - spread)):
+        ap = tracking.Autopilot(takeoff_climb_deg=measured)
+        assert tracking.takeoff_climb(ap, stops, "predicted") == measured
+        assert tracking.takeoff_climb(ap, stops, "latest") == (None if latest is None else pytest.approx(latest))
+        x0 = tracking.launch_state([np.asarray(s.xyz) for s in stops], True, measured)[0]
+        assert x0 == pytest.approx(200.0 / math.tan(math.radians(measured)))
+
+
+@pytest.mark.parametrize("measured_on, flown", [(WM, "sitl/arduplane-cmac-box"), ("sitl/arduplane-cmac-box", WM)])
+def test_a_climb_out_measured_on_one_flight_brackets_another_takeoff_of_the_airframe(measured_on, flown):
+    """The two ArduPlane SITL flights of ../shared/sitl (someone else's; takeoffs to 100 m and 50 m): the climb-out
+    `validate` measures on one, as `[vehicle] takeoff_climb_deg`, predicts the other's takeoff end closer than
+    the autopilot's parameters do (TECS_CLMB_MAX at the cruise airspeed, within the pitch range: 15°), and the
+    end flown lies between the steepest and shallowest ends the proof then judges."""
+    from mission_planner.logs import validate
+
+    def measured(flight):
+        names = {WM: "mission.waypoints", "sitl/arduplane-cmac-box": "mission_flown.waypoints"}
+        report = validate(read_mission(require_shared(f"{flight}/{names[flight]}")),
+                          read_log(require_shared(f"{flight}/00000001.BIN")))
+        return report["takeoff"]["climb_deg"]
+
+    climb = measured(measured_on)
+    assert 16.5 < climb < 19.0
+    log = read_log(require_shared(f"{flown}/00000001.BIN"))
+    dist, height = logged_takeoff_end(log, 1)
+    modelled = tracking.Autopilot(takeoff_pitch_deg=15.0).with_params(log.params)
+    ap = tracking.Autopilot(takeoff_pitch_deg=15.0, takeoff_climb_deg=climb).with_params(log.params)
+    predicted, earliest = ap.takeoff_angles(0.0)
+    assert predicted == climb
+
+    def end(deg):
+        return height / math.tan(math.radians(deg))
+
+    assert abs(end(predicted) - dist) < abs(end(modelled.takeoff_angles(0.0)[0]) - dist)
+    assert end(earliest) <= dist <= end(climb - tracking.TAKEOFF_MEASURED_SPREAD_DEG), (dist, climb)
+
+
 def test_a_descent_after_an_early_takeoff_end_into_a_ridge_fails_the_proof(tmp_path):
     """Planted fault: a takeoff to 200 m, then a 150 m descent to the first waypoint over a ridge. Climbing
     out at the takeoff pitch (15°, the prediction) or at the geometric model's 12° the aircraft crosses the

@@ -61,6 +61,9 @@ def test_white_mountains(logname, wm_scenario):
     assert r["verdict"] == "fail"  # 101 m < the 150 m asked for, on the climb-out
     assert any("clearance" in x for x in r["reasons"])
     assert 55 < r["peak_bank_deg"] < 65
+    # the takeoff climb-out: ~300 m of run (ground roll included) to 100 m (seq 1 reached)
+    assert r["takeoff"]["seq"] == 1 and r["takeoff"]["climb_deg"] == pytest.approx(18.4, abs=0.3)
+    assert r["takeoff"]["height_m"] == pytest.approx(100.0, abs=2.0)
 
 
 @pytest.mark.parametrize("logname", ["00000001.BIN", "flight.tlog"])
@@ -108,6 +111,8 @@ def test_cli_json_and_picture(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = CliRunner().invoke(main, ["validate", "--plan", str(plan), "--log", str(log), "--max-cross-track", "20"])
     assert res.exit_code == 1 and "FAIL" in res.output
+    assert f"takeoff climb-out {report['takeoff']['climb_deg']}°" in res.output
+    assert f"[vehicle] takeoff_climb_deg = {report['takeoff']['climb_deg']}" in res.output
 
 
 def _all_logs():

@@ -72,6 +72,10 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--takeoff-heading", "takeoff_heading_deg", type=FiniteRange(min=0.0, max=360.0), default=None,
               help="Launch heading, degrees true ([mission] takeoff_heading_deg): the takeoff climbs out on it "
               "(PX4 SIH always starts facing north: 0 flies there as proven).")
+@click.option("--takeoff-climb", "takeoff_climb_deg", type=FiniteRange(min=1.0, max=45.0), default=None,
+              help="The airframe's takeoff climb-out, degrees ([vehicle] takeoff_climb_deg): from the start of "
+              "the takeoff run to the takeoff altitude, as `validate` measures it on a flight; the proof's "
+              "predicted track ends the takeoff there (default: from the autopilot's parameters).")
 @click.option("--time-limit", "time_limit_s", type=FiniteRange(min=0.0, max=86400.0), default=None,
               help="Anytime planning ([planner] time_limit_s, default 60): while no run has found a flyable "
               "route, run again with the next seed and a larger budget within this many seconds. 0: one run.")
@@ -84,7 +88,7 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
-         fence_from_threats, takeoff_heading_deg, time_limit_s, restarts, jobs, progress):
+         fence_from_threats, takeoff_heading_deg, takeoff_climb_deg, time_limit_s, restarts, jobs, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -105,6 +109,11 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
 
         scenario = dataclasses.replace(scenario, mission=dataclasses.replace(
             scenario.mission, takeoff_heading_deg=float(takeoff_heading_deg) % 360.0))
+    if takeoff_climb_deg is not None:
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, vehicle=dataclasses.replace(
+            scenario.vehicle, takeoff_climb_deg=float(takeoff_climb_deg)))
     ms = scenario.mission
     with _progress_bar(scenario.planner, sys.stderr.isatty() if progress is None else progress) as callback:
         def again(k, seed_k, iterations):

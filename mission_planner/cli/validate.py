@@ -58,6 +58,10 @@ def summary_text(report: dict) -> str:
                      f"rms {leg['cross_track_rms_m']} m; alt error max {leg['alt_error_max_m']} m, "
                      f"rms {leg['alt_error_rms_m']} m" +
                      (f"; min clearance {leg['min_clearance_m']} m" if leg.get("min_clearance_m") is not None else ""))
+    if report.get("takeoff"):
+        to = report["takeoff"]
+        lines.append(f"takeoff climb-out {to['climb_deg']}° ({to['height_m']} m up over {to['run_m']} m from the start "
+                     f"of the run; [vehicle] takeoff_climb_deg = {to['climb_deg']} predicts the takeoff end with it)")
     if report.get("min_clearance_m") is not None:
         at = report["min_clearance_at"]
         lines.append(f"min clearance {report['min_clearance_m']} m at {at['lat']}, {at['lon']} (t {at['t_s']} s)")

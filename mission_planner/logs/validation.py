@@ -151,6 +151,7 @@ def validate(mission: Mission, log: FlightLog, scenario=None, terminal_radius_m:
         "inferred": inferred,
         "not_reached": not_reached,
         "legs": legs,
+        "takeoff": _takeoff_flown(flown, pos_seq, seq_item, reach_time),
         "terminal_radius_m": terminal_radius_m,
     }
     if ground is not None:
@@ -267,6 +268,23 @@ def _reached(log: FlightLog, scenario, firmware: str, flown: _Flown, pos_seq, se
         notes.append("seq " + ", ".join(str(e["seq"]) for e in inferred) + " not reported by the autopilot: "
                      "inferred from the track passing the waypoint")
     return events, inferred, not_reached
+
+
+def _takeoff_flown(flown: _Flown, pos_seq, seq_item, reach_time) -> dict | None:
+    """The takeoff's climb-out as flown: from the first sample flown in AUTO (the start of the run, on the
+    ground) to where the autopilot reported the NAV_TAKEOFF reached (both end a takeoff on altitude alone):
+    the ground distance, the height gained and their angle — the airframe's `[vehicle] takeoff_climb_deg`,
+    which the prediction then ends its takeoff with. None without a reached takeoff."""
+    seqs = [s for s, *_ in pos_seq if seq_item[s].command == NAV_TAKEOFF]
+    if not seqs or seqs[0] not in reach_time or len(flown.t) < 2:
+        return None
+    i = min(int(np.searchsorted(flown.t, reach_time[seqs[0]])), len(flown.t) - 1)
+    run = math.hypot(float(flown.x[i] - flown.x[0]), float(flown.y[i] - flown.y[0]))
+    height = float(flown.alt[i] - flown.alt[0])
+    if i == 0 or run < 1.0 or height <= 0:
+        return None
+    return {"seq": seqs[0], "run_m": _r(run), "height_m": _r(height),
+            "climb_deg": _r(math.degrees(math.atan2(height, run)), 2)}
 
 
 def _legs(flown: _Flown, pos_seq, seq_item, reach_time, land_seqs, ground, th, reasons, missing):
