@@ -11,8 +11,9 @@ cross-track error, the items reached and the verdict.
 Targets (issue "What is planned is what is flown"): every item reached, flown clearance ≥
 min_clearance_m on every flight, |predicted − flown| ≤ 5 m. The prediction ends the takeoff with the SITL
 airframe's climb-out measured on other flights (`SITL_TAKEOFF_CLIMB_DEG`; `--takeoff-climb modelled`: from
-the autopilot's parameters alone), as `[vehicle] takeoff_climb_deg` would for a real airframe. Needs the SITL binary (`arduplane` /
-`px4` on PATH, sitl/README.md); each flight runs in its own private network namespace.
+the autopilot's parameters alone), as `[vehicle] takeoff_climb_deg` would for a real airframe. Needs the
+SITL binary (`arduplane` / `px4` on PATH, sitl/README.md); each flight runs in its own private network
+namespace.
 """
 
 from __future__ import annotations
@@ -208,7 +209,7 @@ def _fmt(v, nd=1):
 def table(rows: list[dict]) -> list[str]:
     lines = ["| mission | firmware | proof min clearance m | predicted, waypoint legs m | flown, waypoint legs m | "
              "flown − predicted m | per-leg abs diff median / max m | flown min clearance m | max cross-track m | "
-             "takeoff climb-out predicted / flown ° | reached | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "takeoff climb-out predicted / flown ° | reached | verdict |", "|---" * 12 + "|"]
     for r in rows:
         spread = "—" if r.get("leg_abs_diff_median_m") is None else \
             f"{r['leg_abs_diff_median_m']:.1f} / {r['leg_abs_diff_max_m']:.1f}"
