@@ -70,7 +70,7 @@ class Problem:
     """
 
     def __init__(self, scenario, n_waypoints: int | None = None, divisions: int | None = None,
-                 clearance_m: float = 0.0, threat_margin_m: float = 0.0):
+                 clearance_m: float = 0.0, threat_margin_m: float = 0.0, altitude_weight: float = 1.0):
         self.scenario = scenario
         self.n_waypoints = int(n_waypoints or scenario.planner.waypoints)
         self.divisions = int(divisions or scenario.planner.divisions)
@@ -95,6 +95,12 @@ class Problem:
         self.turn_radius_m = v.turn_radius_m
         sp = scenario.space
         self.z_min, self.z_max = sp.z_min_m, sp.z_max_m
+        # J_altitude (9) is (A − Z_min) / (Z_max − Z_min); weighted by `altitude_weight` (the paper's F: 1) it is
+        # (A − Z_min) / (z_cost_top − Z_min): the kernels take this top in place of Z_max (bounds keep Z_max).
+        if not 0.0 < float(altitude_weight) <= 100.0:
+            raise ValueError(f"altitude_weight must be in (0, 100], not {altitude_weight!r}")
+        self.altitude_weight = float(altitude_weight)
+        self.z_cost_top = self.z_min + (self.z_max - self.z_min) / self.altitude_weight
         self.direct_m = float(np.linalg.norm(self.goal - self.start))
         n = self.n_waypoints
         self.lower = np.tile([sp.x_min, sp.y_min, sp.z_min_m], (n, 1)).astype(np.float64)
@@ -181,7 +187,7 @@ class Problem:
         total = np.empty(m)
         feasible = np.empty(m, dtype=np.bool_)
         _evaluate_kernel(mt.length, mt.altitude, mt.inside, mt.under, mt.slope_bad, mt.turn_bad, self.direct_m,
-                         self.z_min, self.z_max - self.z_min, self.threat_norm, float(self.divisions), PE, terms,
+                         self.z_min, self.z_cost_top - self.z_min, self.threat_norm, float(self.divisions), PE, terms,
                          total, feasible)
         return terms, total, feasible
 
@@ -197,7 +203,7 @@ class Problem:
         its terms use the whole route's |T − S| and the window's own segment and waypoint counts.
         """
         mt = mt or self.metrics(routes)
-        return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_max, self.threat_norm,
+        return group_costs_from(mt, n_groups, self.direct_m, self.z_min, self.z_cost_top, self.threat_norm,
                                 self.divisions, threat_penalty, threat_weight)
 
     def set_in_costs(self, x, base, mask, figs_x, figs_base, n_groups: int, members, to_beat,
@@ -233,7 +239,7 @@ class Problem:
                            self.start, self.goal, members, b, to_beat[a:c], screen, self.threats, *self._tgrid,
                            self.divisions, self.clearance_m, self.phi_min, self.phi_max, self.max_turn_rad,
                            *self.terrain_args, self.ground_max, self.turn_radius_m if len(self.zones) else 0.0,
-                           *self.zones.args(), self.direct_m, self.z_min, self.z_max, self.threat_norm,
+                           *self.zones.args(), self.direct_m, self.z_min, self.z_cost_top, self.threat_norm,
                            float(threat_penalty), float(threat_weight), PE, costs[a:c], j_inside[a:c], j_under[a:c],
                            counts[a:c])
 

@@ -96,7 +96,9 @@ def build_problem(scenario, paper_collision: bool = False, n_waypoints: int | No
     # outside after it (30–35 m largest cross-track per leg in SITL, docs/flights.md): the mission's
     # problem keeps that much more room around every threat sphere.
     margin = 0.0 if paper_collision else float(scenario.vehicle.acceptance_radius_m)
-    return Problem(scenario, divisions=nd, clearance_m=clearance, threat_margin_m=margin)
+    # The paper's problem minimises the paper's F (J_altitude weighted 1); the mission's, [planner] altitude_weight's.
+    weight = 1.0 if paper_collision else float(pl.altitude_weight)
+    return Problem(scenario, divisions=nd, clearance_m=clearance, threat_margin_m=margin, altitude_weight=weight)
 
 
 def drop_close_waypoints(points, min_distance_m: float, protected=()):
@@ -626,6 +628,14 @@ def _built(scenario, points, build, repair: bool, notes):
     return points, route_lla, mission, check, notes
 
 
+def objective_text(altitude_weight: float) -> str:
+    """What `plan` minimised, named (the report's "objective")."""
+    if altitude_weight == 1.0:
+        return "F = J_length + J_altitude + J_threat + C (the paper's (5))"
+    return (f"F = J_length + {altitude_weight:g} × J_altitude + J_threat + C (the paper's (5) weighs J_altitude 1: "
+            f"[planner] altitude_weight / plan --altitude-weight 1)")
+
+
 def _plan_report(scenario, result, check, mission, route_lla, notes, *, firmware, ending, altitude_frame,
                  divisions_used, clearance, heading, takeoff_alt, rtl_m) -> dict:
     """The JSON report of a plan (`plan --report`)."""
@@ -640,6 +650,7 @@ def _plan_report(scenario, result, check, mission, route_lla, notes, *, firmware
         "waypoint_count": pl.waypoints, "particles": pl.particles, "iterations": pl.iterations,
         "divisions": pl.divisions, "collision_divisions": divisions_used, "collision_clearance_m": clearance,
         "params": result.params,
+        "objective": objective_text(scenario.planner.altitude_weight),
         "cost": {"total": result.cost, **result.terms},
         "feasible": bool(mission is not None and check.feasible),
         "cost_feasible": result.feasible, "violations": [v.to_dict() for v in check.violations],

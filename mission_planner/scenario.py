@@ -138,6 +138,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "seed": Key((int,), 1, "random seed (same seed, same route)", 0, 2**63 - 1),
         "time_limit_s": Key(NUM, 60.0, "anytime planning: while no run has found a flyable route, run again "
                             "(next seed, a larger budget) within this many seconds; 0: one run", 0, 86400),
+        "altitude_weight": Key(NUM, 0.25, "weight of J_altitude in the cost F that `plan` minimises (the paper's "
+                               "F: 1): below 1 a route is shorter rather than lower above sea level — round "
+                               "a ridge through a valley pays in length; the height above the ground hardly "
+                               "changes (docs/benchmarks.md)", 0.01, 100),
         "restarts": Key((int,), 20, "anytime planning: at most this many runs after the first (0: one run)",
                         0, 10000),
         "params": Key((dict,), None, "algorithm parameters (table), e.g. { w = 0.73, c1 = 1.5 }"),
@@ -253,6 +257,7 @@ class PlannerSettings:
     seed: int = 1
     time_limit_s: float = 60.0
     restarts: int = 20
+    altitude_weight: float = 0.25  # J_altitude's weight in F (the paper's: 1); `bench` solves the paper's F
     params: dict[str, Any] = field(default_factory=dict)
 
 

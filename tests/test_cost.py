@@ -89,6 +89,46 @@ def test_altitude_is_the_mean_of_segment_means(flat) -> None:
     assert t["altitude"][0] == pytest.approx(0.35)
 
 
+def test_altitude_weight_trades_height_above_sea_level_for_length(flat) -> None:
+    """`altitude_weight` (`[planner] altitude_weight`, `plan`'s default 0.25; the paper's F: 1) weighs J_altitude
+    alone: F falls by exactly (1 − w)·J_altitude, every other term as before. A detour 10 % longer but 200 m
+    lower wins under the paper's F; with the weight 0.25 the straight route does — and the A* particle's f (28)
+    is weighted alike (`z_cost_top`)."""
+    paper, light = Problem(flat, 3, 5), Problem(flat, 3, 5, altitude_weight=0.25)
+    straight_route = straight(paper)
+    straight_route[:, 2] = 500.0
+    s, g = paper.start, paper.goal
+    side = np.array([-(g - s)[1], (g - s)[0], 0.0]) / np.linalg.norm(g - s)
+    half = np.sqrt(1.1 ** 2 - 1.0) / 2 * np.linalg.norm(g - s)  # a two-leg detour 1.1 × as long
+    apex = 0.5 * (s + g) + half * side
+    detour = np.array([s + (apex - s) * 0.5, apex, apex + (g - apex) * 0.5])
+    detour[:, 2] = 300.0
+    routes = np.stack([straight_route, detour])
+    f_paper, _ = paper.evaluate(routes)
+    f_light, _ = light.evaluate(routes)
+    t_paper, t_light = paper.terms(routes), light.terms(routes)
+    assert t_light["altitude"] == pytest.approx(0.25 * t_paper["altitude"])
+    for name in ("length", "threat", "collision", "turn", "slope"):
+        assert t_light[name] == pytest.approx(t_paper[name])
+    assert f_paper - f_light == pytest.approx(0.75 * t_paper["altitude"])
+    assert t_paper["length"][1] == pytest.approx(1.1, abs=0.01)
+    assert f_paper[1] < f_paper[0] and f_light[0] < f_light[1]
+    assert light.z_cost_top == pytest.approx(Z_MIN + 4 * (Z_MAX - Z_MIN)) and light.upper[0, 2] == Z_MAX
+    with pytest.raises(ValueError, match="altitude_weight"):
+        Problem(flat, 3, 5, altitude_weight=0.0)
+
+
+def test_the_paper_problem_keeps_the_papers_weight_and_plan_takes_the_scenarios(flat) -> None:
+    """`build_problem`: the benchmark's paper problem minimises the paper's F whatever the scenario says;
+    `plan`'s takes [planner] altitude_weight (default 0.25)."""
+    from mission_planner.planning import build_problem
+
+    assert flat.planner.altitude_weight == 0.25
+    assert build_problem(flat).altitude_weight == 0.25
+    assert build_problem(flat, paper_collision=True).altitude_weight == 1.0
+    assert build_problem(flat.with_planner(altitude_weight=0.5)).altitude_weight == 0.5
+
+
 def test_length_of_a_detour(flat) -> None:
     p = Problem(flat, 1, 5)
     s, g = p.start, p.goal

@@ -106,6 +106,22 @@ def test_plan_writes_checked_mission_and_report(tmp_path):
     assert rep["waypoints"][-1]["alt_amsl_m"] == pytest.approx(sc.goal_lla[2], abs=1e-6)
 
 
+def test_plan_names_the_objective_it_minimised(tmp_path):
+    """The report says which F `plan` minimised: J_altitude weighted 0.25 by default, the paper's F with
+    --altitude-weight 1 (a different route for the same seed); a weight out of range exits 2, nothing written."""
+    small = ("--iterations", "20", "--particles", "20", "--seed", "2", "--restarts", "0", "--allow-infeasible")
+    res, out, report = _plan(tmp_path, *small)
+    rep = json.loads(report.read_text())
+    assert res.exit_code in (0, 1) and rep["objective"].startswith("F = J_length + 0.25 × J_altitude"), res.output
+    res, out, report = _plan(tmp_path, *small, "--altitude-weight", "1")
+    paper = json.loads(report.read_text())
+    assert paper["objective"] == "F = J_length + J_altitude + J_threat + C (the paper's (5))"
+    assert paper["waypoints"] != rep["waypoints"]
+    out.unlink()
+    res, out, _ = _plan(tmp_path, *small, "--altitude-weight", "0")
+    assert res.exit_code == 2 and "--altitude-weight" in res.output and not out.exists()
+
+
 def test_plan_flags_override_scenario(tmp_path):
     res, out, report = _plan(tmp_path, "--iterations", "5", "--particles", "20", "--waypoints", "4", "--seed", "7",
                              "--algorithm", "pso", "--allow-infeasible", "--restarts", "0")
@@ -130,15 +146,15 @@ def test_infeasible_route_is_not_written_without_allow(tmp_path):
 
 
 def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_path):
-    # A small budget (8 iterations of 16 particles): seed 3's first run and the next find no flyable route,
-    # the third (seed 3 + 2 x 7919, 18 iterations) does. The same seed gives the same route, restarts included.
-    small = ("--iterations", "8", "--particles", "16", "--seed", "3")
+    # A small budget (8 iterations of 16 particles): seed 5's first run and the next find no flyable route,
+    # the third (seed 5 + 2 x 7919, 18 iterations) does. The same seed gives the same route, restarts included.
+    small = ("--iterations", "8", "--particles", "16", "--seed", "5")
     res, out, report = _plan(tmp_path, *small)
     assert res.exit_code == 0, res.output
     runs = json.loads(report.read_text())["anytime"]["runs"]
     assert [(r["seed"], r["iterations"], r["flyable"]) for r in runs] == [
-        (3, 8, False), (3 + 7919, 12, False), (3 + 2 * 7919, 18, True)]
-    assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7922" in res.output
+        (5, 8, False), (5 + 7919, 12, False), (5 + 2 * 7919, 18, True)]
+    assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7924" in res.output
     first = out.read_bytes()
     res, out, _ = _plan(tmp_path, *small)
     assert res.exit_code == 0 and out.read_bytes() == first
@@ -148,13 +164,13 @@ def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_pa
         res, out, report = _plan(tmp_path, *small, "--jobs", jobs)
         anytime = json.loads(report.read_text())["anytime"]
         assert res.exit_code == 0 and out.read_bytes() == first, (jobs, res.output)
-        assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(3, False), (7922, False), (15841, True)]
+        assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(5, False), (7924, False), (15843, True)]
         assert anytime["parallel_restarts"] == parallel
     # switched off: the first run alone, not flyable, nothing written
     res, out, report = _plan(tmp_path / "off" if (tmp_path / "off").mkdir() is None else tmp_path, *small,
                              "--restarts", "0")
     assert res.exit_code == 1 and not out.exists()
-    assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [3]
+    assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [5]
 
 
 @pytest.mark.parametrize("args, needle", [

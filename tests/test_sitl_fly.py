@@ -229,4 +229,8 @@ def test_a_dive_after_an_early_takeoff_end_fails_the_proof_and_flies_below_the_f
     at = flown["min_clearance_at"]
     north = (at["lat"] - rep["predicted"]["min_clearance_lat"]) * 111_000
     assert abs(north) < 150.0  # where the proof puts the leg's minimum
+    # The climb-out flown (validate: from the start of the run to the takeoff reached) lies in the range the
+    # proof judged: steeper than the takeoff item's, not steeper than the earliest end's.
+    climbs = {e["end"]: e["climb_deg"] for e in rep["predicted"]["takeoff_ends"]}
+    assert 12.0 < flown["takeoff"]["climb_deg"] <= climbs["earliest"], flown["takeoff"]
     assert not _leftover_sitl(out)

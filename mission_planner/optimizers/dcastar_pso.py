@@ -377,14 +377,14 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     out = np.empty((problem.n_waypoints, 3))
     zones = problem.zones
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, *threat_arrays(problem.threats),
-                  problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_max,
+                  problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_cost_top,
                   problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args,
                   problem.ground_max, *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_max, max_turn,
+def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
                   phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zmax, zshape, zinc, zfloor, zceil,
                   zcircle, zbbox, zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
@@ -406,7 +406,7 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
             d1 = math.sqrt(h * h + (nz - pz) ** 2)
             d2 = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2 + (tz - nz) ** 2)
             f = (d1 + d2) / max(to_goal, 1e-9)  # (26)
-            f += (0.5 * (pz + nz) - z_min) / (z_max - z_min)  # (28)
+            f += (0.5 * (pz + nz) - z_min) / (z_top - z_min)  # (28), weighted as J_altitude (`Problem.z_cost_top`)
             if have_heading:  # (34)
                 cr = qx * (ny - py) - qy * (nx - px)
                 dt = qx * (nx - px) + qy * (ny - py)
