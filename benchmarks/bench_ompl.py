@@ -140,7 +140,16 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1, help="scenarios at once (each planner on one core)")
     ap.add_argument("--plan-csv", type=Path, help="bench_generated.py --out of the same seeds: plan's figures")
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--from-csv", type=Path, nargs="+",
+                    help="run no OMPL: summarise these earlier --out files (OMPL's rows do not depend on plan) "
+                         "beside --plan-csv")
     args = ap.parse_args()
+    if args.from_csv:
+        rows = [_typed(r) for path in args.from_csv for r in csv.DictReader(open(path))]
+        seeds = {r["seed"] for r in rows}
+        summarise(rows, [p for p in PLANNERS if any(r["planner"] == p for r in rows)], len(seeds), args.plan_csv,
+                  seeds)
+        return
     try:
         import ompl  # noqa: F401
     except ImportError:
@@ -161,6 +170,16 @@ def main() -> None:
             w.writeheader()
             w.writerows(rows)
     summarise(rows, planners, args.seeds, args.plan_csv, {s for s, _, _ in jobs})
+
+
+def _typed(row: dict) -> dict:
+    """A row read back from an --out CSV with its numbers and flags typed as `run_seed` makes them."""
+    out = dict(row, seed=int(row["seed"]), seconds=float(row["seconds"]))
+    for k in ("found", "clear", "flyable"):
+        out[k] = row[k] == "True"
+    for k in ("agl_m", "length_ratio"):
+        out[k] = float(row[k]) if row[k] not in ("", "None", "nan") else float("nan")
+    return out
 
 
 def summarise(rows: list[dict], planners: list[str], n: int, plan_csv: Path | None, seeds: set[int]) -> None:
