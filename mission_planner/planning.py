@@ -400,11 +400,10 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
     ANYTIME_GROWTH per run, at most 4 ×), within `time_limit_s` ([planner] time_limit_s) and at most
     `restarts` further runs ([planner] restarts). It stops at the first flyable route; a run is started only
     when the time left is expected to cover it (`expected`: the fastest time per iteration measured so far).
-    Every run is DCA*PSO (or
-    the scenario's algorithm) with the paper's objective; only the seed and the budget change. The same seed
-    gives the same route wherever no run is cut short by the time limit. The report's "anytime" says what was
-    done; `restarts` 0 (or a time limit of 0) is one run, as before. `progress(k, seed, iterations)` is told
-    of each run after the first.
+    Every run is DCA*PSO (or the scenario's algorithm) with the scenario's objective ([planner]
+    altitude_weight); only the seed and the budget change. The same seed gives the same route wherever no
+    run is cut short by the time limit. The report's "anytime" says what was done; `restarts` 0 (or a time
+    limit of 0) is one run, as before. `progress(k, seed, iterations)` is told of each run after the first.
 
     With `jobs` ≥ 2 the first run measures its swarm on that many threads; the restarts, if any, then run
     side by side, one per process (`_parallel_restarts`), and are taken in seed order: the route chosen is the
