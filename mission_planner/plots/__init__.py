@@ -63,9 +63,15 @@ def draw_map(ax, scenario, routes: dict[str, np.ndarray], grid=None) -> None:
     for x, y, _z, r in scenario.threats:
         ax.add_patch(Circle((x / 1e3, y / 1e3), r / 1e3, fill=True, fc=(1, 0, 0, 0.18), ec="red", lw=0.8))
     _draw_zones_map(ax, scenario)
+    from matplotlib import patheffects
+
+    halo = [patheffects.Stroke(linewidth=3.2, foreground="white"), patheffects.Normal()]  # seen on any terrain colour
     for k, (name, pts) in enumerate(routes.items()):
-        ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, "-o", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)], ms=2.5,
-                lw=1.4, label=name)
+        # A long track (a flight log) is a line; a route's few waypoints are marked. The later route goes under
+        # the earlier (the plan over the flown track it hides otherwise).
+        many = len(pts) > 200
+        ax.plot(pts[:, 0] / 1e3, pts[:, 1] / 1e3, "-" if many else "-o", color=ROUTE_COLOURS[k % len(ROUTE_COLOURS)],
+                ms=2.5, lw=1.4, label=name, path_effects=halo, zorder=5 - 0.1 * k)
     ax.plot(*(scenario.start[:2] / 1e3), "k^", ms=9, label="start")
     ax.plot(*(scenario.goal[:2] / 1e3), "k*", ms=11, label="goal")
     ax.set_xlabel("x east (km)")
