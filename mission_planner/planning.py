@@ -293,7 +293,8 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
         clearance = c if clearance is None else min(clearance, c)
         divisions_used = d if divisions_used is None else max(divisions_used, d)
         r = run_optimizer(pl.algorithm, problem, seed=leg.planner.seed, iterations=pl.iterations,
-                          particles=pl.particles, callback=callback if k == 0 else None, **pl.params)
+                          particles=pl.particles, callback=callback if k == 0 else None,
+                          stall_iterations=int(pl.stall_iterations) or None, **pl.params)
         pts = problem.full(r.route[None])[0]
         if k > 0:
             goal_idx.append(sum(len(p) for p in parts) - 1)
@@ -308,7 +309,8 @@ def _optimise_legs(scenario, paper_collision: bool, callback, home_leg: bool = F
         results[0].algorithm, pl.seed, points[1:-1], float(sum(r.cost for r in results)), terms,
         all(r.feasible for r in results), [float(sum(h)) for h in zip(*(r.history for r in results), strict=False)],
         None if any(g is None for g in gcs) else max(gcs), int(sum(r.evaluations for r in results)),
-        float(sum(r.runtime_s for r in results)), {**results[0].params, "legs": len(results)})
+        float(sum(r.runtime_s for r in results)), {**results[0].params, "legs": len(results)},
+        stopped_by="/".join(dict.fromkeys(r.stopped_by for r in results)))
     return combined, points, goal_idx, divisions_used, clearance
 
 
@@ -655,6 +657,7 @@ def _plan_report(scenario, result, check, mission, route_lla, notes, *, firmware
         "cost_feasible": result.feasible, "violations": [v.to_dict() for v in check.violations],
         "check": check.to_dict(), "gc": result.gc, "history": result.history,
         "runtime_s": result.runtime_s, "evaluations": result.evaluations,
+        "stopped_by": result.stopped_by, "iterations_run": len(result.history) - 1,
         "launch_heading_deg": None if heading is None else round(float(heading), 1),
         "takeoff_alt_amsl_m": round(takeoff_alt, 2),
         "rtl_altitude_m": rtl_m,

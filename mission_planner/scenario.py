@@ -136,6 +136,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "iterations": Key((int,), 100, "iterations (t_max)", 1, 1000000),
         "divisions": Key((int,), 6, "dividing points per segment (Nd)", 1, 100),
         "seed": Key((int,), 1, "random seed (same seed, same route)", 0, 2**63 - 1),
+        "stall_iterations": Key((int,), 20, "a run stops once its best route is feasible and its F has improved by "
+                                "less than 0.1 % over this many iterations (0: every iteration is run)", 0, 1000000),
         "time_limit_s": Key(NUM, 60.0, "anytime planning: while no run has found a flyable route, run again "
                             "(next seed, a larger budget) within this many seconds; 0: one run", 0, 86400),
         "altitude_weight": Key(NUM, 0.25, "weight of J_altitude in the cost F that `plan` minimises (the paper's "
@@ -258,6 +260,7 @@ class PlannerSettings:
     time_limit_s: float = 60.0
     restarts: int = 20
     altitude_weight: float = 0.25  # J_altitude's weight in F (the paper's: 1); `bench` solves the paper's F
+    stall_iterations: int = 20  # stop a run once feasible and no longer improving (0: run every iteration)
     params: dict[str, Any] = field(default_factory=dict)
 
 

@@ -526,3 +526,22 @@ def test_the_branch_free_sphere_length_is_the_sphere_interval_bit_for_bit() -> N
         assert got == want
         hits += want > 0
     assert 1000 < hits < 19000
+
+
+def test_a_run_stops_once_feasible_and_no_longer_improving(flat) -> None:
+    """`stall_iterations` (`[planner] stall_iterations`, plan's default 20): the run ends ("stall") at the first
+    iteration whose gbest is feasible and whose F is within 0.1 % of the F `stall_iterations` iterations before;
+    without it every iteration runs. The same seed stops at the same iteration with the same route."""
+    from mission_planner.optimizers import run_optimizer
+
+    problem = Problem(flat, 4, 5)
+    full = run_optimizer("dcastar-pso", problem, seed=2, iterations=120, particles=20)
+    assert full.stopped_by == "iterations" and len(full.history) == 121
+    stalled = run_optimizer("dcastar-pso", problem, seed=2, iterations=120, particles=20, stall_iterations=5)
+    h = stalled.history
+    assert stalled.stopped_by == "stall" and stalled.feasible and len(h) < 121
+    assert h[-6] - h[-1] <= 1e-3 * h[-1]  # the stop: five iterations without 0.1 %
+    assert all(h[i - 5] - h[i] > 1e-3 * h[i] for i in range(stalled.gc + 5, len(h) - 1) if i >= 5)  # not sooner
+    assert h == full.history[: len(h)]  # the same run up to there
+    again = run_optimizer("dcastar-pso", problem, seed=2, iterations=120, particles=20, stall_iterations=5)
+    assert np.array_equal(again.route, stalled.route)

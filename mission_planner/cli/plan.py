@@ -72,6 +72,9 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--takeoff-heading", "takeoff_heading_deg", type=FiniteRange(min=0.0, max=360.0), default=None,
               help="Launch heading, degrees true ([mission] takeoff_heading_deg): the takeoff climbs out on it "
               "(PX4 SIH always starts facing north: 0 flies there as proven).")
+@click.option("--stall-iterations", type=click.IntRange(0, 1000000), default=None,
+              help="A run stops once its best route is feasible and its F has improved by less than 0.1 % over "
+              "this many iterations ([planner] stall_iterations, default 20; 0: every iteration is run).")
 @click.option("--altitude-weight", type=FiniteRange(min=0.01, max=100.0), default=None,
               help="Weight of J_altitude in the cost F ([planner] altitude_weight, default 0.25; the paper's F: "
               "1): below 1 the route is shorter rather than lower above sea level.")
@@ -91,8 +94,8 @@ def _parse_params(values: tuple[str, ...]) -> dict:
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
-         fence_from_threats, altitude_weight, takeoff_heading_deg, takeoff_climb_deg, time_limit_s, restarts, jobs,
-         progress):
+         fence_from_threats, stall_iterations, altitude_weight, takeoff_heading_deg, takeoff_climb_deg, time_limit_s,
+         restarts, jobs, progress):
     """Plan a route for SCENARIO.toml and write it as a checked fixed-wing mission.
 
     Flags override the scenario's [planner] and [mission] tables. The route is checked against the
@@ -113,8 +116,9 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
 
         scenario = dataclasses.replace(scenario, mission=dataclasses.replace(
             scenario.mission, takeoff_heading_deg=float(takeoff_heading_deg) % 360.0))
-    if altitude_weight is not None:
-        scenario = scenario.with_planner(altitude_weight=float(altitude_weight))
+    if altitude_weight is not None or stall_iterations is not None:
+        scenario = scenario.with_planner(altitude_weight=None if altitude_weight is None else float(altitude_weight),
+                                         stall_iterations=stall_iterations)
     if takeoff_climb_deg is not None:
         import dataclasses
 

@@ -113,7 +113,8 @@ def resolve(name: str, params: dict | None = None, where: str = "", where_name: 
 
 
 def run_optimizer(name: str, problem, seed: int, iterations: int, particles: int, callback=None,
-                  max_evaluations: int | None = None, max_time_s: float | None = None, **params) -> OptimizerResult:
+                  max_evaluations: int | None = None, max_time_s: float | None = None,
+                  stall_iterations: int | None = None, **params) -> OptimizerResult:
     """Run `name` on `problem` with a fresh `numpy.random.Generator(PCG64(seed))`, after `check_run`:
     `iterations` of `particles`, ending sooner once `max_evaluations` or `max_time_s` is spent
     (`base.Termination`; the result's `stopped_by` says which). The same seed and budget in evaluations
@@ -129,7 +130,8 @@ def run_optimizer(name: str, problem, seed: int, iterations: int, particles: int
             raise ParameterError(f"{key} = {value!r}: must be a finite number above 0", key, value)
     check_run(problem, particles)
     rng = np.random.default_rng(seed)
-    termination = None if max_evaluations is None and max_time_s is None else Termination(max_evaluations, max_time_s)
+    termination = (None if max_evaluations is None and max_time_s is None and stall_iterations is None
+                   else Termination(max_evaluations, max_time_s, stall_iterations))
     return opt.run(problem, rng, iterations=iterations, particles=particles, seed=seed, callback=callback,
                    termination=termination, **params)
 

@@ -46,13 +46,21 @@ class Termination:
 
     max_evaluations: int | None = None
     max_time_s: float | None = None
+    stall_iterations: int | None = None  # "stall": gbest feasible and F not improved by stall_tol over this many
+    stall_tol: float = 1e-3  # relative
 
     def reached(self, tracker) -> str | None:
-        """"evaluations" or "time" once that budget is spent, else None."""
+        """"evaluations" or "time" once that budget is spent, "stall" once gbest is feasible and its F has
+        improved by less than `stall_tol` (relative) over the last `stall_iterations` iterations, else None."""
         if self.max_evaluations is not None and tracker.evaluations >= self.max_evaluations:
             return "evaluations"
         if self.max_time_s is not None and time.perf_counter() - tracker._t0 >= self.max_time_s:
             return "time"
+        k = self.stall_iterations
+        if k is not None and tracker.best_feasible and len(tracker.history) > k:
+            old, now = tracker.history[-k - 1], tracker.history[-1]
+            if old - now <= self.stall_tol * abs(now):
+                return "stall"
         return None
 
 
