@@ -198,7 +198,9 @@ def _say_outcome(planned, output, written: bool) -> None:
     gc = "never" if result.gc is None else f"iteration {result.gc}"
     click.echo(f"{result.algorithm}: F = {result.cost:.4f} (length {result.terms['length']:.3f}, altitude "
                f"{result.terms['altitude']:.3f}, threat {result.terms['threat']:.3f}), first feasible gbest: {gc}, "
-               f"{result.evaluations} evaluations in {result.runtime_s:.2f} s")
+               f"{result.evaluations} evaluations in {result.runtime_s:.2f} s"
+               + (f", stopped at iteration {len(result.history) - 1}: no longer improving (--stall-iterations)"
+                  if "stall" in result.stopped_by else ""))
     for note in planned.notes:
         click.echo(f"note: {note}")
     if planned.feasible:
