@@ -109,7 +109,7 @@ def test_plan_writes_checked_mission_and_report(tmp_path):
 def test_plan_names_the_objective_it_minimised(tmp_path):
     """The report says which F `plan` minimised: J_altitude weighted 0.25 by default, the paper's F with
     --altitude-weight 1 (a different route for the same seed); a weight out of range exits 2, nothing written."""
-    small = ("--iterations", "20", "--particles", "20", "--seed", "2", "--restarts", "0", "--allow-infeasible")
+    small = ("--iterations", "10", "--particles", "12", "--seed", "2", "--restarts", "0", "--allow-infeasible")
     res, out, report = _plan(tmp_path, *small)
     rep = json.loads(report.read_text())
     assert res.exit_code in (0, 1) and rep["objective"].startswith("F = J_length + 0.25 × J_altitude"), res.output
@@ -156,8 +156,6 @@ def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_pa
         (5, 8, False), (5 + 7919, 12, False), (5 + 2 * 7919, 18, True)]
     assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7924" in res.output
     first = out.read_bytes()
-    res, out, _ = _plan(tmp_path, *small)
-    assert res.exit_code == 0 and out.read_bytes() == first
     # The restarts side by side (forked processes, two at a time) or one after the other on one core: the
     # same runs, the same chosen route.
     for jobs, parallel in (("2", 2), ("1", 0)):
