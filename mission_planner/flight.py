@@ -416,7 +416,7 @@ def takeoff_climb_end(home: np.ndarray, heading: np.ndarray, altitude_m: float, 
     flight-path angle is min(takeoff_pitch_deg, max_climb_deg), the shallower and so longer climb — or the
     airframe's measured climb-out (`takeoff_climb_deg`) where that is shallower still."""
     pitch = vehicle.takeoff_pitch_deg if vehicle.takeoff_pitch_deg > 0 else vehicle.climb_limit_deg
-    measured = getattr(vehicle, "takeoff_climb_deg", None) or 90.0
+    measured = vehicle.takeoff_climb_deg or 90.0
     climb = math.radians(min(pitch, vehicle.climb_limit_deg, measured))
     run = max(0.0, float(altitude_m - home[2])) / math.tan(climb)
     return np.array([home[0] + heading[0] * run, home[1] + heading[1] * run, float(altitude_m)])

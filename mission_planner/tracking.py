@@ -212,7 +212,7 @@ class Autopilot:
         ap = cls(airspeed_ms=vehicle.airspeed_ms, climb_max_ms=vehicle.max_climb_rate_ms,
                  sink_max_ms=vehicle.max_sink_rate_ms, wp_radius_m=vehicle.acceptance_radius_m,
                  roll_limit_deg=vehicle.max_bank_deg, takeoff_pitch_deg=vehicle.takeoff_pitch_deg,
-                 takeoff_climb_deg=getattr(vehicle, "takeoff_climb_deg", None) or 0.0)
+                 takeoff_climb_deg=vehicle.takeoff_climb_deg or 0.0)
         return ap.with_params(params) if params else ap
 
 
@@ -278,7 +278,7 @@ def takeoff_climb(ap, stops, takeoff: str) -> float | None:
     if takeoff == "latest":
         # At the takeoff item — or later, where a measured climb-out, made TAKEOFF_MEASURED_SPREAD_DEG shallower,
         # reaches its altitude beyond it.
-        measured = getattr(ap, "takeoff_climb_deg", 0.0)
+        measured = ap.takeoff_climb_deg
         if measured > 0 and len(stops) > 1:
             item = np.asarray(stops[1].xyz, float)
             at_item = math.degrees(math.atan2(float(item[2] - home[2]), max(math.hypot(*(item[:2] - home[:2])), 1e-9)))

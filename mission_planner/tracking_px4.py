@@ -128,7 +128,7 @@ class PX4Autopilot:
                  sink_max_ms=vehicle.max_sink_rate_ms, climb_target_ms=vehicle.max_climb_rate_ms,
                  sink_target_ms=vehicle.max_sink_rate_ms, acc_rad_m=vehicle.acceptance_radius_m,
                  roll_limit_deg=vehicle.max_bank_deg,
-                 takeoff_climb_deg=getattr(vehicle, "takeoff_climb_deg", None) or 0.0)
+                 takeoff_climb_deg=vehicle.takeoff_climb_deg or 0.0)
         return ap.with_params(params) if params else ap
 
     def takeoff_angles(self, home_z: float) -> tuple[float, float]:

@@ -50,7 +50,7 @@ def stand_in(terrain=None) -> SimpleNamespace:
     """The attributes of a Scenario that build_mission documents."""
     vehicle = SimpleNamespace(airspeed_ms=18.0, turn_radius_m=33.0, takeoff_pitch_deg=12.0,
                               acceptance_radius_m=35.0, max_climb_deg=12.0, climb_limit_deg=12.0,
-                              min_clearance_m=40.0)
+                              min_clearance_m=40.0, takeoff_climb_deg=None)
     return SimpleNamespace(terrain=terrain or SlopeTerrain(), vehicle=vehicle,
                            start_lla=np.array([47.0, 8.50, 380.0]), goal_lla=np.array([47.08, 8.60, 520.0]))
 

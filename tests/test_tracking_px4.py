@@ -133,7 +133,7 @@ def test_px4_model_reads_the_parameters_fly_sets():
 
     class V:
         airspeed_ms, max_climb_rate_ms, max_sink_rate_ms, acceptance_radius_m, max_bank_deg = 14.0, 3.0, 2.5, 30.0, 40.0
-        takeoff_pitch_deg = 12.0
+        takeoff_pitch_deg, takeoff_climb_deg = 12.0, None
 
     ap = tracking_px4.PX4Autopilot.of(V)
     assert (ap.climb_target_ms, ap.sink_target_ms, ap.climb_max_ms, ap.acc_rad_m) == (3.0, 2.5, 3.0, 30.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -111,17 +112,12 @@ def plan(scenario_path, output, algorithm, seed, waypoints, particles, iteration
     if (fence or fence_from_threats) and fmt != "plan":
         raise click.BadParameter(f"a {fmt} file holds no geofence; write a .plan (or upload the mission)",
                                  param_hint="--fence")
+    scenario = scenario.with_planner(altitude_weight=None if altitude_weight is None else float(altitude_weight),
+                                     stall_iterations=stall_iterations)
     if takeoff_heading_deg is not None:
-        import dataclasses
-
         scenario = dataclasses.replace(scenario, mission=dataclasses.replace(
             scenario.mission, takeoff_heading_deg=float(takeoff_heading_deg) % 360.0))
-    if altitude_weight is not None or stall_iterations is not None:
-        scenario = scenario.with_planner(altitude_weight=None if altitude_weight is None else float(altitude_weight),
-                                         stall_iterations=stall_iterations)
     if takeoff_climb_deg is not None:
-        import dataclasses
-
         scenario = dataclasses.replace(scenario, vehicle=dataclasses.replace(
             scenario.vehicle, takeoff_climb_deg=float(takeoff_climb_deg)))
     ms = scenario.mission
