@@ -42,8 +42,19 @@ def _on_sigint(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def _without_boto3() -> None:
+    """rasterio imports boto3 when it is installed (`rasterio/session.py`, at import: ~0.16 s, a third of
+    `dem info`), only to hand AWS credentials to GDAL for s3:// datasets (`Session.cls_from_path` picks
+    `AWSSession` for an s3 path, `DummySession` for a local one). Every raster this tool opens is a local
+    file (`terrain.dem._check_path`; `dem fetch` downloads with urllib), so the command line hides boto3
+    from rasterio: its import of boto3 fails fast and it keeps its DummySession, as without boto3."""
+    if "boto3" not in sys.modules:
+        sys.modules["boto3"] = None  # `import boto3` raises ImportError (importlib: None in sys.modules)
+
+
 def run() -> None:
     """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
+    _without_boto3()
     ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler  # SIG_IGN (a background job) is kept
     if ours:
         signal.signal(signal.SIGINT, _on_sigint_while_importing)

@@ -123,3 +123,23 @@ def test_help_loads_neither_numba_nor_rasterio_nor_pymavlink() -> None:
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
+
+
+def test_the_command_line_opens_rasters_without_importing_boto3(tmp_path) -> None:
+    """rasterio imports boto3 at import when installed (~0.16 s of `dem info`) only for s3:// datasets;
+    the command line hides it (`__main__._without_boto3`) and still reads a GeoTIFF and the built-in DEM."""
+    pytest.importorskip("boto3", reason="boto3 is not installed: rasterio would not import it anyway")
+    import numpy as np
+    import rasterio
+    from rasterio.transform import from_origin
+
+    tif = tmp_path / "t.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=8, height=8, count=1, dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(10.0, 50.0, 0.001, 0.001)) as ds:
+        ds.write(np.full((1, 8, 8), 321.0, dtype=np.float32))
+    code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', 'dem', 'info', "
+            f"{str(tif)!r}]\ntry:\n    run()\nfinally:\n    print('boto3 loaded:', sys.modules.get('boto3') is not None)")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "321.0 .. 321.0 m" in r.stdout and r.stdout.strip().endswith("boto3 loaded: False"), r.stdout
