@@ -138,7 +138,8 @@ def test_the_command_line_opens_rasters_without_importing_boto3(tmp_path) -> Non
                        transform=from_origin(10.0, 50.0, 0.001, 0.001)) as ds:
         ds.write(np.full((1, 8, 8), 321.0, dtype=np.float32))
     code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', 'dem', 'info', "
-            f"{str(tif)!r}]\ntry:\n    run()\nfinally:\n    print('boto3 loaded:', sys.modules.get('boto3') is not None)")
+            f"{str(tif)!r}]\ntry:\n    run()\nfinally:\n"
+            "    print('boto3 loaded:', sys.modules.get('boto3') is not None)")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 0, r.stdout + r.stderr
