@@ -29,6 +29,7 @@ docstring for how items, frames and the takeoff/landing legs are treated) and ch
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -432,7 +433,8 @@ def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, ad
     step = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
     seg_leg = leg[1:]
     inside = np.zeros(len(step))
-    names: list[set[str]] = [set() for _ in range(len(step))]
+    # The names of what each track step is inside, only for the steps inside something.
+    names: dict[int, set[str]] = collections.defaultdict(set)
     threats = np.asarray(scenario.threats, float).reshape(-1, 4)
     tnames = list(getattr(scenario, "threat_names", []) or [])
     mid = 0.5 * (xyz[1:] + xyz[:-1])
@@ -452,7 +454,7 @@ def _judge_tracked_airspace(scenario, xyz: np.ndarray, leg: np.ndarray, what, ad
         if total < 0.5:
             continue
         where = lla(*mid[sel[np.argmax(inside[sel])], :2])
-        hit_names = ", ".join(sorted(set().union(*(names[i] for i in sel))))
+        hit_names = ", ".join(sorted(set().union(*(names.get(int(i), set()) for i in sel))))
         add("tracking", int(k), total, 0.0, f"{what(k)} as {who} flies it (predicted track) flies {total:.0f} m "
             f"inside {hit_names}", where)
 

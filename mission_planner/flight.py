@@ -254,6 +254,15 @@ def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
     return a + t[:, None] * (b - a)
 
 
+def _grounds(terrain, lines: list[np.ndarray]) -> list[np.ndarray]:
+    """The ground (NaN off the DEM or on nodata) under the points of each of `lines`, read in one call."""
+    if not lines:
+        return []
+    xy = np.concatenate([q[:, :2] for q in lines])
+    g = np.asarray(terrain.elevation(xy[:, 0], xy[:, 1], strict=False), dtype=float)
+    return np.split(g, np.cumsum([len(q) for q in lines])[:-1])
+
+
 def _circle(centre: np.ndarray, radius: float, z: float, step: float) -> np.ndarray:
     count = max(8, int(math.ceil(2 * math.pi * radius / step)) + 1)
     ang = np.linspace(0.0, 2 * math.pi, count)
@@ -692,13 +701,15 @@ def landing_pattern(scenario, landing: dict, radius_m: float) -> LandingPattern:
 
 
 def return_is_safe(scenario, start: np.ndarray, dest: np.ndarray, radius: float,
-                   loiter_floor: float | None = None) -> bool:
+                   loiter_floor: float | None = None, ground: np.ndarray | None = None) -> bool:
     """The RTL from `start` to `dest` (x, y, altitude AMSL; `rtl_path`) and the loiter there keep
-    min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known)."""
+    min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known; `ground`: the
+    terrain under the return's points, NaN off the DEM, when already read)."""
     v = scenario.vehicle
     step = float(scenario.terrain.resolution_m)
     ret = rtl_path(start, dest, float(dest[2]), v.climb_limit_deg, step)
-    g = np.asarray(scenario.terrain.elevation(ret[:, 0], ret[:, 1], strict=False), dtype=float)
+    g = (np.asarray(scenario.terrain.elevation(ret[:, 0], ret[:, 1], strict=False), dtype=float)
+         if ground is None else ground)
     if not np.all(np.nan_to_num(ret[:, 2] - g, nan=-np.inf) >= v.min_clearance_m - 1e-3):
         return False
     arrival = float(ret[-1, 2])
@@ -736,17 +747,27 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
     safe = np.zeros(pick.size, bool)
     need = np.full(pick.size, -np.inf)
     limited = np.zeros(pick.size, bool)
-    for j, k in enumerate(pick):
-        p = path.xyz[k]
-        line = _line(np.array([p[0], p[1], 0.0]), np.array([home[0], home[1], 0.0]), step)
-        g = np.asarray(terrain.elevation(line[:, 0], line[:, 1], strict=False), dtype=float)
+    starts = path.xyz[pick]
+    nearest = np.argmin(np.hypot(dest_xy[None, :, 0] - starts[:, 0, None], dest_xy[None, :, 1] - starts[:, 1, None]),
+                        axis=1)
+    # The lines home from every start, and the returns to a rally point, read from the DEM in one call each
+    # (the same points as one call per line: every point is sampled on its own).
+    lines = [_line(np.array([p[0], p[1], 0.0]), np.array([home[0], home[1], 0.0]), step) for p in starts]
+    grounds = _grounds(terrain, lines)
+    to_rally = np.flatnonzero(nearest > 0)
+    rally_grounds = dict(zip(to_rally.tolist(), _grounds(terrain, [
+        _line(np.array([starts[j][0], starts[j][1], 0.0]), np.array([*dest_xy[nearest[j]], 0.0]), step)
+        for j in to_rally]), strict=True))
+    for j, p in enumerate(starts):
+        line, ground = lines[j], grounds[j]
         s = np.hypot(line[:, 0] - p[0], line[:, 1] - p[1])
-        g = np.where(np.isfinite(g), g, np.inf)
+        g = np.where(np.isfinite(ground), ground, np.inf)
         # Climb-limited: even the steepest climb from p meets the ground + D_safe on the way home.
         limited[j] = bool(np.any(p[2] + s * tan_c < g + d_safe - 1e-6))
         need[j] = max(float(np.max(g)) + d_safe, loiter_need)
-        nearest = int(np.argmin(np.hypot(dest_xy[:, 0] - p[0], dest_xy[:, 1] - p[1])))
-        safe[j] = return_is_safe(scenario, p, dests[nearest], radius, dest_floor[nearest])
+        k = int(nearest[j])
+        # The return home runs over the line home (`rtl_path` samples the same points).
+        safe[j] = return_is_safe(scenario, p, dests[k], radius, dest_floor[k], ground if k == 0 else rally_grounds[j])
     # Each point stands for the route length up to the next one.
     weight = np.diff(np.concatenate([path.distance_m[pick], [path.distance_m[usable[-1]]]]))
     weight = np.where(weight > 0, weight, spacing_m)

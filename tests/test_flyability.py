@@ -293,6 +293,32 @@ def test_failsafe_rtl_is_made_safe_with_rtl_altitude_and_rally_points(jacksboro,
     assert r.exit_code == 0 and "failsafe RTL at" in r.output
 
 
+def test_failsafe_coverage_judges_each_start_as_its_own_return_would(jacksboro, planned) -> None:
+    """The coverage reads the ground of every start's return in one call (`flight._grounds`); each start's
+    verdict is still that of its own return (`return_is_safe`, which reads its ground itself), with rally
+    points proposed where the default RTL altitude hits the ridges and without them."""
+    from mission_planner.flight import (
+        ARDUPLANE_WP_LOITER_RAD_M,
+        failsafe_coverage,
+        propose_rally_points,
+        return_is_safe,
+    )
+
+    res = planned[0]
+    home = np.asarray(mission_route(jacksboro, res.mission).stops[0].xyz, dtype=float)
+    model = FlightModel.of(jacksboro, firmware="ardupilot", rtl_altitude_m=60.0)
+    flown = check_mission(jacksboro, dataclasses.replace(res.mission, rally=[]), model).flown
+    rally, with_rally = propose_rally_points(jacksboro, flown, home, model)
+    assert len(rally) >= 1 and with_rally.rally_points == len(rally)
+    radius = max(ARDUPLANE_WP_LOITER_RAD_M, jacksboro.vehicle.turn_radius_m)
+    for cover, points in ((failsafe_coverage(jacksboro, flown, home, model), np.zeros((0, 3))), (with_rally, rally)):
+        dests = np.vstack([[home[0], home[1], home[2] + model.rtl_m], points])
+        assert 0 < cover.safe.sum() < len(cover.safe) or points.size  # some returns fail at 60 m without rally points
+        for p, safe in zip(cover.starts, cover.safe, strict=True):
+            dest = dests[int(np.argmin(np.hypot(*(dests[:, :2] - p[:2]).T)))]
+            assert safe == return_is_safe(jacksboro, p, dest, radius)
+
+
 @pytest.mark.parametrize("args", [["check", "--rtl-altitude", "nan"], ["check", "--rtl-altitude", "-5"],
                                   ["upload", "--home-tolerance", "inf"], ["upload", "--set-rtl-altitude", "nan"]])
 def test_new_numeric_options_refuse_non_finite_values(args, tmp_path) -> None:
