@@ -13,6 +13,8 @@ signal came and raises KeyboardInterrupt as Python's own does (the commands' `fi
 their temporary files as it propagates); whatever exception then arrives here ends the process with
 `os._exit(130)`, after stdout and stderr are flushed, which leaves CPython no say in the status."""
 
+import importlib.abc
+import importlib.machinery
 import os
 import signal
 import sys
@@ -52,9 +54,45 @@ def _without_boto3() -> None:
         sys.modules["boto3"] = None  # `import boto3` raises ImportError (importlib: None in sys.modules)
 
 
+class _NumbaWithoutBlasProbe(importlib.abc.MetaPathFinder):
+    """numba probes for BLAS when `numba.np.arraymath` is imported (`_HAVE_BLAS = _check_blas()`, at the first
+    compiled call, cached or not: `numba/np/arraymath.py`, `numba/np/linalg.py` `ensure_blas`) by importing
+    `scipy.linalg.cython_blas`, i.e. all of scipy.linalg: ~0.2 s of every command that plans or checks. The
+    answer only picks np.correlate's / np.convolve's inner product (`_HAVE_BLAS`), which no kernel here calls;
+    np.dot and np.linalg ask `ensure_blas` again when they are compiled. So while that one module runs, the
+    command line makes the probe fail fast; scipy.linalg stays importable before and after."""
+
+    PROBED = "numba.np.arraymath"
+    BLAS = "scipy.linalg.cython_blas"
+
+    def find_spec(self, name, path, target=None):
+        if name != self.PROBED:
+            return None
+        sys.meta_path.remove(self)  # once; the other finders find the module itself
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_without_probe(module) -> None:
+            hide = self.BLAS not in sys.modules
+            if hide:
+                sys.modules[self.BLAS] = None  # `import` of it raises ImportError at once (None in sys.modules)
+            try:
+                exec_module(module)
+            finally:
+                if hide and sys.modules.get(self.BLAS, 0) is None:
+                    del sys.modules[self.BLAS]
+
+        spec.loader.exec_module = exec_without_probe
+        return spec
+
+
 def run() -> None:
     """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
     _without_boto3()
+    if "numba.np.arraymath" not in sys.modules:
+        sys.meta_path.insert(0, _NumbaWithoutBlasProbe())
     ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler  # SIG_IGN (a background job) is kept
     if ours:
         signal.signal(signal.SIGINT, _on_sigint_while_importing)

@@ -144,3 +144,24 @@ def test_the_command_line_opens_rasters_without_importing_boto3(tmp_path) -> Non
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 0, r.stdout + r.stderr
     assert "321.0 .. 321.0 m" in r.stdout and r.stdout.strip().endswith("boto3 loaded: False"), r.stdout
+
+
+def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp_path) -> None:
+    """numba imports all of scipy.linalg to probe for BLAS when its array functions load (~0.2 s); the command
+    line makes that one probe fail (`__main__._NumbaWithoutBlasProbe`): a plan is written without scipy.linalg
+    loaded, and afterwards scipy.linalg imports and numba still compiles np.dot (it asks for BLAS itself)."""
+    out = tmp_path / "j.plan"
+    code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', 'plan', "
+            f"{str(ROOT / 'examples' / 'jacksboro.toml')!r}, '-o', {str(out)!r}, '--iterations', '3', "
+            "'--allow-infeasible']\ntry:\n    run()\nexcept SystemExit as exc:\n"
+            "    assert exc.code in (0, 1), exc.code\n"
+            "print('linalg loaded:', 'scipy.linalg' in sys.modules)\n"
+            "import numba.np.arraymath\nprint('probe:', numba.np.arraymath._HAVE_BLAS)\n"
+            "import numpy as np, scipy.linalg\nfrom numba import njit\n"
+            "print('dot:', njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert out.exists()
+    tail = r.stdout.strip().splitlines()[-3:]
+    assert tail == ["linalg loaded: False", "probe: False", "dot: 3.0"], r.stdout + r.stderr
