@@ -18,7 +18,7 @@ from numba import njit
 
 from mission_planner.airspace import ZoneArrays, leg_penetration, swarm_penetration
 from mission_planner.geometry import sphere_interval, sphere_length
-from mission_planner.raster import cell_pixel, map_cell, map_cell_max
+from mission_planner.raster import cell_pixel, map_cell, map_cell_bounds
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
 TERMS = ("length", "altitude", "threat", "collision", "turn", "slope")
@@ -106,7 +106,7 @@ class Problem:
         self.lower = np.tile([sp.x_min, sp.y_min, sp.z_min_m], (n, 1)).astype(np.float64)
         self.upper = np.tile([sp.x_max, sp.y_max, sp.z_max_m], (n, 1)).astype(np.float64)
         self.terrain = scenario.terrain
-        self.terrain_args, self.ground_max = kernel_terrain(scenario.terrain)
+        self.terrain_args, self.ground_bounds = kernel_terrain(scenario.terrain)
         self._tgrid = threat_grid(self.threats)
         self.jobs = 1  # threads measuring the swarm (`plan --jobs`); the figures do not depend on it
 
@@ -148,7 +148,7 @@ class Problem:
             # Particles a..b: each route is measured on its own, so a split gives the same figures.
             part = (slice(a, b),) if mask.shape[0] else (slice(0, 0),)
             _segment_kernel(pts[a:b], self.threats, *self._tgrid, self.divisions, self.clearance_m, self.phi_min,
-                            self.phi_max, self.max_turn_rad, *self.terrain_args, self.ground_max, mask[part],
+                            self.phi_max, self.max_turn_rad, *self.terrain_args, self.ground_bounds, mask[part],
                             k_inside[part],
                             k_under[part], length[a:b], alt[a:b], inside[a:b], under[a:b], slope[a:b], turn[a:b])
             if len(self.zones):
@@ -238,7 +238,7 @@ class Problem:
             _set_in_kernel(x[a:c], base[bs], args[0][a:c], args[1][a:c], args[2][a:c], b_in[bs], b_un[bs],
                            self.start, self.goal, members, b, to_beat[a:c], screen, self.threats, *self._tgrid,
                            self.divisions, self.clearance_m, self.phi_min, self.phi_max, self.max_turn_rad,
-                           *self.terrain_args, self.ground_max, self.turn_radius_m if len(self.zones) else 0.0,
+                           *self.terrain_args, self.ground_bounds, self.turn_radius_m if len(self.zones) else 0.0,
                            *self.zones.args(), self.direct_m, self.z_min, self.z_cost_top, self.threat_norm,
                            float(threat_penalty), float(threat_weight), PE, costs[a:c], j_inside[a:c], j_under[a:c],
                            counts[a:c])
@@ -305,18 +305,20 @@ def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
     `FLOAT32_COPY_MAX_POSTS`; heights exact to
     < 0.1 mm below 10 km; the same figures for a DEM read from float32 or integer files; half the
     memory for the kernels' random gathers, about 13 % faster on the 1201² SRTM tile), and per cell of
-    the frame→pixel map a bound the ground of that copy never exceeds there (`raster.map_cell_max`,
-    + 1 µm for the interpolation's rounding): a dividing point above it plus the clearance is clear
-    without reading the DEM."""
+    the frame→pixel map two bounds of that copy's ground there (`raster.map_cell_bounds`, ± 1 µm for the
+    interpolation's rounding), shaped (2, map rows − 1, map columns − 1): a dividing point above
+    [0] + clearance is clear, one at or below [1] + clearance is under, neither reading the DEM."""
     cache = terrain.__dict__.setdefault("_kernel_terrain", {})
     if "args" not in cache:
         cmap, rmap, mx0, my0, mstep, z = terrain.kernel_args
         # Above FLOAT32_COPY_MAX_POSTS the copy would cost more memory than its speed is worth (a 4-tile
         # 1″ mosaic: 207 MB more); the kernels then read the float64 posts themselves.
         z32 = np.ascontiguousarray(z, dtype=np.float32) if z.size <= FLOAT32_COPY_MAX_POSTS else z
-        out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1))
-        map_cell_max(cmap, rmap, z32, out)
-        cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), out + 1e-6)
+        out = np.empty((2, cmap.shape[0] - 1, cmap.shape[1] - 1))
+        map_cell_bounds(cmap, rmap, z32, out)
+        out[0] += 1e-6
+        out[1] -= 1e-6
+        cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), out)
     return cache["args"]
 
 
@@ -636,9 +638,9 @@ def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, g
 
 @njit(cache=True, nogil=True, inline="always")
 def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
-              zmax):  # pragma: no cover - compiled
+              zb):  # pragma: no cover - compiled
     """u_i of one leg in one pass: its dividing points at or under terrain + clearance, with the
-    arithmetic of `_segment_kernel`'s two passes (the same counts)."""
+    arithmetic of `_segment_kernel`'s two passes (the same counts; `zb`: `kernel_terrain`'s bounds)."""
     map_rows, map_cols = cmap.shape
     u = 0.0
     for kk in range(1, nd + 1):
@@ -649,7 +651,10 @@ def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep
         if j < 0:
             u += 1.0
             continue
-        if pz > zmax[j, i] + clearance:
+        if pz > zb[0, j, i] + clearance:
+            continue
+        if pz <= zb[1, j, i] + clearance:
+            u += 1.0
             continue
         r0, c0, fr, fc = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
         if r0 < 0:
@@ -666,7 +671,7 @@ def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
-                    max_turn, cmap, rmap, mx0, my0, mstep, z, zmax, known, known_inside, known_under,
+                    max_turn, cmap, rmap, mx0, my0, mstep, z, zb, known, known_inside, known_under,
                     length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
@@ -710,7 +715,8 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             inside[p, s] = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
                                       gny, gstart, gitems, stamp, p * nseg + s)
             # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at);
-            # a point above its map cell's highest ground + clearance (`zmax`) is clear without a read.
+            # a point above its map cell's highest ground + clearance (`zb[0]`) is clear without a read, one at or
+            # below its lowest (`zb[1]`) is under.
             for kk in range(1, nd + 1):
                 f = kk / nd
                 px, py = ax + f * (bx - ax), ay + f * (by - ay)
@@ -721,8 +727,11 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 if j < 0:
                     cell[q] = -1
                     continue
-                if pz > zmax[j, i] + clearance:
+                if pz > zb[0, j, i] + clearance:
                     cell[q] = -3
+                    continue
+                if pz <= zb[1, j, i] + clearance:
+                    cell[q] = -1  # pass 2 counts it under
                     continue
                 r0, c0, frs[q], fcs[q] = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
                 cell[q] = r0 * cols + c0 if r0 >= 0 else -1
@@ -750,7 +759,7 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, goal, members, b, to_beat, screen,
                    threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max, max_turn,
-                   cmap, rmap, mx0, my0, mstep, z, zmax, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                   cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                    zstart, zvx, zvy, direct_m, z_min, z_max, threat_norm, threat_penalty, threat_weight, pe,
                    out, j_inside, j_under, counts):  # pragma: no cover - compiled
     """`Problem.set_in_costs`. The figures of every segment and waypoint of a window come from the same
@@ -851,7 +860,7 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
                         v += chord
                     f_in[s] = v
                     f_un[s] = leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows,
-                                        cols, zmax)
+                                        cols, zb)
                     j_inside[r, s] = f_in[s]
                     j_under[r, s] = f_un[s]
                     counts[r] += 1

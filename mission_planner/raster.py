@@ -47,13 +47,14 @@ def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True)
-def map_cell_max(cmap, rmap, z, out):  # pragma: no cover - compiled
-    """out[j, i] (map cells, (ny_map − 1, nx_map − 1)): an upper bound of the ground `ground_at`
-    gives anywhere in map cell (j, i) — the highest DEM post of the cells its pixel footprint can
-    reach (the map is bilinear inside a cell, so the footprint lies within its corners' range) —
-    or +inf where the cell reaches outside the DEM or onto nodata (never skip a test there)."""
+def map_cell_bounds(cmap, rmap, z, out):  # pragma: no cover - compiled
+    """out[0, j, i] and out[1, j, i] (map cells, (2, ny_map − 1, nx_map − 1)): an upper and a lower bound of
+    the ground `ground_at` gives anywhere in map cell (j, i) — the highest and the lowest DEM post of the
+    cells its pixel footprint can reach (the map is bilinear inside a cell, so the footprint lies within its
+    corners' range, and a bilinear height within its four posts' range) — or +inf and −inf where the cell
+    reaches outside the DEM or onto nodata (never decide a point there without the read)."""
     rows, cols = z.shape
-    ny, nx = out.shape
+    ny, nx = out.shape[1], out.shape[2]
     for j in range(ny):
         for i in range(nx):
             cmin = min(min(cmap[j, i], cmap[j, i + 1]), min(cmap[j + 1, i], cmap[j + 1, i + 1]))
@@ -61,19 +62,23 @@ def map_cell_max(cmap, rmap, z, out):  # pragma: no cover - compiled
             rmin = min(min(rmap[j, i], rmap[j, i + 1]), min(rmap[j + 1, i], rmap[j + 1, i + 1]))
             rmax = max(max(rmap[j, i], rmap[j, i + 1]), max(rmap[j + 1, i], rmap[j + 1, i + 1]))
             if not (cmin >= 0.0 and cmax <= cols - 1 and rmin >= 0.0 and rmax <= rows - 1):
-                out[j, i] = np.inf
+                out[0, j, i] = np.inf
+                out[1, j, i] = -np.inf
                 continue
             top = -np.inf
+            low = np.inf
             for r in range(int(rmin), min(int(rmax), rows - 2) + 2):
                 for c in range(int(cmin), min(int(cmax), cols - 2) + 2):
                     h = z[r, c]
-                    if not (h <= top):  # NaN (nodata) as well as higher
-                        top = h if not np.isnan(h) else np.inf
-                        if top == np.inf:
-                            break
+                    if np.isnan(h):
+                        top, low = np.inf, -np.inf
+                        break
+                    top = max(top, h)
+                    low = min(low, h)
                 if top == np.inf:
                     break
-            out[j, i] = top
+            out[0, j, i] = top
+            out[1, j, i] = low
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -383,11 +383,11 @@ def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeyp
 
 
 def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_verdict(tmp_path) -> None:
-    """The kernel reads the DEM only for dividing points below their map cell's bound (`ground_max`):
-    over real, steep terrain (the built-in DEM) and a DEM with a nodata hole, the bound is never below
-    the ground anywhere in its cell, is +inf where a cell reaches nodata or the DEM's edge, and the
-    counts of dividing points under terrain + clearance are those of `Terrain.elevation`, point by
-    point, with points placed just above and just below the ground."""
+    """The kernel reads the DEM only for dividing points between their map cell's bounds (`ground_bounds`):
+    over real, steep terrain (the built-in DEM) and a DEM with a nodata hole, the upper bound is never below
+    the ground anywhere in its cell and the lower never above it, they are +inf / −inf where a cell reaches
+    nodata or the DEM's edge, and the counts of dividing points under terrain + clearance are those of
+    `Terrain.elevation`, point by point, with points placed just above and just below the ground."""
     from pathlib import Path
 
     from mission_planner.scenario import load_scenario
@@ -405,10 +405,12 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
         g = sc.terrain.elevation(x, y, strict=False)
         i = np.minimum(((x - mx0) / mstep).astype(int), cmap.shape[1] - 2)
         j = np.minimum(((y - my0) / mstep).astype(int), cmap.shape[0] - 2)
-        bound = p.ground_max[j, i]
+        bound, low = p.ground_bounds[0][j, i], p.ground_bounds[1][j, i]
         ok = np.isfinite(g)
         assert (bound[ok] >= g[ok]).all() and np.isinf(bound[~ok]).all()
-        assert (bound - g)[np.isfinite(g)].min() < 1.0  # tight somewhere: a bound that is always +inf skips nothing
+        assert (low[ok] <= g[ok]).all() and (low[~ok] == -np.inf).all()
+        # Tight somewhere: bounds that are always ±inf skip nothing.
+        assert (bound - g)[ok].min() < 1.0 and (g - low)[ok].min() < 1.0
         swarm = rng.uniform(p.lower, p.upper, (60, 8, 3))
         f = np.arange(1, 6) / 5
         # Waypoints hugging the ground (± 3 m about ground + clearance) so that many points are near it.

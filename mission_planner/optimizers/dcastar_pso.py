@@ -379,13 +379,13 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, *threat_arrays(problem.threats),
                   problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_cost_top,
                   problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args,
-                  problem.ground_max, *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
+                  problem.ground_bounds, *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
     return out
 
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
-                  phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zmax, zshape, zinc, zfloor, zceil,
+                  phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil,
                   zcircle, zbbox, zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
     n_zones = zshape.shape[0]
@@ -430,14 +430,14 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
             if f >= best:  # the remaining terms are ≥ 0: this candidate cannot win
                 continue
             inside = segment_inside(px, py, pz, nx, ny, nz, tcx, tcy, tcz, tr2, tbuf)
-            under = leg_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols, zmax)
+            under = leg_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols, zb)
             if n_zones > 0:  # no-fly / keep-in zones count as threats (cost.Problem)
                 inside += segment_penetration(px, py, pz, nx, ny, nz, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                                               zstart, zvx, zvy, zbuf)
             if last:
                 inside += segment_inside(nx, ny, nz, tx, ty, tz, tcx, tcy, tcz, tr2, tbuf)
                 under += leg_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
-                                   zmax)
+                                   zb)
                 if n_zones > 0:
                     inside += segment_penetration(nx, ny, nz, tx, ty, tz, zshape, zinc, zfloor, zceil, zcircle,
                                                   zbbox, zstart, zvx, zvy, zbuf)
