@@ -306,19 +306,25 @@ def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
     < 0.1 mm below 10 km; the same figures for a DEM read from float32 or integer files; half the
     memory for the kernels' random gathers, about 13 % faster on the 1201² SRTM tile), and per cell of
     the frame→pixel map two bounds of that copy's ground there (`raster.map_cell_bounds`, ± 1 µm for the
-    interpolation's rounding), shaped (2, map rows − 1, map columns − 1): a dividing point above
-    [0] + clearance is clear, one at or below [1] + clearance is under, neither reading the DEM."""
+    interpolation's rounding, then rounded outward to float32), shaped (map rows − 1, map columns − 1, 2):
+    a dividing point above [..., 0] + clearance is clear, one at or below [..., 1] + clearance is under,
+    neither reading the DEM. Both bounds of a cell share a cache line and take half the memory: most of
+    a full-width swarm's time is the misses of its scattered reads."""
     cache = terrain.__dict__.setdefault("_kernel_terrain", {})
     if "args" not in cache:
         cmap, rmap, mx0, my0, mstep, z = terrain.kernel_args
         # Above FLOAT32_COPY_MAX_POSTS the copy would cost more memory than its speed is worth (a 4-tile
         # 1″ mosaic: 207 MB more); the kernels then read the float64 posts themselves.
         z32 = np.ascontiguousarray(z, dtype=np.float32) if z.size <= FLOAT32_COPY_MAX_POSTS else z
-        out = np.empty((2, cmap.shape[0] - 1, cmap.shape[1] - 1))
+        out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1, 2))
         map_cell_bounds(cmap, rmap, z32, out)
-        out[0] += 1e-6
-        out[1] -= 1e-6
-        cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), out)
+        out[..., 0] += 1e-6
+        out[..., 1] -= 1e-6
+        bounds = out.astype(np.float32)  # rounded outward: never tighter than the float64 bound
+        hi, lo = bounds[..., 0], bounds[..., 1]
+        hi[hi < out[..., 0]] = np.nextafter(hi[hi < out[..., 0]], np.float32(np.inf))
+        lo[lo > out[..., 1]] = np.nextafter(lo[lo > out[..., 1]], np.float32(-np.inf))
+        cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), bounds)
     return cache["args"]
 
 
@@ -651,9 +657,9 @@ def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep
         if j < 0:
             u += 1.0
             continue
-        if pz > zb[0, j, i] + clearance:
+        if pz > zb[j, i, 0] + clearance:
             continue
-        if pz <= zb[1, j, i] + clearance:
+        if pz <= zb[j, i, 1] + clearance:
             u += 1.0
             continue
         r0, c0, fr, fc = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
@@ -715,8 +721,8 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             inside[p, s] = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
                                       gny, gstart, gitems, stamp, p * nseg + s)
             # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at);
-            # a point above its map cell's highest ground + clearance (`zb[0]`) is clear without a read, one at or
-            # below its lowest (`zb[1]`) is under.
+            # a point above its map cell's highest ground + clearance (`zb[..., 0]`) is clear without a read, one
+            # at or below its lowest (`zb[..., 1]`) is under.
             for kk in range(1, nd + 1):
                 f = kk / nd
                 px, py = ax + f * (bx - ax), ay + f * (by - ay)
@@ -727,10 +733,10 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                 if j < 0:
                     cell[q] = -1
                     continue
-                if pz > zb[0, j, i] + clearance:
+                if pz > zb[j, i, 0] + clearance:
                     cell[q] = -3
                     continue
-                if pz <= zb[1, j, i] + clearance:
+                if pz <= zb[j, i, 1] + clearance:
                     cell[q] = -1  # pass 2 counts it under
                     continue
                 r0, c0, frs[q], fcs[q] = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)

@@ -405,7 +405,7 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
         g = sc.terrain.elevation(x, y, strict=False)
         i = np.minimum(((x - mx0) / mstep).astype(int), cmap.shape[1] - 2)
         j = np.minimum(((y - my0) / mstep).astype(int), cmap.shape[0] - 2)
-        bound, low = p.ground_bounds[0][j, i], p.ground_bounds[1][j, i]
+        bound, low = p.ground_bounds[j, i, 0], p.ground_bounds[j, i, 1]
         ok = np.isfinite(g)
         assert (bound[ok] >= g[ok]).all() and np.isinf(bound[~ok]).all()
         assert (low[ok] <= g[ok]).all() and (low[~ok] == -np.inf).all()
