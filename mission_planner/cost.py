@@ -43,10 +43,13 @@ class SegmentMetrics:
 FLOAT32_COPY_MAX_POSTS = 16_000_000  # `kernel_terrain`: DEMs up to ~4000² get a float32 copy for the kernels
 MIN_PARTICLES_PER_JOB = 8  # below this a thread's start-up costs more than it saves
 _POOLS: dict[int, Any] = {}
+_NONE_KNOWN = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))  # `metrics` without `known`
 
 
 def _chunks(m: int, jobs: int) -> list[tuple[int, int]]:
     """Contiguous particle ranges for `jobs` threads (fewer where the swarm is small)."""
+    if jobs <= 1:
+        return [(0, m)]
     n = max(1, min(int(jobs), m // MIN_PARTICLES_PER_JOB))
     edges = [round(i * m / n) for i in range(n + 1)]
     return [(edges[i], edges[i + 1]) for i in range(n)]
@@ -132,17 +135,14 @@ class Problem:
         figures (their endpoints are those of a route already measured; see `reuse_from`)."""
         pts = self.full(routes)
         m, npts, _ = pts.shape
-        length = np.empty((m, npts - 1))
-        alt = np.empty((m, npts - 1))
-        inside = np.empty((m, npts - 1))
-        under = np.empty((m, npts - 1))
-        slope = np.empty((m, npts - 1))
+        length, alt, inside, under, slope = np.empty((5, m, npts - 1))  # each row block C-contiguous
         turn = np.empty((m, max(npts - 2, 0)))
         if known is None:
-            known = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))
-        mask = np.ascontiguousarray(known[0], dtype=np.bool_)
-        k_inside = np.ascontiguousarray(known[1], dtype=np.float64)
-        k_under = np.ascontiguousarray(known[2], dtype=np.float64)
+            mask, k_inside, k_under = _NONE_KNOWN
+        else:
+            mask = np.ascontiguousarray(known[0], dtype=np.bool_)
+            k_inside = np.ascontiguousarray(known[1], dtype=np.float64)
+            k_under = np.ascontiguousarray(known[2], dtype=np.float64)
 
         def measure(a: int, b: int) -> None:
             # Particles a..b: each route is measured on its own, so a split gives the same figures.
