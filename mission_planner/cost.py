@@ -125,7 +125,7 @@ class Problem:
 
     def clip(self, routes: np.ndarray) -> np.ndarray:
         """Positions clamped to the flight space (2)."""
-        return np.clip(routes, self.lower, self.upper)
+        return np.minimum(np.maximum(routes, self.lower), self.upper)  # np.clip's values, without its wrappers
 
     # --- cost ---------------------------------------------------------------------------------------
     def metrics(self, routes: np.ndarray, known: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -230,7 +230,11 @@ class Problem:
         b_in = np.ascontiguousarray(figs_base[0], dtype=np.float64)
         b_un = np.ascontiguousarray(figs_base[1], dtype=np.float64)
         members = np.ascontiguousarray(members, dtype=np.int64)
-        to_beat = np.ascontiguousarray(np.broadcast_to(to_beat, costs.shape), dtype=np.float64)
+        to_beat = np.asarray(to_beat, dtype=np.float64)
+        if to_beat.shape != costs.shape or not to_beat.flags.c_contiguous:
+            full = np.empty(costs.shape)
+            full[...] = to_beat
+            to_beat = full
 
         def run(a: int, c: int) -> None:
             one = base.shape[0] == 1

@@ -115,7 +115,7 @@ class Tracker:
         """
         if self.feasibility_first:
             ranks = rank(costs, feasible)
-            current = rank(self.best_cost, self.best_feasible)
+            current = self.best_cost + (0.0 if self.best_feasible else INFEASIBLE_RANK)  # `rank` of gbest
         else:
             ranks, current = np.asarray(costs, dtype=float), self.best_cost
         i = int(np.argmin(ranks))

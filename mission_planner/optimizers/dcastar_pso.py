@@ -100,7 +100,7 @@ class DCAStarPSO:
                 r1 = rng.random(x.shape)
                 r2 = rng.random(x.shape)
                 v = p["w"] * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)  # (18)
-                v = np.clip(v, -vmax, vmax)
+                v = np.minimum(np.maximum(v, -vmax), vmax)  # np.clip's values
                 x = problem.clip(x + v)
                 mt_x = problem.metrics(x)
                 f_x, feas_x = problem.evaluate_from(mt_x)
@@ -243,7 +243,9 @@ class _Groups:
             best = np.argmin(costs, axis=0)  # row 0 (keep) or 1 + the pool row
             take = best > 0
             if take.any():
-                keep_wp = in_pass & np.isin(group_of, members[take])
+                taken = np.zeros(len(slices), dtype=bool)
+                taken[members[take]] = True
+                keep_wp = in_pass & taken[group_of]
                 row_of = np.zeros(len(slices), dtype=np.intp)
                 row_of[members[take]] = best[take] - 1
                 wp = np.nonzero(keep_wp)[0]
