@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +77,74 @@ def test_astar_particle_takes_layers_from_the_swarm(problem):
     route = astar_route(problem, swarm)
     for j in range(problem.n_waypoints):
         assert any(np.array_equal(route[j], swarm[c, j]) for c in range(20))
+
+
+def _astar_reference(problem, swarm, hard=True):
+    """(23)–(35) written out in Python as the paper states them (angles by atan2), with the package's own
+    segment–sphere and terrain helpers: the layer-by-layer greedy choice of least f (first on ties)."""
+    from mission_planner.cost import PE, leg_under, segment_inside, threat_arrays
+
+    tc = threat_arrays(problem.threats)
+    tbuf = np.empty(len(problem.threats))
+    cmap, rmap, mx0, my0, mstep, z = problem.terrain_args
+    rows, cols = z.shape
+    zf = z.ravel()
+
+    def hazards(a, b):
+        inside = segment_inside(*a, *b, *tc, tbuf)
+        under = leg_under(*a, *b, problem.divisions, problem.clearance_m, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+                          problem.ground_bounds)
+        return inside, under
+
+    def bad_turn(q, d):
+        return abs(math.atan2(q[0] * d[1] - q[1] * d[0], q[0] * d[0] + q[1] * d[1])) > problem.max_turn_rad
+
+    def bad_slope(dz, h):
+        return not problem.phi_min <= math.atan2(dz, h) <= problem.phi_max
+
+    goal, route, p, q = problem.goal, [], problem.start, None
+    nw = problem.n_waypoints
+    for j in range(nw):
+        to_goal = float(np.linalg.norm(goal - p))
+        scores = []
+        for n in swarm[:, j]:
+            h = math.hypot(n[0] - p[0], n[1] - p[1])
+            f = (math.hypot(h, n[2] - p[2]) + float(np.linalg.norm(goal - n))) / max(to_goal, 1e-9)
+            f += (0.5 * (p[2] + n[2]) - problem.z_min) / (problem.z_cost_top - problem.z_min)
+            f += PE * (q is not None and bad_turn(q, n[:2] - p[:2])) + PE * bad_slope(n[2] - p[2], h)
+            inside, under = hazards(p, n)
+            if j == nw - 1:
+                ht = math.hypot(goal[0] - n[0], goal[1] - n[1])
+                f += PE * (h > 0 and ht > 0 and bad_turn(n[:2] - p[:2], goal[:2] - n[:2]))
+                f += PE * bad_slope(goal[2] - n[2], ht)
+                i2, u2 = hazards(n, goal)
+                inside, under = inside + i2, under + u2
+            f += inside / problem.threat_norm + under / problem.divisions + PE * (hard and (inside > 0 or under > 0))
+            scores.append(f)
+        n = swarm[int(np.argmin(scores)), j]
+        if n[0] != p[0] or n[1] != p[1]:
+            q = n[:2] - p[:2]
+        route.append(n)
+        p = n
+    return np.array(route)
+
+
+@pytest.mark.parametrize("case", ["jacksboro", "paper_case_iii"])
+def test_astar_particle_is_the_papers_greedy_choice(case, problem):
+    """The compiled A* scan (turn and slope compared as cos and tan products, as the cost kernel does; pruned
+    where a candidate cannot win) picks, layer by layer, the candidates the paper's f picks with its angles,
+    on full-width and narrow swarms of the built-in DEM and of case III (32 threats, a real SRTM tile)."""
+    prob = problem if case == "jacksboro" else Problem(load_scenario(EXAMPLES / f"{case}.toml"), n_waypoints=12)
+    for seed, spread in ((0, 1.0), (1, 0.2), (2, 0.05), (3, 0.2)):
+        rng = np.random.default_rng(seed)
+        swarm = prob.initial_swarm(30, rng, spread=spread)
+        if seed == 3:  # altitudes anywhere in the space: steep climbs and dives that win on length otherwise
+            swarm[..., 2] = rng.uniform(prob.lower[0, 2], prob.upper[0, 2], swarm.shape[:2])
+        assert np.array_equal(astar_route(prob, swarm), _astar_reference(prob, swarm))
+        # Tight limits (3° climb and dive, 20° turns): the penalties decide most layers.
+        tight = copy.copy(prob)
+        tight.phi_min, tight.phi_max, tight.max_turn_rad = -math.radians(3), math.radians(3), math.radians(20)
+        assert np.array_equal(astar_route(tight, swarm), _astar_reference(tight, swarm))
 
 
 def test_registry_has_the_paper_algorithms():

@@ -398,6 +398,12 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
     qx, qy = 0.0, 0.0  # heading of the previous segment (horizontal)
     have_heading = False
     tx, ty, tz = goal[0], goal[1], goal[2]
+    # The limits compared as the cost kernel compares them (`cost.turn_flag`, `cost.leg_figures`): a heading
+    # change θ > θ_max as cos θ < cos θ_max, φ outside [φ_min, φ_max] as Δz against h·tan φ; no atan2.
+    cos_turn = math.cos(max_turn)
+    turn_possible = max_turn < math.pi
+    tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
+    qn = 0.0  # |q|
     for j in range(nw):
         to_goal = math.sqrt((tx - px) ** 2 + (ty - py) ** 2 + (tz - pz) ** 2)
         best = np.inf
@@ -409,25 +415,23 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
             d2 = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2 + (tz - nz) ** 2)
             f = (d1 + d2) / max(to_goal, 1e-9)  # (26)
             f += (0.5 * (pz + nz) - z_min) / (z_top - z_min)  # (28), weighted as J_altitude (`Problem.z_cost_top`)
-            if have_heading:  # (34)
-                cr = qx * (ny - py) - qy * (nx - px)
+            if have_heading and turn_possible:  # (34)
                 dt = qx * (nx - px) + qy * (ny - py)
-                if abs(math.atan2(cr, dt)) > max_turn:
+                if dt < cos_turn * qn * h:
                     f += pen
-            phi = math.atan2(nz - pz, h)  # (35)
-            if phi < phi_min or phi > phi_max:
+            dz = nz - pz  # (35)
+            if dz < h * tan_min or dz > h * tan_max:
                 f += pen
             last = j == nw - 1
             if last:
                 # The last waypoint also commits the route to its final segment n→T: its turn at n and
                 # slope are scored the same way (else the A* route ends in a violation it never saw).
                 ht = math.sqrt((tx - nx) ** 2 + (ty - ny) ** 2)
-                cr = (nx - px) * (ty - ny) - (ny - py) * (tx - nx)
                 dt = (nx - px) * (tx - nx) + (ny - py) * (ty - ny)
-                if h > 0.0 and ht > 0.0 and abs(math.atan2(cr, dt)) > max_turn:
+                if turn_possible and h > 0.0 and ht > 0.0 and dt < cos_turn * h * ht:
                     f += pen
-                phi_t = math.atan2(tz - nz, ht)
-                if phi_t < phi_min or phi_t > phi_max:
+                dzt = tz - nz
+                if dzt < ht * tan_min or dzt > ht * tan_max:
                     f += pen
             if f >= best:  # the remaining terms are ≥ 0: this candidate cannot win
                 continue
@@ -453,5 +457,6 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
         out[j, 0], out[j, 1], out[j, 2] = nx, ny, nz
         if nx != px or ny != py:
             qx, qy = nx - px, ny - py
+            qn = math.sqrt(qx * qx + qy * qy)
             have_heading = True
         px, py, pz = nx, ny, nz
