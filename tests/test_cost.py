@@ -382,6 +382,44 @@ def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeyp
         assert a.evaluations < b.evaluations
 
 
+def test_legs_between_groups_left_unmeasured_give_the_route_of_measuring_every_leg(monkeypatch):
+    """DCA*PSO does not measure the swarm's legs between two of its groups (`_between_groups`: scored in
+    context, a group never reads them; `merged` measures one where both of its groups are kept): the routes,
+    costs, histories and evaluation counts are those of measuring every leg, for several seeds and group
+    counts, with the threats of the built-in DEM and a no-fly zone; and those legs are really skipped."""
+    import dataclasses
+    from pathlib import Path
+
+    from mission_planner.airspace import CIRCLE, Zone
+    from mission_planner.optimizers import dcastar_pso, run_optimizer
+    from mission_planner.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml")
+    mid = 0.5 * (sc.start + sc.goal)
+    zoned = dataclasses.replace(sc, zones=[Zone("disc", CIRCLE, centre=(float(mid[0]), float(mid[1]) + 400.0),
+                                                radius_m=900.0)])
+    cases = [(sc, 0, 0), (sc, 1, 12), (sc, 2, 2), (zoned, 3, 0)]
+    measured_legs = []
+    real_metrics = Problem.metrics
+
+    def counting(self, routes, known=None):
+        measured_legs.append(routes.shape[0] * (routes.shape[1] + 1) - (0 if known is None else int(known[0].sum())))
+        return real_metrics(self, routes, known)
+
+    monkeypatch.setattr(Problem, "metrics", counting)
+    skipped = [run_optimizer("dcastar-pso", Problem(s, n_waypoints=12, divisions=5, clearance_m=40.0), seed=seed,
+                             iterations=20, particles=30, g0=g0) for s, seed, g0 in cases]
+    fewer = sum(measured_legs)
+    measured_legs.clear()
+    monkeypatch.setattr(dcastar_pso, "_between_groups", lambda slices, nw, m: None)
+    every = [run_optimizer("dcastar-pso", Problem(s, n_waypoints=12, divisions=5, clearance_m=40.0), seed=seed,
+                           iterations=20, particles=30, g0=g0) for s, seed, g0 in cases]
+    for a, b in zip(skipped, every, strict=True):
+        assert np.array_equal(a.route, b.route) and a.cost == b.cost and a.history == b.history
+        assert a.evaluations == b.evaluations
+    assert fewer < sum(measured_legs)
+
+
 def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_verdict(tmp_path) -> None:
     """The kernel reads the DEM only for dividing points between their map cell's bounds (`ground_bounds`):
     over real, steep terrain (the built-in DEM) and a DEM with a nodata hole, the upper bound is never below

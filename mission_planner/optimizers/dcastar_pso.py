@@ -102,16 +102,20 @@ class DCAStarPSO:
                 v = p["w"] * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)  # (18)
                 v = np.minimum(np.maximum(v, -vmax), vmax)  # np.clip's values
                 x = problem.clip(x + v)
-                mt_x = problem.metrics(x)
-                f_x, feas_x = problem.evaluate_from(mt_x)
                 tr.evaluations += m_swarm
                 if use_dc:
-                    pbest, mt, mask = _pbest_by_groups(ctx, x, mt_x, pbest, mt, group_slices(nw, g), g,
-                                                       bool(p["pbest_context"]))
+                    slices = group_slices(nw, g)
+                    in_context = bool(p["pbest_context"])
+                    # Scored in context, x's groups never use x's figures of the legs between two of its groups
+                    # (`_between_groups`): they are not measured here, only where `merged` joins two of them.
+                    mt_x = problem.metrics(x, _between_groups(slices, nw, len(x)) if in_context else None)
+                    pbest, mt, mask = _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g, in_context)
                     f_pbest, feas = problem.evaluate_from(mt)
                     if p["pbest_to_gbest"]:
                         tr.offer(pbest, f_pbest, feas)
                 else:
+                    mt_x = problem.metrics(x)
+                    f_x, feas_x = problem.evaluate_from(mt_x)
                     better = ctx.rank(f_x, feas_x) < ctx.rank(f_pbest, feas)
                     pbest[better] = x[better]
                     f_pbest = np.where(better, f_x, f_pbest)
@@ -215,7 +219,8 @@ class _Groups:
             ph = phase_of[x_side]
             inside_k = np.where(junction, figs[0][ph, rows, seg], inside_k)
             under_k = np.where(junction, figs[1][ph, rows, seg], under_k)
-        return self.problem.metrics(routes, (np.ones_like(inside_k, dtype=bool), inside_k, under_k))
+        # A leg between two of x's groups that both went in was not measured with x (`_between_groups`): here.
+        return self.problem.metrics(routes, (~(np.isnan(inside_k) | np.isnan(under_k)), inside_k, under_k))
 
     def assemble(self, pool, inside, under, gbest, slices, g, fresh=None):
         """gbest_DC in context: pass by pass, every candidate group of `pool` is set into the route
@@ -251,6 +256,19 @@ class _Groups:
                 wp = np.nonzero(keep_wp)[0]
                 route[wp] = pool[row_of[group_of[wp]], wp]
         return route
+
+
+def _between_groups(slices: list[slice], nw: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`known` for `Problem.metrics` of a swarm whose groups are only scored in context (`set_into`, then
+    `merged` and `assemble`): the legs joining two groups are taken as known, with NaN figures. Setting a
+    group into another route measures its junction legs anew and reads x's figures only inside the group
+    (and on its legs to S and T); `merged` measures a leg between two of x's groups where both are kept.
+    Every other leg is measured as before, so the figures, the costs and the routes are those of measuring
+    every leg."""
+    between = np.zeros(nw + 1, dtype=bool)
+    between[[sl.stop for sl in slices if sl.stop < nw]] = True
+    nan = np.full((m, nw + 1), np.nan)
+    return np.ascontiguousarray(np.broadcast_to(between, (m, nw + 1))), nan, nan
 
 
 def _group_of(slices: list[slice], nw: int) -> np.ndarray:
