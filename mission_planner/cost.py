@@ -798,6 +798,8 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
     f_in = np.empty(nw + 1)
     f_un = np.empty(nw + 1)
     junction = np.zeros(nw + 1, dtype=np.bool_)
+    lazy = np.zeros(nw + 1, dtype=np.bool_)  # x's own leg, not measured yet (NaN figures): measured here
+    xp = np.empty((3, 3))
     sid = 0
     for r in range(rows_n):
         br = 0 if one_base else r
@@ -829,12 +831,18 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
                                                                      pts[s + 1, 1], pts[s + 1, 2], tan_min, tan_max)
                 a_, b_ = src[s], src[s + 1]
                 junction[s] = a_ >= 0 and b_ >= 0 and a_ != b_
+                lazy[s] = False
                 if junction[s]:
                     f_in[s] = 0.0  # the bound: taken clear
                     f_un[s] = 0.0
                 elif max(a_, b_) == 1:
-                    f_in[s] = x_inside[r, s]
-                    f_un[s] = x_under[r, s]
+                    if math.isnan(x_inside[r, s]) or math.isnan(x_under[r, s]):
+                        lazy[s] = True
+                        f_in[s] = 0.0  # the bound: taken clear
+                        f_un[s] = 0.0
+                    else:
+                        f_in[s] = x_inside[r, s]
+                        f_un[s] = x_under[r, s]
                 else:
                     f_in[s] = b_inside[br, s]
                     f_un[s] = b_under[br, s]
@@ -849,6 +857,45 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
                                    f_h[s], cos_turn, turn_possible)
             nseg = hi - lo
             if screen:
+                bound = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
+                                    threat_penalty, threat_weight, pe)
+                if not bound < to_beat[r, mi]:
+                    out[r, mi] = np.inf
+                    continue
+            # x's legs not measured yet, as `Problem.metrics` measures them on x's own route (kept in x's figures
+            # for the other passes, `merged` and `assemble`); then the bound with them, which measuring every
+            # leg of the swarm first gives: the same junctions are measured, the same counts.
+            any_lazy = False
+            for s in range(lo, hi):
+                if not lazy[s]:
+                    continue
+                any_lazy = True
+                ax, ay, az = pts[s, 0], pts[s, 1], pts[s, 2]
+                bx, by, bz = pts[s + 1, 0], pts[s + 1, 1], pts[s + 1, 2]
+                v = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny,
+                               gstart, gitems, stamp, sid)
+                sid += 1
+                if n_zones > 0:  # the chord at its far corner turns toward x's next point, not the hybrid's
+                    n_xp = 3 if s + 2 <= nw + 1 else 2
+                    for k in range(n_xp):
+                        q = s + k
+                        for c in range(3):
+                            xp[k, c] = start[c] if q == 0 else (goal[c] if q == nw + 1 else x[r, q - 1, c])
+                    leg, chord = leg_penetration(xp[:n_xp], 0, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                                                 zstart, zvx, zvy, zbuf)
+                    v += leg
+                    v += chord
+                f_in[s] = v
+                f_un[s] = leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+                                    zb)
+                x_inside[r, s] = f_in[s]
+                x_under[r, s] = f_un[s]
+            if screen and any_lazy:
+                st = 0.0
+                su = 0.0
+                for s in range(lo, hi):
+                    st += f_in[s]
+                    su += f_un[s]
                 bound = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
                                     threat_penalty, threat_weight, pe)
                 if not bound < to_beat[r, mi]:

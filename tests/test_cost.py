@@ -382,11 +382,13 @@ def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeyp
         assert a.evaluations < b.evaluations
 
 
-def test_legs_between_groups_left_unmeasured_give_the_route_of_measuring_every_leg(monkeypatch):
-    """DCA*PSO does not measure the swarm's legs between two of its groups (`_between_groups`: scored in
-    context, a group never reads them; `merged` measures one where both of its groups are kept): the routes,
-    costs, histories and evaluation counts are those of measuring every leg, for several seeds and group
-    counts, with the threats of the built-in DEM and a no-fly zone; and those legs are really skipped."""
+def test_swarm_legs_measured_only_where_a_group_can_win_give_the_route_of_measuring_every_leg(monkeypatch):
+    """DCA*PSO measures the swarm's legs lazily (`_unmeasured`): the set-in kernel measures a group's legs
+    (on x's own route) only where its bound with them taken clear can beat the group it would replace, and
+    `merged` the legs between two kept groups. The routes, costs, histories and evaluation counts are those
+    of measuring every leg first, for several seeds and group counts, with the threats of the built-in DEM
+    and a no-fly zone (whose turn chords look at x's next point, not the hybrid's); and fewer legs are
+    measured by the swarm evaluations."""
     import dataclasses
     from pathlib import Path
 
@@ -411,7 +413,7 @@ def test_legs_between_groups_left_unmeasured_give_the_route_of_measuring_every_l
                              iterations=20, particles=30, g0=g0) for s, seed, g0 in cases]
     fewer = sum(measured_legs)
     measured_legs.clear()
-    monkeypatch.setattr(dcastar_pso, "_between_groups", lambda slices, nw, m: None)
+    monkeypatch.setattr(dcastar_pso, "_unmeasured", lambda m, nw: None)
     every = [run_optimizer("dcastar-pso", Problem(s, n_waypoints=12, divisions=5, clearance_m=40.0), seed=seed,
                            iterations=20, particles=30, g0=g0) for s, seed, g0 in cases]
     for a, b in zip(skipped, every, strict=True):

@@ -106,9 +106,8 @@ class DCAStarPSO:
                 if use_dc:
                     slices = group_slices(nw, g)
                     in_context = bool(p["pbest_context"])
-                    # Scored in context, x's groups never use x's figures of the legs between two of its groups
-                    # (`_between_groups`): they are not measured here, only where `merged` joins two of them.
-                    mt_x = problem.metrics(x, _between_groups(slices, nw, len(x)) if in_context else None)
+                    # Scored in context, x's legs are measured only where a group could win (`_unmeasured`).
+                    mt_x = problem.metrics(x, _unmeasured(len(x), nw) if in_context else None)
                     pbest, mt, mask = _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g, in_context)
                     f_pbest, feas = problem.evaluate_from(mt)
                     if p["pbest_to_gbest"]:
@@ -219,7 +218,7 @@ class _Groups:
             ph = phase_of[x_side]
             inside_k = np.where(junction, figs[0][ph, rows, seg], inside_k)
             under_k = np.where(junction, figs[1][ph, rows, seg], under_k)
-        # A leg between two of x's groups that both went in was not measured with x (`_between_groups`): here.
+        # A leg of x not measured yet (`_unmeasured`: between two kept groups): here.
         return self.problem.metrics(routes, (~(np.isnan(inside_k) | np.isnan(under_k)), inside_k, under_k))
 
     def assemble(self, pool, inside, under, gbest, slices, g, fresh=None):
@@ -258,17 +257,16 @@ class _Groups:
         return route
 
 
-def _between_groups(slices: list[slice], nw: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _unmeasured(m: int, nw: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`known` for `Problem.metrics` of a swarm whose groups are only scored in context (`set_into`, then
-    `merged` and `assemble`): the legs joining two groups are taken as known, with NaN figures. Setting a
-    group into another route measures its junction legs anew and reads x's figures only inside the group
-    (and on its legs to S and T); `merged` measures a leg between two of x's groups where both are kept.
-    Every other leg is measured as before, so the figures, the costs and the routes are those of measuring
-    every leg."""
-    between = np.zeros(nw + 1, dtype=bool)
-    between[[sl.stop for sl in slices if sl.stop < nw]] = True
+    `merged` and `assemble`): every leg's threat and terrain figures taken as known, NaN. The set-in kernel
+    bounds a group's F_g with its unmeasured legs taken clear and measures them (on x's own route, kept in
+    x's figures) only where that bound can beat the group it would replace; `merged` measures whatever a
+    new pbest still lacks (the legs between two kept groups). A measured leg has the figure measuring the
+    whole swarm gives, so the costs and the routes are those of measuring every leg; most legs of a
+    swarm near its pbests are never measured."""
     nan = np.full((m, nw + 1), np.nan)
-    return np.ascontiguousarray(np.broadcast_to(between, (m, nw + 1))), nan, nan
+    return np.ones((m, nw + 1), dtype=bool), nan, nan
 
 
 def _group_of(slices: list[slice], nw: int) -> np.ndarray:
