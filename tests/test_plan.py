@@ -288,3 +288,22 @@ def test_plan_refuses_the_scenarios_own_algorithm_settings_naming_file_and_key(t
     res = CliRunner().invoke(main, ["plan", str(scen), "-o", str(out)])
     assert res.exit_code == 2 and f"error: {scen}: {needle}" in res.output, res.output
     assert not out.exists()
+
+
+def test_compiled_swarm_move_is_numpys_velocity_update_bit_for_bit(problem):
+    """`_moved` (one compiled pass) gives the velocity update (18), its ±vmax clamp and the flight-space clamp
+    exactly as the numpy expressions do, with velocities and positions beyond both limits."""
+    from mission_planner.optimizers.dcastar_pso import _moved
+
+    rng = np.random.default_rng(4)
+    span = problem.upper - problem.lower
+    x = problem.initial_swarm(25, rng)
+    pbest, gbest = problem.initial_swarm(25, rng), problem.initial_swarm(2, rng)[1]
+    v = rng.normal(0.0, 0.3, x.shape) * span
+    r1, r2 = rng.random(x.shape), rng.random(x.shape)
+    vmax = 0.1 * span
+    want_v = np.clip(0.73 * v + 1.5 * r1 * (pbest - x) + 1.5 * r2 * (gbest - x), -vmax, vmax)
+    want_x = np.clip(x + want_v, problem.lower, problem.upper)
+    got_v, got_x = _moved(v, x, pbest, gbest, r1, r2, 0.73, 1.5, 1.5, vmax, problem.lower, problem.upper)
+    assert np.array_equal(got_v, want_v) and np.array_equal(got_x, want_x)
+    assert (np.abs(want_v) == vmax).any() and ((want_x == problem.lower) | (want_x == problem.upper)).any()

@@ -99,9 +99,8 @@ class DCAStarPSO:
             if it > 0:
                 r1 = rng.random(x.shape)
                 r2 = rng.random(x.shape)
-                v = p["w"] * v + p["c1"] * r1 * (pbest - x) + p["c2"] * r2 * (tr.best_route - x)  # (18)
-                v = np.minimum(np.maximum(v, -vmax), vmax)  # np.clip's values
-                x = problem.clip(x + v)
+                v, x = _moved(v, x, pbest, tr.best_route, r1, r2, p["w"], p["c1"], p["c2"], vmax, problem.lower,
+                              problem.upper)  # (18), clamped to ±vmax and to the flight space (2)
                 tr.evaluations += m_swarm
                 if use_dc:
                     slices = group_slices(nw, g)
@@ -255,6 +254,30 @@ class _Groups:
                 wp = np.nonzero(keep_wp)[0]
                 route[wp] = pool[row_of[group_of[wp]], wp]
         return route
+
+
+def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """The velocity update (18) clamped to ±vmax and the new positions clamped to the flight space, in one
+    compiled pass: numpy's `w * v + c1 * r1 * (pbest - x) + c2 * r2 * (gbest - x)`, `np.clip`, bit for bit
+    (the same operations in the same order, element by element), without its eight temporaries."""
+    v_new = np.empty_like(v)
+    x_new = np.empty_like(x)
+    _move_kernel(v, x, pbest, gbest, r1, r2, float(w), float(c1), float(c2), vmax, lower, upper, v_new, x_new)
+    return v_new, x_new
+
+
+@njit(cache=True, nogil=True)
+def _move_kernel(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper, v_new, x_new):  # pragma: no cover
+    m, nw, _ = x.shape
+    for p in range(m):
+        for j in range(nw):
+            for c in range(3):
+                xv = x[p, j, c]
+                vv = w * v[p, j, c] + c1 * r1[p, j, c] * (pbest[p, j, c] - xv) + c2 * r2[p, j, c] * (gbest[j, c] - xv)
+                vm = vmax[j, c]
+                vv = min(max(vv, -vm), vm)
+                v_new[p, j, c] = vv
+                x_new[p, j, c] = min(max(xv + vv, lower[j, c]), upper[j, c])
 
 
 def _unmeasured(m: int, nw: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
