@@ -863,13 +863,14 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
                     out[r, mi] = np.inf
                     continue
             # x's legs not measured yet, as `Problem.metrics` measures them on x's own route (kept in x's figures
-            # for the other passes, `merged` and `assemble`); then the bound with them, which measuring every
-            # leg of the swarm first gives: the same junctions are measured, the same counts.
-            any_lazy = False
+            # for the other passes, `merged` and `assemble`), each followed by the bound with the legs measured so
+            # far (the others still taken clear; summed in the window's order, so that once all are measured it
+            # is the bound measuring every leg of the swarm first gives): the candidate stops where it cannot win,
+            # and the same junctions are measured, the same counts.
+            skip = False
             for s in range(lo, hi):
                 if not lazy[s]:
                     continue
-                any_lazy = True
                 ax, ay, az = pts[s, 0], pts[s, 1], pts[s, 2]
                 bx, by, bz = pts[s + 1, 0], pts[s + 1, 1], pts[s + 1, 2]
                 v = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny,
@@ -890,17 +891,20 @@ def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, g
                                     zb)
                 x_inside[r, s] = f_in[s]
                 x_under[r, s] = f_un[s]
-            if screen and any_lazy:
-                st = 0.0
-                su = 0.0
-                for s in range(lo, hi):
-                    st += f_in[s]
-                    su += f_un[s]
-                bound = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
-                                    threat_penalty, threat_weight, pe)
-                if not bound < to_beat[r, mi]:
-                    out[r, mi] = np.inf
-                    continue
+                if screen:
+                    st = 0.0
+                    su = 0.0
+                    for q in range(lo, hi):
+                        st += f_in[q]
+                        su += f_un[q]
+                    bound = window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_norm, nd,
+                                        threat_penalty, threat_weight, pe)
+                    if not bound < to_beat[r, mi]:
+                        skip = True
+                        break
+            if skip:
+                out[r, mi] = np.inf
+                continue
             st = 0.0
             su = 0.0
             for s in range(lo, hi):
