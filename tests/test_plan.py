@@ -140,6 +140,7 @@ def test_astar_particle_is_the_papers_greedy_choice(case, problem):
         swarm = prob.initial_swarm(30, rng, spread=spread)
         if seed == 3:  # altitudes anywhere in the space: steep climbs and dives that win on length otherwise
             swarm[..., 2] = rng.uniform(prob.lower[0, 2], prob.upper[0, 2], swarm.shape[:2])
+        swarm[[7, 19, 23]] = swarm[[21, 4, 11]]  # repeated particles: ties, which the first candidate wins
         assert np.array_equal(astar_route(prob, swarm), _astar_reference(prob, swarm))
         # Tight limits (3° climb and dive, 20° turns): the penalties decide most layers.
         tight = copy.copy(prob)

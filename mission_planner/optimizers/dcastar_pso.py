@@ -443,10 +443,11 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
     turn_possible = max_turn < math.pi
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     qn = 0.0  # |q|
+    part = np.empty(m)  # per candidate: f without the threat and terrain terms (≥ 0), a lower bound of f
     for j in range(nw):
         to_goal = math.sqrt((tx - px) ** 2 + (ty - py) ** 2 + (tz - pz) ** 2)
-        best = np.inf
-        bi = 0
+        last = j == nw - 1
+        c0 = 0
         for c in range(m):
             nx, ny, nz = cands[c, j, 0], cands[c, j, 1], cands[c, j, 2]
             h = math.sqrt((nx - px) ** 2 + (ny - py) ** 2)
@@ -461,7 +462,6 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
             dz = nz - pz  # (35)
             if dz < h * tan_min or dz > h * tan_max:
                 f += pen
-            last = j == nw - 1
             if last:
                 # The last waypoint also commits the route to its final segment n→T: its turn at n and
                 # slope are scored the same way (else the A* route ends in a violation it never saw).
@@ -472,8 +472,21 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
                 dzt = tz - nz
                 if dzt < ht * tan_min or dzt > ht * tan_max:
                     f += pen
-            if f >= best:  # the remaining terms are ≥ 0: this candidate cannot win
+            part[c] = f
+            if f < part[c0]:
+                c0 = c
+        # The candidate of least bound first, for a tight `best`; then every other whose bound does not exceed
+        # it, in order: the least f wins, the first candidate on a tie (as a plain scan of all).
+        best = np.inf
+        bi = 0
+        for o in range(-1, m):
+            c = c0 if o < 0 else o
+            if o == c0:
                 continue
+            f = part[c]
+            if f > best:
+                continue
+            nx, ny, nz = cands[c, j, 0], cands[c, j, 1], cands[c, j, 2]
             inside = segment_inside(px, py, pz, nx, ny, nz, tcx, tcy, tcz, tr2, tbuf)
             under = leg_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols, zb)
             if n_zones > 0:  # no-fly / keep-in zones count as threats (cost.Problem)
@@ -489,7 +502,7 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
             f += inside / threat_norm + under / nd  # (30), (33)
             if hard and (inside > 0.0 or under > 0.0):
                 f += pen
-            if f < best:
+            if f < best or (f == best and c < bi):
                 best = f
                 bi = c
         nx, ny, nz = cands[bi, j, 0], cands[bi, j, 1], cands[bi, j, 2]
