@@ -320,14 +320,8 @@ def kernel_terrain(terrain) -> tuple[tuple, np.ndarray]:
         # Above FLOAT32_COPY_MAX_POSTS the copy would cost more memory than its speed is worth (a 4-tile
         # 1″ mosaic: 207 MB more); the kernels then read the float64 posts themselves.
         z32 = np.ascontiguousarray(z, dtype=np.float32) if z.size <= FLOAT32_COPY_MAX_POSTS else z
-        out = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1, 2))
-        map_cell_bounds(cmap, rmap, z32, out)
-        out[..., 0] += 1e-6
-        out[..., 1] -= 1e-6
-        bounds = out.astype(np.float32)  # rounded outward: never tighter than the float64 bound
-        hi, lo = bounds[..., 0], bounds[..., 1]
-        hi[hi < out[..., 0]] = np.nextafter(hi[hi < out[..., 0]], np.float32(np.inf))
-        lo[lo > out[..., 1]] = np.nextafter(lo[lo > out[..., 1]], np.float32(-np.inf))
+        bounds = np.empty((cmap.shape[0] - 1, cmap.shape[1] - 1, 2), dtype=np.float32)
+        map_cell_bounds(cmap, rmap, z32, 1e-6, bounds)  # never tighter than the float64 bound ± 1 µm
         cache["args"] = ((cmap, rmap, mx0, my0, mstep, z32), bounds)
     return cache["args"]
 

@@ -47,14 +47,16 @@ def locate(x, y, cmap, rmap, mx0, my0, mstep, rows, cols):  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True)
-def map_cell_bounds(cmap, rmap, z, out):  # pragma: no cover - compiled
-    """out[j, i, 0] and out[j, i, 1] (map cells, (ny_map − 1, nx_map − 1, 2)): an upper and a lower bound of
-    the ground `ground_at` gives anywhere in map cell (j, i) — the highest and the lowest DEM post of the
-    cells its pixel footprint can reach (the map is bilinear inside a cell, so the footprint lies within its
-    corners' range, and a bilinear height within its four posts' range) — or +inf and −inf where the cell
-    reaches outside the DEM or onto nodata (never decide a point there without the read)."""
+def map_cell_bounds(cmap, rmap, z, margin, out):  # pragma: no cover - compiled
+    """out[j, i, 0] and out[j, i, 1] (map cells, (ny_map − 1, nx_map − 1, 2), float32): an upper and a lower
+    bound of the ground `ground_at` gives anywhere in map cell (j, i) — the highest and the lowest DEM post
+    of the cells its pixel footprint can reach (the map is bilinear inside a cell, so the footprint lies
+    within its corners' range, and a bilinear height within its four posts' range), ± `margin` for the
+    interpolation's rounding, then rounded outward to float32 — or +inf and −inf where the cell reaches
+    outside the DEM or onto nodata (never decide a point there without the read)."""
     rows, cols = z.shape
     ny, nx = out.shape[0], out.shape[1]
+    up, down = np.float32(np.inf), np.float32(-np.inf)
     for j in range(ny):
         for i in range(nx):
             cmin = min(min(cmap[j, i], cmap[j, i + 1]), min(cmap[j + 1, i], cmap[j + 1, i + 1]))
@@ -62,8 +64,8 @@ def map_cell_bounds(cmap, rmap, z, out):  # pragma: no cover - compiled
             rmin = min(min(rmap[j, i], rmap[j, i + 1]), min(rmap[j + 1, i], rmap[j + 1, i + 1]))
             rmax = max(max(rmap[j, i], rmap[j, i + 1]), max(rmap[j + 1, i], rmap[j + 1, i + 1]))
             if not (cmin >= 0.0 and cmax <= cols - 1 and rmin >= 0.0 and rmax <= rows - 1):
-                out[j, i, 0] = np.inf
-                out[j, i, 1] = -np.inf
+                out[j, i, 0] = up
+                out[j, i, 1] = down
                 continue
             top = -np.inf
             low = np.inf
@@ -77,8 +79,14 @@ def map_cell_bounds(cmap, rmap, z, out):  # pragma: no cover - compiled
                     low = min(low, h)
                 if top == np.inf:
                     break
-            out[j, i, 0] = top
-            out[j, i, 1] = low
+            hi, lo = top + margin, low - margin
+            hi32, lo32 = np.float32(hi), np.float32(lo)
+            if hi32 < hi:
+                hi32 = np.nextafter(hi32, up)
+            if lo32 > lo:
+                lo32 = np.nextafter(lo32, down)
+            out[j, i, 0] = hi32
+            out[j, i, 1] = lo32
 
 
 @njit(cache=True, nogil=True, inline="always")
