@@ -744,30 +744,46 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
         dests += [np.asarray(r, dtype=float) for r in rally]
     dest_xy = np.array([q[:2] for q in dests])
     dest_floor = [loiter_floor_m(scenario, q, radius) for q in dests]
-    safe = np.zeros(pick.size, bool)
-    need = np.full(pick.size, -np.inf)
-    limited = np.zeros(pick.size, bool)
     starts = path.xyz[pick]
+    n = len(starts)
     nearest = np.argmin(np.hypot(dest_xy[None, :, 0] - starts[:, 0, None], dest_xy[None, :, 1] - starts[:, 1, None]),
                         axis=1)
-    # The lines home from every start, and the returns to a rally point, read from the DEM in one call each
-    # (the same points as one call per line: every point is sampled on its own).
+    # The line home from every start and the return to a rally point where one is nearer, read from the DEM in
+    # one call (every point is sampled on its own), then judged for all starts at once: the arithmetic of
+    # `rtl_path` and `return_is_safe` element by element (a return home runs over the line home).
     lines = [_line(np.array([p[0], p[1], 0.0]), np.array([home[0], home[1], 0.0]), step) for p in starts]
-    grounds = _grounds(terrain, lines)
     to_rally = np.flatnonzero(nearest > 0)
-    rally_grounds = dict(zip(to_rally.tolist(), _grounds(terrain, [
-        _line(np.array([starts[j][0], starts[j][1], 0.0]), np.array([*dest_xy[nearest[j]], 0.0]), step)
-        for j in to_rally]), strict=True))
-    for j, p in enumerate(starts):
-        line, ground = lines[j], grounds[j]
-        s = np.hypot(line[:, 0] - p[0], line[:, 1] - p[1])
-        g = np.where(np.isfinite(ground), ground, np.inf)
-        # Climb-limited: even the steepest climb from p meets the ground + D_safe on the way home.
-        limited[j] = bool(np.any(p[2] + s * tan_c < g + d_safe - 1e-6))
-        need[j] = max(float(np.max(g)) + d_safe, loiter_need)
-        k = int(nearest[j])
-        # The return home runs over the line home (`rtl_path` samples the same points).
-        safe[j] = return_is_safe(scenario, p, dests[k], radius, dest_floor[k], ground if k == 0 else rally_grounds[j])
+    rally_lines = [_line(np.array([starts[j][0], starts[j][1], 0.0]), np.array([*dest_xy[nearest[j]], 0.0]), step)
+                   for j in to_rally]
+    read = _grounds(terrain, lines + rally_lines)
+    returns, return_grounds = list(lines), read[:n]
+    for k, j in enumerate(to_rally):
+        returns[j], return_grounds[j] = rally_lines[k], read[n + k]
+
+    def along(polylines):  # per point: the start it belongs to, its distance from it; per start: its first point
+        counts = np.array([len(q) for q in polylines])
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        pts = np.concatenate(polylines)
+        own = np.repeat(np.arange(n), counts)
+        return own, first, counts, np.hypot(pts[:, 0] - starts[own, 0], pts[:, 1] - starts[own, 1])
+
+    own, first, _, s = along(lines)
+    g = np.concatenate(read[:n])
+    g = np.where(np.isfinite(g), g, np.inf)
+    # Climb-limited: even the steepest climb from the start meets the ground + D_safe on the way home.
+    limited = np.logical_or.reduceat(starts[own, 2] + s * tan_c < g + d_safe - 1e-6, first)
+    need = np.maximum(np.maximum.reduceat(g, first) + d_safe, loiter_need)
+    own, first, counts, s = along(returns)
+    z0 = starts[own, 2]
+    z_rtl_at = np.array([float(q[2]) for q in dests])[nearest]
+    zr = z_rtl_at[own]
+    s_end = s[first + counts - 1][own]
+    frac = np.divide(s, s_end, out=np.ones_like(s), where=s_end > 0)
+    z = np.where(z0 <= zr, np.minimum(zr, z0 + s * tan_c), z0 + (zr - z0) * frac)  # `rtl_path`
+    clear = np.nan_to_num(z - np.concatenate(return_grounds), nan=-np.inf) >= v.min_clearance_m - 1e-3
+    arrival = z[first + counts - 1]
+    floor_at = np.array(dest_floor)[nearest]
+    safe = np.logical_and.reduceat(clear, first) & (np.minimum(arrival, z_rtl_at) >= floor_at - 1e-3)
     # Each point stands for the route length up to the next one.
     weight = np.diff(np.concatenate([path.distance_m[pick], [path.distance_m[usable[-1]]]]))
     weight = np.where(weight > 0, weight, spacing_m)
