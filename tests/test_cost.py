@@ -587,3 +587,36 @@ def test_a_run_stops_once_feasible_and_no_longer_improving(flat) -> None:
     assert h == full.history[: len(h)]  # the same run up to there
     again = run_optimizer("dcastar-pso", problem, seed=2, iterations=120, particles=20, stall_iterations=5)
     assert np.array_equal(again.route, stalled.route)
+
+
+def test_merged_figures_are_reuse_known_with_the_set_in_junctions() -> None:
+    """`_merged_kernel` (one compiled pass) picks, leg by leg, what `reuse_known` and the set-in passes' junction
+    figures give a new pbest — numpy's rule written out — and marks the legs still NaN as not known."""
+    from mission_planner.cost import group_slices, reuse_known
+    from mission_planner.optimizers.dcastar_pso import _group_of, _merged_kernel, _period
+
+    rng = np.random.default_rng(12)
+    for nw, g in ((7, 3), (12, 4), (30, 10), (9, 9)):
+        m = 23
+        slices = group_slices(nw, g)
+        passes = _period(slices)
+        from_x = rng.random((m, nw)) < 0.5
+        b_in, b_un, x_in, x_un = (rng.random((m, nw + 1)) for _ in range(4))
+        x_in[rng.random((m, nw + 1)) < 0.3] = np.nan
+        x_un[np.isnan(x_in)] = np.nan
+        figs = rng.random((2, passes, m, nw + 1))
+        inside_k, under_k = reuse_known(from_x, b_in, b_un, x_in, x_un)[1:]
+        src = np.full((m, nw + 2), -1, dtype=np.int8)
+        src[:, 1:-1] = from_x
+        a, b = src[:, :-1], src[:, 1:]
+        junction = (a >= 0) & (b >= 0) & (a != b)
+        seg = np.arange(nw + 1)
+        ph = (_group_of(slices, nw) % passes)[np.clip(np.where(a == 1, seg - 1, seg), 0, nw - 1)]
+        rows = np.broadcast_to(np.arange(m)[:, None], ph.shape)
+        want_in = np.where(junction, figs[0][ph, rows, seg], inside_k)
+        want_un = np.where(junction, figs[1][ph, rows, seg], under_k)
+        known, got_in, got_un = np.empty((m, nw + 1), bool), np.empty((m, nw + 1)), np.empty((m, nw + 1))
+        _merged_kernel(from_x, b_in, b_un, x_in, x_un, figs, (_group_of(slices, nw) % passes).astype(np.int64),
+                       known, got_in, got_un)
+        assert np.array_equal(got_in, want_in, equal_nan=True) and np.array_equal(got_un, want_un, equal_nan=True)
+        assert np.array_equal(known, ~(np.isnan(want_in) | np.isnan(want_un))) and not known.all()

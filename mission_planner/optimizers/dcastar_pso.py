@@ -53,7 +53,6 @@ from mission_planner.cost import (
     group_slices,
     leg_under,
     reuse_from,
-    reuse_known,
     segment_inside,
     threat_arrays,
 )
@@ -203,22 +202,15 @@ class _Groups:
         """Metrics of routes mixing base's and x's groups (`from_x` per waypoint) without measuring a
         segment anew: a segment inside one source is that source's, and a junction between an x
         group and a base group was measured in the `set_into` pass that set that x group in."""
-        inside_k, under_k = reuse_known(from_x, mt_base.inside, mt_base.under, mt_x.inside, mt_x.under)[1:]
         m, nw = from_x.shape
-        src = np.full((m, nw + 2), -1, dtype=np.int8)
-        src[:, 1:-1] = from_x
-        a, b = src[:, :-1], src[:, 1:]
-        junction = (a >= 0) & (b >= 0) & (a != b)
-        if junction.any():
-            phase_of = _group_of(slices, nw) % _period(slices)
-            seg = np.arange(nw + 1)
-            x_side = np.clip(np.where(a == 1, seg - 1, seg), 0, nw - 1)  # the waypoint that came from x
-            rows = np.broadcast_to(np.arange(m)[:, None], x_side.shape)
-            ph = phase_of[x_side]
-            inside_k = np.where(junction, figs[0][ph, rows, seg], inside_k)
-            under_k = np.where(junction, figs[1][ph, rows, seg], under_k)
-        # A leg of x not measured yet (`_unmeasured`: between two kept groups): here.
-        return self.problem.metrics(routes, (~(np.isnan(inside_k) | np.isnan(under_k)), inside_k, under_k))
+        known = np.empty((m, nw + 1), dtype=np.bool_)
+        inside_k = np.empty((m, nw + 1))
+        under_k = np.empty((m, nw + 1))
+        phase_of = (_group_of(slices, nw) % _period(slices)).astype(np.int64)
+        _merged_kernel(np.ascontiguousarray(from_x, dtype=np.bool_), mt_base.inside, mt_base.under, mt_x.inside,
+                       mt_x.under, figs, phase_of, known, inside_k, under_k)
+        # A leg of x not measured yet (`_unmeasured`: between two kept groups) is measured here.
+        return self.problem.metrics(routes, (known, inside_k, under_k))
 
     def assemble(self, pool, inside, under, gbest, slices, g, fresh=None):
         """gbest_DC in context: pass by pass, every candidate group of `pool` is set into the route
@@ -290,6 +282,29 @@ def _unmeasured(m: int, nw: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     swarm near its pbests are never measured."""
     nan = np.full((m, nw + 1), np.nan)
     return np.ones((m, nw + 1), dtype=bool), nan, nan
+
+
+@njit(cache=True, nogil=True)
+def _merged_kernel(from_x, b_in, b_un, x_in, x_un, figs, phase_of, known, inside, under):  # pragma: no cover
+    """`_Groups.merged`'s figures in one pass: per leg of each new pbest, a junction between one of x's groups
+    and a base group takes the figures of the `set_into` pass that set that x group in (`figs`, (2, passes,
+    rows, legs); `phase_of` the pass of each waypoint's group), a leg within x's waypoints (or from S or to T)
+    x's, any other base's (`reuse_known`'s rule); `known` is False where they are NaN (not measured yet)."""
+    m, nw = from_x.shape
+    for p in range(m):
+        for s in range(nw + 1):
+            a = -1 if s == 0 else (1 if from_x[p, s - 1] else 0)
+            b = -1 if s == nw else (1 if from_x[p, s] else 0)
+            if a >= 0 and b >= 0 and a != b:
+                ph = phase_of[s - 1 if a == 1 else s]  # the waypoint that came from x
+                vi, vu = figs[0, ph, p, s], figs[1, ph, p, s]
+            elif max(a, b) == 1:
+                vi, vu = x_in[p, s], x_un[p, s]
+            else:
+                vi, vu = b_in[p, s], b_un[p, s]
+            inside[p, s] = vi
+            under[p, s] = vu
+            known[p, s] = not (np.isnan(vi) or np.isnan(vu))
 
 
 def _group_of(slices: list[slice], nw: int) -> np.ndarray:
