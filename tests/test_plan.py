@@ -308,3 +308,45 @@ def test_compiled_swarm_move_is_numpys_velocity_update_bit_for_bit(problem):
     got_v, got_x = _moved(v, x, pbest, gbest, r1, r2, 0.73, 1.5, 1.5, vmax, problem.lower, problem.upper)
     assert np.array_equal(got_v, want_v) and np.array_equal(got_x, want_x)
     assert (np.abs(want_v) == vmax).any() and ((want_x == problem.lower) | (want_x == problem.upper)).any()
+
+
+def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
+    """`_repairs` (one compiled pass) gives the smoothed, threat-pushed and climb-profiled copies of a route
+    exactly as the numpy expressions do, with waypoints inside, near and far from the threats, and without
+    threats."""
+    from mission_planner.optimizers.dcastar_pso import _climb_profile, _repairs
+
+    def reference(prob, route):
+        pts = prob.full(route[None])[0]
+        mid = 0.5 * (pts[:-2] + pts[2:])
+        out = [route + 0.25 * (mid - route), route + 0.5 * (mid - route)]
+        th = prob.threats
+        if len(th):
+            pushed = route.copy()
+            d = route[:, None, :2] - th[None, :, :2]
+            dist = np.linalg.norm(d, axis=-1)
+            dz = route[:, None, 2] - th[None, :, 2]
+            r_here = np.sqrt(np.clip(th[None, :, 3] ** 2 - dz ** 2, 0.0, None))
+            near = dist < 1.15 * r_here
+            if near.any():
+                k = np.argmax(np.where(near, r_here - dist, -np.inf), axis=1)
+                rows = np.nonzero(near.any(axis=1))[0]
+                kk = k[rows]
+                unit = d[rows, kk] / np.maximum(dist[rows, kk], 1e-9)[:, None]
+                pushed[rows, :2] = th[kk, :2] + unit * (1.15 * r_here[rows, kk])[:, None]
+            out.append(pushed)
+        out.append(_climb_profile(prob, pts))
+        return prob.clip(np.stack(out))
+
+    bare = copy.copy(problem)
+    bare.threats = problem.threats[:0]
+    rng = np.random.default_rng(9)
+    pushed_any = False
+    for prob in (problem, bare):
+        at_threats = problem.threats[np.arange(prob.n_waypoints) % len(problem.threats), :3]
+        near = [prob.clip(at_threats + rng.normal(0, sd, at_threats.shape)) for sd in (100.0, 400.0, 900.0)]
+        for route in list(prob.initial_swarm(12, rng)) + near:
+            got, want = _repairs(prob, route), reference(prob, route)
+            assert np.array_equal(got, want)
+            pushed_any |= len(prob.threats) > 0 and not np.array_equal(got[2], route)
+    assert pushed_any

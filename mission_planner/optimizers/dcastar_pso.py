@@ -322,26 +322,62 @@ def _repairs(problem, route: np.ndarray, p_profile: bool = True) -> np.ndarray:
     altitude pushed horizontally out to that distance from the threat's centre; and (`p_profile`)
     one raised to the climb/dive limits (`_climb_profile`)."""
     pts = problem.full(route[None])[0]
-    mid = 0.5 * (pts[:-2] + pts[2:])
-    out = [route + 0.25 * (mid - route), route + 0.5 * (mid - route)]
     th = problem.threats
-    if len(th):
-        pushed = route.copy()
-        d = route[:, None, :2] - th[None, :, :2]  # (Nw, K, 2)
-        dist = np.linalg.norm(d, axis=-1)
-        dz = route[:, None, 2] - th[None, :, 2]
-        r_here = np.sqrt(np.clip(th[None, :, 3] ** 2 - dz ** 2, 0.0, None))  # cross-section radius
-        near = dist < 1.15 * r_here
-        if near.any():
-            k = np.argmax(np.where(near, r_here - dist, -np.inf), axis=1)
-            rows = np.nonzero(near.any(axis=1))[0]
-            kk = k[rows]
-            unit = d[rows, kk] / np.maximum(dist[rows, kk], 1e-9)[:, None]
-            pushed[rows, :2] = th[kk, :2] + unit * (1.15 * r_here[rows, kk])[:, None]
-        out.append(pushed)
+    n_out = 2 + (1 if len(th) else 0) + (1 if p_profile else 0)
+    out = np.empty((n_out, len(route), 3))
+    # The climb profile's horizontal leg lengths by numpy's hypot (as `_climb_profile`), the rest compiled.
+    h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
+    tan_dive, tan_climb = 0.999 * math.tan(-problem.phi_min), 0.999 * math.tan(problem.phi_max)
+    _repairs_kernel(pts, th, h, tan_dive, tan_climb, p_profile, out)
+    return problem.clip(out)
+
+
+@njit(cache=True, nogil=True)
+def _repairs_kernel(pts, th, h, tan_dive, tan_climb, p_profile, out):  # pragma: no cover - compiled
+    """`_repairs` in one pass, numpy's arithmetic element by element (tested): the two smoothed copies, the
+    threat push (the deepest sphere a waypoint is within 1.15 × the cross-section radius of, the first on a
+    tie, as argmax) and the climb profile (`_climb_profile`'s two passes)."""
+    nw = pts.shape[0] - 2
+    n_th = th.shape[0]
+    for i in range(nw):
+        for c in range(3):
+            w = pts[i + 1, c]
+            mid = 0.5 * (pts[i, c] + pts[i + 2, c])
+            out[0, i, c] = w + 0.25 * (mid - w)
+            out[1, i, c] = w + 0.5 * (mid - w)
+    k_out = 2
+    if n_th > 0:
+        for i in range(nw):
+            wx, wy, wz = pts[i + 1, 0], pts[i + 1, 1], pts[i + 1, 2]
+            out[k_out, i, 0], out[k_out, i, 1], out[k_out, i, 2] = wx, wy, wz
+            best, kb = -np.inf, -1
+            for k in range(n_th):
+                dx, dy = wx - th[k, 0], wy - th[k, 1]
+                dist = math.sqrt(dx * dx + dy * dy)
+                dz = wz - th[k, 2]
+                r_here = math.sqrt(max(th[k, 3] ** 2 - dz ** 2, 0.0))
+                if dist < 1.15 * r_here and r_here - dist > best:
+                    best, kb = r_here - dist, k
+            if kb >= 0:
+                dx, dy = wx - th[kb, 0], wy - th[kb, 1]
+                dist = math.sqrt(dx * dx + dy * dy)
+                dz = wz - th[kb, 2]
+                r_here = math.sqrt(max(th[kb, 3] ** 2 - dz ** 2, 0.0))
+                q = max(dist, 1e-9)
+                out[k_out, i, 0] = th[kb, 0] + dx / q * (1.15 * r_here)
+                out[k_out, i, 1] = th[kb, 1] + dy / q * (1.15 * r_here)
+        k_out += 1
     if p_profile:
-        out.append(_climb_profile(problem, pts))
-    return problem.clip(np.stack(out))
+        n = nw + 1  # index of T
+        z = np.empty(n + 1)
+        for i in range(n + 1):
+            z[i] = pts[i, 2]
+        for i in range(n - 1):
+            z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
+        for i in range(n - 1, 0, -1):
+            z[i] = max(z[i], z[i + 1] - h[i] * tan_climb)
+        for i in range(nw):
+            out[k_out, i, 0], out[k_out, i, 1], out[k_out, i, 2] = pts[i + 1, 0], pts[i + 1, 1], z[i + 1]
 
 
 def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
