@@ -207,7 +207,8 @@ class Problem:
                                 self.divisions, threat_penalty, threat_weight)
 
     def set_in_costs(self, x, base, mask, figs_x, figs_base, n_groups: int, members, to_beat,
-                     threat_penalty: float = 0.0, threat_weight: float = 0.0, screen: bool = True):
+                     threat_penalty: float = 0.0, threat_weight: float = 0.0, screen: bool = True,
+                     junctions: bool = True):
         """F_g of groups `members` of the rows of x set into `base` (one route (1, Nw, 3) or one per row):
         row r's hybrid takes x's waypoints where mask[r] (only those of each member group count for its
         window) and base's elsewhere. A segment both of whose endpoints come from one source keeps that
@@ -216,12 +217,16 @@ class Problem:
         is below `to_beat` (rows × members) when `screen`: elsewhere the cost is inf (it cannot beat
         `to_beat`); a group with none of x's waypoints is inf too. One compiled pass, no hybrid route
         built. Returns (costs (rows, members), junction inside and under (rows, segments; 0 where not
-        measured), junction segments measured). The windows of one pass must not overlap (`_period`)."""
+        measured; None without `junctions`: then they are not kept), junction segments measured). The windows of
+        one pass must not overlap (`_period`)."""
         rows_n, nw = mask.shape
         b = int(math.ceil(nw / n_groups))
         costs = np.empty((rows_n, len(members)))
-        j_inside = np.zeros((rows_n, nw + 1))
-        j_under = np.zeros((rows_n, nw + 1))
+        if junctions:
+            j_inside = np.zeros((rows_n, nw + 1))
+            j_under = np.zeros((rows_n, nw + 1))
+        else:  # one scratch buffer the kernel writes both into, dropped
+            j_inside = j_under = np.empty((rows_n, nw + 1))
         counts = np.zeros(rows_n, dtype=np.int64)
         x = np.ascontiguousarray(x, dtype=np.float64)
         base = np.ascontiguousarray(base, dtype=np.float64)
@@ -252,6 +257,8 @@ class Problem:
             run(0, rows_n)
         else:
             list(_pool(len(chunks)).map(lambda ac: run(*ac), chunks))
+        if not junctions:
+            return costs, None, None, int(counts.sum())
         return costs, j_inside, j_under, int(counts.sum())
 
     # --- initialisation ---------------------------------------------------------------------------

@@ -168,13 +168,13 @@ class _Groups:
         self.tracker.evaluations += int((~known[0]).sum()) / known[0].shape[1]
         return self.problem.metrics(hybrid, known)
 
-    def screened_costs(self, mask, x, base, figs_base, figs_x, g, members, to_beat):
+    def screened_costs(self, mask, x, base, figs_base, figs_x, g, members, to_beat, junctions: bool = True):
         """F_g of the groups `members` of x set into `base` (`Problem.set_in_costs`: `mask` (rows, Nw)
         marks x's waypoints, `figs_base` / `figs_x` the two sources' (inside, under) per segment),
         measured only where the window's bound is below `to_beat` (rows, members), elsewhere inf (with
         `SCREEN`; the same groups win either way). Also the junctions' threat and terrain figures."""
         costs, j_in, j_un, measured = self.problem.set_in_costs(x, base, mask, figs_x, figs_base, g, members, to_beat,
-                                                                self.tp, self.tw, screen=SCREEN)
+                                                                self.tp, self.tw, screen=SCREEN, junctions=junctions)
         self.tracker.evaluations += measured / (x.shape[1] + 1)
         return costs, j_in, j_un
 
@@ -233,7 +233,7 @@ class _Groups:
             if fresh is not None:  # a repeated candidate is not tried
                 to_beat = np.where(fresh[:, [slices[j].start for j in members]], to_beat, -np.inf)
             costs = self.screened_costs(mask, pool, route[None], (mt_route.inside, mt_route.under), (inside, under), g,
-                                        members, to_beat)[0]
+                                        members, to_beat, junctions=False)[0]
             costs = np.concatenate([keep[None], costs])
             best = np.argmin(costs, axis=0)  # row 0 (keep) or 1 + the pool row
             take = best > 0
