@@ -165,3 +165,28 @@ def test_python_dash_m_runs_the_cli() -> None:
     r = subprocess.run([sys.executable, "-m", "mission_planner", "dem", "info", "/nonexistent/x.tif"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("error: /nonexistent/x.tif")
+
+
+@pytest.mark.parametrize("crs", ["EPSG:4326", "EPSG:32633", "EPSG:28348", "EPSG:3857", "EPSG:2263",
+                                 "+proj=tmerc +lat_0=0 +lon_0=15 +k=0.9996 +x_0=500000 +datum=WGS84 +units=m"])
+def test_dem_info_crs_facts_without_pyproj_are_pyprojs(crs: str) -> None:
+    """`dem info` reads the CRS's code, name and axis unit from rasterio (GDAL) without importing pyproj; they
+    are pyproj's, for geographic, projected, feet-based and code-less CRSs (the last through pyproj itself)."""
+    from pyproj import CRS as ProjCRS
+    from rasterio.crs import CRS
+
+    from mission_planner.cli.dem import _crs_facts
+
+    rio = CRS.from_user_input(crs)
+    pcrs = ProjCRS.from_user_input(rio.to_wkt())
+    epsg = pcrs.to_epsg()
+    assert _crs_facts(rio) == (f"EPSG:{epsg}" if epsg else pcrs.to_string(), pcrs.name, pcrs.axis_info[0].unit_name)
+
+
+def test_dem_info_builtin_does_not_import_pyproj() -> None:
+    code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', 'dem', 'info', "
+            "'builtin:jacksboro']\ntry:\n    run()\nfinally:\n    print('pyproj loaded:', 'pyproj' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0 and "EPSG:4326 (WGS 84)" in r.stdout, r.stdout + r.stderr
+    assert r.stdout.strip().endswith("pyproj loaded: False"), r.stdout

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Sequence
 
 import click
@@ -19,16 +20,33 @@ def _source(paths: Sequence[str]) -> str | list[str]:
     return paths[0] if len(paths) == 1 else list(paths)
 
 
+def _crs_facts(crs) -> tuple[str, str, str]:
+    """(EPSG:code or the CRS's own string, its name, the unit of its first axis). rasterio's CRS (GDAL) gives
+    them for an EPSG CRS without importing pyproj (~0.07 s of `dem info`): the name is the first quoted string
+    of its WKT, as PROJ names it; anything else goes to pyproj."""
+    try:
+        epsg = crs.to_epsg()
+        found = re.match(r'\s*[A-Z_0-9]+\["([^"]*)"', crs.to_wkt())
+        units = crs.units_factor[0]
+        if epsg and found and units:
+            return f"EPSG:{epsg}", found.group(1), units
+    except Exception:  # an older rasterio, or a CRS GDAL cannot describe so: pyproj's answer
+        pass
+    from pyproj import CRS as ProjCRS
+
+    pcrs = ProjCRS.from_user_input(crs.to_wkt())
+    epsg = pcrs.to_epsg()
+    return (f"EPSG:{epsg}" if epsg else pcrs.to_string(), pcrs.name,
+            pcrs.axis_info[0].unit_name if pcrs.axis_info else "unknown")
+
+
 def dem_summary(dem) -> dict:
     """The facts `dem info` reports, as a JSON-ready dict."""
     import numpy as np
-    from pyproj import CRS as ProjCRS
 
     from mission_planner.terrain.datum import describe
 
-    pcrs = ProjCRS.from_user_input(dem.crs.to_wkt())
-    epsg = pcrs.to_epsg()
-    units = pcrs.axis_info[0].unit_name if pcrs.axis_info else "unknown"
+    crs_text, crs_name, units = _crs_facts(dem.crs)
     west, south, east, north = dem.lonlat_bounds()
     rows, cols = dem.shape
     rx, ry = dem.resolution
@@ -36,8 +54,8 @@ def dem_summary(dem) -> dict:
     return {
         "source": dem.source,
         "driver": dem.driver,
-        "crs": f"EPSG:{epsg}" if epsg else pcrs.to_string(),
-        "crs_name": pcrs.name,
+        "crs": crs_text,
+        "crs_name": crs_name,
         "width": cols,
         "height": rows,
         "resolution": [rx, ry],
