@@ -167,7 +167,7 @@ def test_python_dash_m_runs_the_cli() -> None:
     assert r.returncode == 2 and r.stderr.startswith("error: /nonexistent/x.tif")
 
 
-@pytest.mark.parametrize("crs", ["EPSG:4326", "EPSG:32633", "EPSG:28348", "EPSG:3857", "EPSG:2263",
+@pytest.mark.parametrize("crs", ["EPSG:4326", "EPSG:32633", "EPSG:28348", "EPSG:3857", "EPSG:2263", "EPSG:4326+5773",
                                  "+proj=tmerc +lat_0=0 +lon_0=15 +k=0.9996 +x_0=500000 +datum=WGS84 +units=m"])
 def test_dem_info_crs_facts_without_pyproj_are_pyprojs(crs: str) -> None:
     """`dem info` reads the CRS's code, name and axis unit from rasterio (GDAL) without importing pyproj; they

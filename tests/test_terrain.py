@@ -418,3 +418,24 @@ def test_profile_spacing_and_heights(terrains) -> None:
     assert ground.max() - ground.min() > 300  # it crosses real mountains
     with pytest.raises(DemError, match="outside"):
         terrain.profile(a, np.array([200_000.0, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize(("crs", "datum"), [("EPSG:4326+5773", "egm96"), ("EPSG:4326+3855", "egm2008"),
+                                            ("EPSG:32633+5773", "egm96"), ("EPSG:4979", None)])
+def test_compound_crs_heights_are_orthometric_and_3d_geographic_ones_ellipsoidal(tmp_path, crs, datum) -> None:
+    """A DEM whose CRS is compound (a horizontal CRS + a vertical one: gravity-related heights) opens, with the
+    geoid its vertical CRS names; a 3-D geographic CRS (ellipsoidal heights) is refused, naming the file."""
+    west, north, step = (10.0, 50.0, 0.001) if crs.startswith("EPSG:4") else (500000.0, 5540000.0, 100.0)
+    path = tmp_path / "dem.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=40, height=40, count=1, dtype="float32", crs=crs,
+                       transform=from_origin(west, north, step, step)) as ds:
+        ds.write(np.full((1, 40, 40), 321.0, dtype=np.float32))
+    if datum is None:
+        with pytest.raises(DemError, match=f"{path}: heights are ellipsoidal"):
+            open_dem(str(path))
+        return
+    dem = open_dem(str(path))
+    assert dem.vertical_datum == datum and np.all(dem.elevation == 321.0)
+    t = Terrain.from_dem(dem)
+    x0, x1, y0, y1 = t.bounds
+    assert t.elevation(np.array([0.5 * (x0 + x1)]), np.array([0.5 * (y0 + y1)]))[0] == pytest.approx(321.0)

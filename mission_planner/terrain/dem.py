@@ -185,11 +185,14 @@ def _read_dataset(ds, source: str) -> tuple[np.ndarray, int]:
 
 
 def _check_vertical(crs, source: str) -> None:
-    """Refuse ellipsoidal heights: the planner works in orthometric (≈ AMSL) heights (SPEC.md §1)."""
+    """Refuse ellipsoidal heights: the planner works in orthometric (≈ AMSL) heights (SPEC.md §1). A 3-D
+    geographic CRS (e.g. EPSG:4979) carries ellipsoidal heights; a compound one (a horizontal CRS + a vertical
+    CRS, e.g. EPSG:4326+5773 "WGS 84 + EGM96 height") carries gravity-related heights, whose datum
+    `detect_datum` reads."""
     from pyproj import CRS as ProjCRS
 
     pcrs = ProjCRS.from_user_input(crs.to_wkt())
-    if pcrs.is_geographic and len(pcrs.axis_info) == 3:
+    if pcrs.is_geographic and len(pcrs.axis_info) == 3 and not pcrs.is_compound:
         raise DemError(f"{source}: heights are ellipsoidal ({pcrs.name}); convert the DEM to "
                        "orthometric (AMSL) heights first")
 
