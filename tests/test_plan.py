@@ -311,10 +311,23 @@ def test_compiled_swarm_move_is_numpys_velocity_update_bit_for_bit(problem):
 
 
 def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
-    """`_repairs` (one compiled pass) gives the smoothed, threat-pushed and climb-profiled copies of a route
-    exactly as the numpy expressions do, with waypoints inside, near and far from the threats, and without
-    threats."""
-    from mission_planner.optimizers.dcastar_pso import _climb_profile, _repairs
+    """`_repairs` (compiled passes) gives the smoothed, threat-pushed and climb-profiled copies of a route
+    exactly as the numpy expressions and Python loops do, with waypoints inside, near and far from the
+    threats, and without threats."""
+    from mission_planner.optimizers.dcastar_pso import _repairs
+
+    def climb_profile(prob, pts):
+        z = pts[:, 2].copy()
+        h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
+        tan_dive, tan_climb = 0.999 * math.tan(-prob.phi_min), 0.999 * math.tan(prob.phi_max)
+        n = len(z) - 1
+        for i in range(n - 1):
+            z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
+        for i in range(n - 1, 0, -1):
+            z[i] = max(z[i], z[i + 1] - h[i] * tan_climb)
+        route = pts[1:-1].copy()
+        route[:, 2] = z[1:-1]
+        return route
 
     def reference(prob, route):
         pts = prob.full(route[None])[0]
@@ -335,7 +348,7 @@ def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
                 unit = d[rows, kk] / np.maximum(dist[rows, kk], 1e-9)[:, None]
                 pushed[rows, :2] = th[kk, :2] + unit * (1.15 * r_here[rows, kk])[:, None]
             out.append(pushed)
-        out.append(_climb_profile(prob, pts))
+        out.append(climb_profile(prob, pts))
         return prob.clip(np.stack(out))
 
     bare = copy.copy(problem)

@@ -325,18 +325,17 @@ def _repairs(problem, route: np.ndarray, p_profile: bool = True) -> np.ndarray:
     th = problem.threats
     n_out = 2 + (1 if len(th) else 0) + (1 if p_profile else 0)
     out = np.empty((n_out, len(route), 3))
-    # The climb profile's horizontal leg lengths by numpy's hypot (as `_climb_profile`), the rest compiled.
-    h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
-    tan_dive, tan_climb = 0.999 * math.tan(-problem.phi_min), 0.999 * math.tan(problem.phi_max)
-    _repairs_kernel(pts, th, h, tan_dive, tan_climb, p_profile, out)
+    _repairs_kernel(pts, th, out)
+    if p_profile:
+        out[-1] = _climb_profile(problem, pts)
     return problem.clip(out)
 
 
 @njit(cache=True, nogil=True)
-def _repairs_kernel(pts, th, h, tan_dive, tan_climb, p_profile, out):  # pragma: no cover - compiled
-    """`_repairs` in one pass, numpy's arithmetic element by element (tested): the two smoothed copies, the
-    threat push (the deepest sphere a waypoint is within 1.15 × the cross-section radius of, the first on a
-    tie, as argmax) and the climb profile (`_climb_profile`'s two passes)."""
+def _repairs_kernel(pts, th, out):  # pragma: no cover - compiled
+    """`_repairs`' smoothed copies (out[0], out[1]) and, with threats, the threat push (out[2]: the deepest
+    sphere a waypoint is within 1.15 × the cross-section radius of, the first on a tie, as argmax) in one
+    pass, numpy's arithmetic element by element (tested)."""
     nw = pts.shape[0] - 2
     n_th = th.shape[0]
     for i in range(nw):
@@ -366,18 +365,6 @@ def _repairs_kernel(pts, th, h, tan_dive, tan_climb, p_profile, out):  # pragma:
                 q = max(dist, 1e-9)
                 out[k_out, i, 0] = th[kb, 0] + dx / q * (1.15 * r_here)
                 out[k_out, i, 1] = th[kb, 1] + dy / q * (1.15 * r_here)
-        k_out += 1
-    if p_profile:
-        n = nw + 1  # index of T
-        z = np.empty(n + 1)
-        for i in range(n + 1):
-            z[i] = pts[i, 2]
-        for i in range(n - 1):
-            z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
-        for i in range(n - 1, 0, -1):
-            z[i] = max(z[i], z[i + 1] - h[i] * tan_climb)
-        for i in range(nw):
-            out[k_out, i, 0], out[k_out, i, 1], out[k_out, i, 2] = pts[i + 1, 0], pts[i + 1, 1], z[i + 1]
 
 
 def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
@@ -388,14 +375,21 @@ def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
     h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
     # A hair inside the limits, so that rounding does not put a leg just over them.
     tan_dive, tan_climb = 0.999 * math.tan(-problem.phi_min), 0.999 * math.tan(problem.phi_max)
-    n = len(z) - 1  # index of T
+    _raise_to_limits(z, h, tan_dive, tan_climb)
+    route = pts[1:-1].copy()
+    route[:, 2] = z[1:-1]
+    return route
+
+
+@njit(cache=True, nogil=True)
+def _raise_to_limits(z, h, tan_dive, tan_climb):  # pragma: no cover - compiled
+    """`_climb_profile`'s two passes over the route's altitudes z (S .. T, in place; h the legs' horizontal
+    lengths): forward, no dive beyond tan_dive; backward, no climb beyond tan_climb."""
+    n = z.shape[0] - 1  # index of T
     for i in range(n - 1):
         z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
     for i in range(n - 1, 0, -1):
         z[i] = max(z[i], z[i + 1] - h[i] * tan_climb)
-    route = pts[1:-1].copy()
-    route[:, 2] = z[1:-1]
-    return route
 
 
 def _period(slices: list[slice]) -> int:
