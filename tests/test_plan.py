@@ -354,12 +354,15 @@ def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
     bare = copy.copy(problem)
     bare.threats = problem.threats[:0]
     rng = np.random.default_rng(9)
-    pushed_any = False
+    pushed_any = raised_any = False
     for prob in (problem, bare):
         at_threats = problem.threats[np.arange(prob.n_waypoints) % len(problem.threats), :3]
         near = [prob.clip(at_threats + rng.normal(0, sd, at_threats.shape)) for sd in (100.0, 400.0, 900.0)]
-        for route in list(prob.initial_swarm(12, rng)) + near:
+        steep = prob.initial_swarm(4, rng)
+        steep[..., 2] = rng.uniform(prob.lower[0, 2], prob.upper[0, 2], steep.shape[:2])  # climbs past the limits
+        for route in list(prob.initial_swarm(12, rng)) + near + list(steep):
             got, want = _repairs(prob, route), reference(prob, route)
             assert np.array_equal(got, want)
             pushed_any |= len(prob.threats) > 0 and not np.array_equal(got[2], route)
-    assert pushed_any
+            raised_any |= bool((got[-1][:, 2] > route[:, 2]).any())
+    assert pushed_any and raised_any
