@@ -305,11 +305,26 @@ def rtl_path(start: np.ndarray, home: np.ndarray, z_rtl: float, climb_deg: float
     `climb_deg` until z_rtl when below it, gliding straight down to it over the return when above."""
     pts = _line(np.array([start[0], start[1], 0.0]), np.array([home[0], home[1], 0.0]), step)
     s = np.hypot(pts[:, 0] - start[0], pts[:, 1] - start[1])
-    if start[2] <= z_rtl:
-        pts[:, 2] = np.minimum(z_rtl, start[2] + s * math.tan(math.radians(climb_deg)))
-    else:
-        pts[:, 2] = start[2] + (z_rtl - start[2]) * (s / s[-1] if s[-1] > 0 else 1.0)
+    pts[:, 2] = _rtl_z(start[2], z_rtl, s, s[-1], math.tan(math.radians(climb_deg)))
     return pts
+
+
+def _rtl_z(z0, z_rtl, s, s_end, tan_climb):
+    """Altitude at distance s along a straight RTL from altitude z0 (the return s_end long, to z_rtl):
+    climbing at tan_climb until z_rtl when below it, gliding straight down to it when above. Element by
+    element: scalars or per-point arrays."""
+    frac = np.divide(s, s_end, out=np.ones_like(s), where=s_end > 0)
+    return np.where(z0 <= z_rtl, np.minimum(z_rtl, z0 + s * tan_climb), z0 + (z_rtl - z0) * frac)
+
+
+def _along(starts: np.ndarray, polylines: list[np.ndarray]):
+    """Polylines from each start, flattened: per point the start it belongs to and its horizontal distance
+    from it; per polyline its first point and its point count."""
+    counts = np.array([len(q) for q in polylines])
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pts = np.concatenate(polylines)
+    own = np.repeat(np.arange(len(starts)), counts)
+    return own, first, counts, np.hypot(pts[:, 0] - starts[own, 0], pts[:, 1] - starts[own, 1])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -701,20 +716,28 @@ def landing_pattern(scenario, landing: dict, radius_m: float) -> LandingPattern:
 
 
 def return_is_safe(scenario, start: np.ndarray, dest: np.ndarray, radius: float,
-                   loiter_floor: float | None = None, ground: np.ndarray | None = None) -> bool:
+                   loiter_floor: float | None = None) -> bool:
     """The RTL from `start` to `dest` (x, y, altitude AMSL; `rtl_path`) and the loiter there keep
-    min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known; `ground`: the
-    terrain under the return's points, NaN off the DEM, when already read)."""
-    v = scenario.vehicle
+    min_clearance_m everywhere (`loiter_floor`: `loiter_floor_m` at `dest`, when known)."""
     step = float(scenario.terrain.resolution_m)
-    ret = rtl_path(start, dest, float(dest[2]), v.climb_limit_deg, step)
-    g = (np.asarray(scenario.terrain.elevation(ret[:, 0], ret[:, 1], strict=False), dtype=float)
-         if ground is None else ground)
-    if not np.all(np.nan_to_num(ret[:, 2] - g, nan=-np.inf) >= v.min_clearance_m - 1e-3):
-        return False
-    arrival = float(ret[-1, 2])
+    line = _line(np.array([start[0], start[1], 0.0]), np.array([dest[0], dest[1], 0.0]), step)  # rtl_path's points
+    ground = np.asarray(scenario.terrain.elevation(line[:, 0], line[:, 1], strict=False), dtype=float)
     floor = loiter_floor_m(scenario, dest, radius) if loiter_floor is None else loiter_floor
-    return min(arrival, float(dest[2])) >= floor - 1e-3
+    return bool(_returns_safe(scenario, np.asarray(start, dtype=float)[None], np.array([float(dest[2])]),
+                              np.array([floor]), [line], [ground])[0])
+
+
+def _returns_safe(scenario, starts: np.ndarray, z_rtl: np.ndarray, floors: np.ndarray, returns: list[np.ndarray],
+                  grounds: list[np.ndarray]) -> np.ndarray:
+    """Per start: its straight RTL over `returns[j]` (the return's points, `_line` to the destination) to
+    altitude z_rtl[j] keeps min_clearance_m above `grounds[j]` (NaN off the DEM: unsafe), and it arrives at or
+    above floors[j] (`loiter_floor_m` there). All starts at once, `rtl_path`'s altitudes point by point."""
+    v = scenario.vehicle
+    own, first, counts, s = _along(starts, returns)
+    last = first + counts - 1
+    z = _rtl_z(starts[own, 2], z_rtl[own], s, s[last][own], math.tan(math.radians(v.climb_limit_deg)))
+    clear = np.nan_to_num(z - np.concatenate(grounds), nan=-np.inf) >= v.min_clearance_m - 1e-3
+    return np.logical_and.reduceat(clear, first) & (np.minimum(z[last], z_rtl) >= floors - 1e-3)
 
 
 def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: FlightModel,
@@ -749,8 +772,8 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
     nearest = np.argmin(np.hypot(dest_xy[None, :, 0] - starts[:, 0, None], dest_xy[None, :, 1] - starts[:, 1, None]),
                         axis=1)
     # The line home from every start and the return to a rally point where one is nearer, read from the DEM in
-    # one call (every point is sampled on its own), then judged for all starts at once: the arithmetic of
-    # `rtl_path` and `return_is_safe` element by element (a return home runs over the line home).
+    # one call (every point is sampled on its own), then judged for all starts at once (`_returns_safe`; a
+    # return home runs over the line home).
     lines = [_line(np.array([p[0], p[1], 0.0]), np.array([home[0], home[1], 0.0]), step) for p in starts]
     to_rally = np.flatnonzero(nearest > 0)
     rally_lines = [_line(np.array([starts[j][0], starts[j][1], 0.0]), np.array([*dest_xy[nearest[j]], 0.0]), step)
@@ -759,31 +782,14 @@ def failsafe_coverage(scenario, path: FlownPath, home: np.ndarray, model: Flight
     returns, return_grounds = list(lines), read[:n]
     for k, j in enumerate(to_rally):
         returns[j], return_grounds[j] = rally_lines[k], read[n + k]
-
-    def along(polylines):  # per point: the start it belongs to, its distance from it; per start: its first point
-        counts = np.array([len(q) for q in polylines])
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        pts = np.concatenate(polylines)
-        own = np.repeat(np.arange(n), counts)
-        return own, first, counts, np.hypot(pts[:, 0] - starts[own, 0], pts[:, 1] - starts[own, 1])
-
-    own, first, _, s = along(lines)
+    own, line_start, _, s = _along(starts, lines)
     g = np.concatenate(read[:n])
     g = np.where(np.isfinite(g), g, np.inf)
     # Climb-limited: even the steepest climb from the start meets the ground + D_safe on the way home.
-    limited = np.logical_or.reduceat(starts[own, 2] + s * tan_c < g + d_safe - 1e-6, first)
-    need = np.maximum(np.maximum.reduceat(g, first) + d_safe, loiter_need)
-    own, first, counts, s = along(returns)
-    z0 = starts[own, 2]
-    z_rtl_at = np.array([float(q[2]) for q in dests])[nearest]
-    zr = z_rtl_at[own]
-    s_end = s[first + counts - 1][own]
-    frac = np.divide(s, s_end, out=np.ones_like(s), where=s_end > 0)
-    z = np.where(z0 <= zr, np.minimum(zr, z0 + s * tan_c), z0 + (zr - z0) * frac)  # `rtl_path`
-    clear = np.nan_to_num(z - np.concatenate(return_grounds), nan=-np.inf) >= v.min_clearance_m - 1e-3
-    arrival = z[first + counts - 1]
-    floor_at = np.array(dest_floor)[nearest]
-    safe = np.logical_and.reduceat(clear, first) & (np.minimum(arrival, z_rtl_at) >= floor_at - 1e-3)
+    limited = np.logical_or.reduceat(starts[own, 2] + s * tan_c < g + d_safe - 1e-6, line_start)
+    need = np.maximum(np.maximum.reduceat(g, line_start) + d_safe, loiter_need)
+    safe = _returns_safe(scenario, starts, np.array([float(q[2]) for q in dests])[nearest],
+                         np.array(dest_floor)[nearest], returns, return_grounds)
     # Each point stands for the route length up to the next one.
     weight = np.diff(np.concatenate([path.distance_m[pick], [path.distance_m[usable[-1]]]]))
     weight = np.where(weight > 0, weight, spacing_m)
