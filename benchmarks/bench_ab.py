@@ -20,8 +20,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_planner import CONFIGS  # noqa: E402  the configurations and targets bench_planner times
+
 ROOT = Path(__file__).resolve().parents[1]
-CASES = {"III": ("paper_case_iii.toml", 100, 200, 100, 5, 1.0), "IV": ("paper_case_iv.toml", 7, 100, 200, 6, 0.15)}
+CASES = {case: tuple(cfg) for case, *cfg in CONFIGS}  # case: (scenario file, Nw, m, iterations, Nd, target s)
 
 WORKER = r"""
 import os, sys, time
