@@ -7,17 +7,23 @@ Three things make a plain `except KeyboardInterrupt` around the CLI not enough, 
 - after a KeyboardInterrupt was handled and `sys.exit(130)` called, CPython can still end the process
   by re-raising SIGINT at exit (status -2 instead of 130): `Py_RunMain` checks its "unhandled keyboard
   interrupt" flag after finalisation;
-- nothing can be cleaned up wrongly while the modules are still being imported: no file is open yet.
+- nothing can be cleaned up wrongly while the modules are still being imported: no file is open yet;
+- a KeyboardInterrupt raised where Python cannot propagate it (a weakref callback, `__del__`: e.g. the
+  module-lock callback `_get_module_lock.<locals>.cb` in `importlib/_bootstrap.py` during a command's lazy
+  import, seen in CI) is swallowed and handed to `sys.unraisablehook` (CPython `PyErr_WriteUnraisable`),
+  which prints "Exception ignored" and lets the command run on to exit 0.
 So while importing, the SIGINT handler ends the process itself; afterwards a handler records that the
 signal came and raises KeyboardInterrupt as Python's own does (the commands' `finally` blocks remove
-their temporary files as it propagates); whatever exception then arrives here ends the process with
-`os._exit(130)`, after stdout and stderr are flushed, which leaves CPython no say in the status."""
+their temporary files as it propagates), and an unraisable hook delivers a swallowed one again, to the
+code that runs next; whatever exception then arrives here ends the process with `os._exit(130)`, after
+stdout and stderr are flushed, which leaves CPython no say in the status."""
 
 import importlib.abc
 import importlib.machinery
 import os
 import signal
 import sys
+import threading
 
 _INTERRUPTED = 130
 _sigint_seen = False
@@ -39,9 +45,37 @@ def _on_sigint_while_importing(signum, frame) -> None:
 
 
 def _on_sigint(signum, frame) -> None:
+    """SIGINT (and the SIGALRM that delivers a swallowed one again) raises KeyboardInterrupt, except inside
+    the unraisable hook itself, where a raise would be lost too: then it comes again 1 ms later."""
     global _sigint_seen
     _sigint_seen = True
+    if frame is not None and frame.f_code is _redeliver_swallowed_interrupt.__code__:
+        signal.setitimer(signal.ITIMER_REAL, _AGAIN_S)
+        return
     raise KeyboardInterrupt
+
+
+_AGAIN_S = 0.001
+
+
+def _redeliver_swallowed_interrupt(unraisable) -> None:
+    """`sys.unraisablehook` while `_on_sigint` is the handler: a KeyboardInterrupt that could not propagate
+    (raised inside a weakref callback or `__del__`) comes again 1 ms later as SIGALRM, whose handler is
+    `_on_sigint`, in the code that runs then, where it can propagate (or, if again in such a place, once
+    more). `_thread.interrupt_main` cannot do this: its SIGINT is handled before it returns, here
+    (CPython checks pending signals after a call). Anything else goes to Python's own hook."""
+    if (issubclass(unraisable.exc_type, KeyboardInterrupt)
+            and threading.current_thread() is threading.main_thread()):
+        signal.signal(signal.SIGALRM, _on_sigint)
+        signal.setitimer(signal.ITIMER_REAL, _AGAIN_S)
+        return
+    sys.__unraisablehook__(unraisable)
+
+
+def _handle_interrupts() -> None:
+    """From here on SIGINT raises KeyboardInterrupt, and is never lost in a place that swallows it."""
+    signal.signal(signal.SIGINT, _on_sigint)
+    sys.unraisablehook = _redeliver_swallowed_interrupt
 
 
 def _without_boto3() -> None:
@@ -98,9 +132,12 @@ def run() -> None:
         signal.signal(signal.SIGINT, _on_sigint_while_importing)
     from mission_planner.cli import main
     if ours:
-        signal.signal(signal.SIGINT, _on_sigint)
+        _handle_interrupts()
     try:
-        main()
+        try:
+            main()
+        finally:  # a swallowed interrupt's second delivery (`_redeliver_swallowed_interrupt`) not yet due
+            signal.setitimer(signal.ITIMER_REAL, 0)
     except KeyboardInterrupt:  # before or after the root group's own handler (parsing, click's exit)
         _exit_interrupted()
     except SystemExit as exc:

@@ -229,6 +229,7 @@ def test_download_checks_the_output_path_before_connecting(tmp_path, make, needl
 # ------------------------------------------------------------------------------------------------ output safety
 
 import os  # noqa: E402
+import signal  # noqa: E402
 import stat  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -800,6 +801,37 @@ def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_pa
         assert not out.exists()
     assert reached >= 4
     assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_that_lands_in_a_weakref_callback_still_interrupts_the_command(tmp_path) -> None:
+    """A SIGINT whose KeyboardInterrupt is raised inside a weakref callback (as CI saw in importlib's
+    module-lock callback during a command's lazy import) cannot propagate: Python swallows it, prints
+    "Exception ignored" and the command used to plan on to exit 0. Here the signal is sent from inside
+    such a callback at the planner's second iteration: the command must still end `interrupted`, 130,
+    with no mission written."""
+    out = tmp_path / "j.plan"
+    code = ("import contextlib, os, signal, sys, weakref\n"
+            "import mission_planner.cli.plan as cli_plan\n"
+            "from mission_planner.__main__ import run\n"
+            "keep = []\n"
+            "@contextlib.contextmanager\n"
+            "def bar(pl, show):\n"
+            "    def callback(it, tracker):\n"
+            "        if it == 2:\n"
+            "            class Dropped: pass\n"
+            "            obj = Dropped()\n"
+            "            keep.append(weakref.ref(obj, lambda ref: os.kill(os.getpid(), signal.SIGINT)))\n"
+            "            del obj\n"
+            "    yield callback\n"
+            "cli_plan._progress_bar = bar\n"
+            "sys.argv = ['mission-planner', 'plan', 'examples/jacksboro.toml', '-o', sys.argv[1], "
+            "'--iterations', '40', '--restarts', '0']\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code, str(out)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert (r.returncode, r.stderr) == (130, "interrupted\n"), (r.returncode, r.stdout, r.stderr)
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("every", [200, 997])
