@@ -1,7 +1,7 @@
 """`python -m mission_planner` (and the `mission-planner` script): the CLI, with Ctrl-C at any moment, the
 imports at start-up included, ending as `interrupted` on stderr and exit status 130, never a traceback.
 
-Three things make a plain `except KeyboardInterrupt` around the CLI not enough, each seen under load:
+Four things make a plain `except KeyboardInterrupt` around the CLI not enough, each seen under load:
 - a KeyboardInterrupt raised inside a class body's `__set_name__` (numpy's `finfo` while numpy is
   imported) reaches us as a RuntimeError;
 - after a KeyboardInterrupt was handled and `sys.exit(130)` called, CPython can still end the process
@@ -16,7 +16,11 @@ So while importing, the SIGINT handler ends the process itself; afterwards a han
 signal came and raises KeyboardInterrupt as Python's own does (the commands' `finally` blocks remove
 their temporary files as it propagates), and an unraisable hook delivers a swallowed one again, to the
 code that runs next; whatever exception then arrives here ends the process with `os._exit(130)`, after
-stdout and stderr are flushed, which leaves CPython no say in the status."""
+stdout and stderr are flushed, which leaves CPython no say in the status.
+
+The command line also starts faster than a plain import would (each with the library source it relies on):
+boto3 hidden from rasterio, numba's BLAS probe skipped, and cached kernels loaded without numba's
+compile-only registries (`_without_boto3`, `_NumbaWithoutBlasProbe`, `_CachedKernelsWithoutRegistries`)."""
 
 import importlib.abc
 import importlib.machinery
@@ -122,11 +126,60 @@ class _NumbaWithoutBlasProbe(importlib.abc.MetaPathFinder):
         return spec
 
 
+class _CachedKernelsWithoutRegistries(importlib.abc.MetaPathFinder):
+    """numba's `Cache.load_overload` (`numba/core/caching.py`) refreshes the target context before it loads a
+    cached kernel: `BaseContext.refresh` (`numba/core/base.py`) imports and installs every lowering registry
+    (`CPUContext.load_additional_registries`, `numba/core/cpu.py`: numba.np.arraymath, npyimpl, the typed
+    containers, ...) and the typing context's, ~0.15-0.3 s at a command's first kernel. Only compiling
+    needs them, and compiling refreshes both contexts itself (`CompilerBase.__init__`,
+    `numba/core/compiler.py`). Rebuilding a cached kernel (`CompileResult._rebuild`: unserialise the
+    library, `get_executable`, its `reload_init`s) needs only NRT initialised (`rtsys.initialize`, the first
+    line of `load_additional_registries`). So once `numba.core.caching` is imported, the command line's
+    `Cache.load_overload` initialises NRT and loads; a kernel not in the cache compiles as before. Where
+    numba's `Cache` is not shaped so (another numba), it is left as it is."""
+
+    MODULE = "numba.core.caching"
+
+    def find_spec(self, name, path, target=None):
+        if name != self.MODULE:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_patch(module) -> None:
+            exec_module(module)
+            _load_cached_without_registries(module)
+
+        spec.loader.exec_module = exec_then_patch
+        return spec
+
+
+def _load_cached_without_registries(caching) -> None:
+    cache = getattr(caching, "Cache", None)
+    if cache is None or not all(hasattr(cache, a) for a in ("load_overload", "_load_overload",
+                                                             "_guard_against_spurious_io_errors")):
+        return
+    from numba.core.runtime import rtsys
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)  # what loading needs of `target_context.refresh()`
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        # None where the `with` swallowed an I/O error: the kernel compiles (numba's own fallback)
+
+    cache.load_overload = load_overload
+
+
 def run() -> None:
     """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
     _without_boto3()
     if "numba.np.arraymath" not in sys.modules:
         sys.meta_path.insert(0, _NumbaWithoutBlasProbe())
+    if "numba.core.caching" not in sys.modules:
+        sys.meta_path.insert(0, _CachedKernelsWithoutRegistries())
     ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler  # SIG_IGN (a background job) is kept
     if ours:
         signal.signal(signal.SIGINT, _on_sigint_while_importing)

@@ -165,3 +165,36 @@ def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp
     assert out.exists()
     tail = r.stdout.strip().splitlines()[-3:]
     assert tail == ["linalg loaded: False", "probe: False", "dot: 3.0"], r.stdout + r.stderr
+
+
+def test_the_command_line_loads_cached_kernels_without_numbas_registries_and_still_compiles(tmp_path) -> None:
+    """numba refreshes its target context (importing every lowering registry) before loading a cached
+    kernel, which only compiling needs; the command line loads cached kernels with NRT initialised only
+    (`__main__._CachedKernelsWithoutRegistries`). The plan it writes is the one written in-process
+    without that (same bytes), numba's array registries were never imported, and a kernel compiled
+    afterwards (arrays, a reduction, a typed list: registries numba must then load itself) is right."""
+    from click.testing import CliRunner
+
+    from mission_planner.cli import main
+
+    scenario = str(ROOT / "examples" / "jacksboro.toml")
+    flags = ["--iterations", "6", "--restarts", "0", "--jobs", "1", "--allow-infeasible"]
+    here, there = tmp_path / "in_process.plan", tmp_path / "command_line.plan"
+    res = CliRunner().invoke(main, ["plan", scenario, "-o", str(here), *flags])
+    assert res.exit_code in (0, 1) and here.exists(), res.output
+    code = ("import sys\nfrom mission_planner.__main__ import run\n"
+            f"sys.argv = ['mission-planner', 'plan', {scenario!r}, '-o', {str(there)!r}, *{flags!r}]\n"
+            "try:\n    run()\nexcept SystemExit as exc:\n    assert exc.code in (0, 1), exc.code\n"
+            "from numba.core import caching\n"
+            "print('patched:', caching.Cache.load_overload.__module__ == 'mission_planner.__main__')\n"
+            "print('registries loaded:', 'numba.np.arraymath' in sys.modules)\n"
+            "import numpy as np\nfrom numba import njit, typed\n"
+            "@njit\ndef f(n):\n    a = np.arange(n) * 2.0\n    lst = typed.List()\n"
+            "    for v in a:\n        lst.append(v)\n    return a.sum() + len(lst)\n"
+            "print('compiled:', f(5))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.strip().splitlines()[-3:] == ["patched: True", "registries loaded: False", "compiled: 25.0"], (
+        r.stdout + r.stderr)
+    assert there.read_bytes() == here.read_bytes()
