@@ -8,13 +8,15 @@ median wall time are printed beside the issue's targets ("Speed": `--help` and `
 `plan examples/jacksboro.toml` process start to file ≤ 1.0 s). Then where the plan's time goes, from
 `-X importtime` and one profiled run: the imports, numba's first compiled call (its target's registries
 and the cached machine code loaded), loading the scenario, the planner, the proof. The best times are
-also checked against `benchmarks/baseline.json` (`guard.py`). `--root` times another checkout of the
+also checked against `benchmarks/baseline.json` (`guard.py`). The package's bytecode is compiled first, as an
+installed package's is. `--root` times another checkout of the
 project (an earlier commit, `git worktree add`) the same way, for a side-by-side comparison.
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import statistics
 import subprocess
@@ -69,6 +71,9 @@ def main() -> None:
 
     ROOT = args.root.resolve()
     print(f"timing {ROOT}")
+    # An installed package has its bytecode (pip compiles it); a checkout run under PYTHONDONTWRITEBYTECODE
+    # (set on some CI images) would compile ~50 modules from source in every process (~0.25 s).
+    compileall.compile_dir(str(ROOT / "mission_planner"), quiet=1)
 
     unit = guard.calibrate()
     with tempfile.TemporaryDirectory() as tmp:
