@@ -16,7 +16,9 @@ So while importing, the SIGINT handler ends the process itself; afterwards a han
 signal came and raises KeyboardInterrupt as Python's own does (the commands' `finally` blocks remove
 their temporary files as it propagates), and an unraisable hook delivers a swallowed one again, to the
 code that runs next; whatever exception then arrives here ends the process with `os._exit(130)`, after
-stdout and stderr are flushed, which leaves CPython no say in the status.
+stdout and stderr are flushed, which leaves CPython no say in the status. Once the command has ended
+(`_command_done`), SIGINT is ignored: a Ctrl-C during the interpreter's shutdown finds the work done, and
+would otherwise kill the process (status -2) after the mission was written.
 
 The command line also starts faster than a plain import would (each with the library source it relies on):
 boto3 hidden from rasterio, numba's BLAS probe skipped, and cached kernels loaded without numba's
@@ -173,6 +175,18 @@ def _load_cached_without_registries(caching) -> None:
     cache.load_overload = load_overload
 
 
+def _command_done() -> None:
+    """The command has ended (its files written or not, its status set): a Ctrl-C from here on, while the
+    interpreter shuts down (joining the swarm's threads, finalising modules), finds nothing to interrupt.
+    Left to Python it would raise KeyboardInterrupt into the shutdown or, once finalisation has put
+    SIGINT back to its default (`_PySignal_Fini`, CPython `Modules/signalmodule.c`), kill the process
+    (status -2, nothing said) with the mission already written. SIG_IGN is the one handler finalisation
+    leaves in place, and a signal already pending is dropped under it (`_PyErr_CheckSignalsTstate`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if signal.getsignal(signal.SIGALRM) is _on_sigint:  # a swallowed interrupt's second delivery
+        signal.signal(signal.SIGALRM, signal.SIG_IGN)
+
+
 def run() -> None:
     """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
     _without_boto3()
@@ -187,6 +201,13 @@ def run() -> None:
     if ours:
         _handle_interrupts()
     try:
+        _run_main(main, ours)
+    except KeyboardInterrupt:  # one that came while the command was ending (`_run_main`'s handlers)
+        _exit_interrupted()
+
+
+def _run_main(main, ours: bool) -> None:
+    try:
         try:
             main()
         finally:  # a swallowed interrupt's second delivery (`_redeliver_swallowed_interrupt`) not yet due
@@ -198,11 +219,17 @@ def run() -> None:
             _exit_interrupted(say=False)
         if _sigint_seen and exc.code not in (0, None):
             _exit_interrupted()
+        if ours:
+            _command_done()
         raise
     except BaseException:
         if _sigint_seen:  # a KeyboardInterrupt that came out as another exception
             _exit_interrupted()
+        if ours:
+            _command_done()
         raise
+    if ours:
+        _command_done()
 
 
 if __name__ == "__main__":

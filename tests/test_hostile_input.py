@@ -834,6 +834,31 @@ def test_ctrl_c_that_lands_in_a_weakref_callback_still_interrupts_the_command(tm
     assert not out.exists()
 
 
+def test_ctrl_c_after_the_command_ended_leaves_its_status_and_its_mission(tmp_path) -> None:
+    """A SIGINT that comes once the command has ended (the mission written, the status set) while the
+    interpreter shuts down used to raise KeyboardInterrupt into the shutdown or, after Python had put
+    SIGINT back to its default, kill the process (-2, nothing said: 8 of 72 Ctrl-Cs late in a plan).
+    Here the signal is sent right after `run()` returned: the process ends with the command's status,
+    nothing on stderr beyond the command's own lines, and the mission stays."""
+    out = tmp_path / "j.plan"
+    code = ("import os, signal, sys, time\n"
+            "from mission_planner.__main__ import run\n"
+            "sys.argv = ['mission-planner', 'plan', 'examples/jacksboro.toml', '-o', sys.argv[1], "
+            "'--iterations', '8', '--restarts', '0', '--allow-infeasible']\n"
+            "try:\n    run()\nexcept SystemExit as exc:\n    code = exc.code\n"
+            "os.kill(os.getpid(), signal.SIGINT)\n"
+            "time.sleep(0.05)\n"
+            "print('ended', code, flush=True)\n"
+            "sys.exit(code)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(out)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert r.returncode in (0, 1), (r.returncode, r.stdout, r.stderr)
+    assert r.stdout.strip().splitlines()[-1] == f"ended {r.returncode}", r.stdout + r.stderr
+    assert "KeyboardInterrupt" not in r.stderr and "interrupted" not in r.stderr, r.stderr
+    assert out.exists()
+
+
 @pytest.mark.parametrize("every", [200, 997])
 def test_a_byte_flipped_tlog_is_refused_quickly_not_hung_on(tmp_path: Path, every: int) -> None:
     """The long fuzz run's one hang: a real tlog with bytes flipped kept pymavlink re-scanning one
