@@ -146,22 +146,30 @@ def test_the_command_line_opens_rasters_without_importing_boto3(tmp_path) -> Non
     assert "321.0 .. 321.0 m" in r.stdout and r.stdout.strip().endswith("boto3 loaded: False"), r.stdout
 
 
+def _plan_on_the_command_line(out, flags: list[str], then: str) -> subprocess.CompletedProcess:
+    """`mission-planner plan examples/jacksboro.toml -o out flags...` through `__main__.run` in a fresh
+    Python (its exit status 0 or 1 asserted there), then the code `then` in the same process; asserts
+    the process ended 0."""
+    code = ("import sys\nfrom mission_planner.__main__ import run\n"
+            f"sys.argv = ['mission-planner', 'plan', {str(ROOT / 'examples' / 'jacksboro.toml')!r}, '-o', "
+            f"{str(out)!r}, *{flags!r}]\n"
+            "try:\n    run()\nexcept SystemExit as exc:\n    assert exc.code in (0, 1), exc.code\n" + then)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r
+
+
 def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp_path) -> None:
     """numba imports all of scipy.linalg to probe for BLAS when its array functions load (~0.2 s); the command
     line makes that one probe fail (`__main__._NumbaWithoutBlasProbe`): a plan is written without scipy.linalg
     loaded, and afterwards scipy.linalg imports and numba still compiles np.dot (it asks for BLAS itself)."""
     out = tmp_path / "j.plan"
-    code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', 'plan', "
-            f"{str(ROOT / 'examples' / 'jacksboro.toml')!r}, '-o', {str(out)!r}, '--iterations', '3', "
-            "'--allow-infeasible']\ntry:\n    run()\nexcept SystemExit as exc:\n"
-            "    assert exc.code in (0, 1), exc.code\n"
-            "print('linalg loaded:', 'scipy.linalg' in sys.modules)\n"
-            "import numba.np.arraymath\nprint('probe:', numba.np.arraymath._HAVE_BLAS)\n"
-            "import numpy as np, scipy.linalg\nfrom numba import njit\n"
-            "print('dot:', njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)))\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert r.returncode == 0, r.stdout + r.stderr
+    r = _plan_on_the_command_line(out, ["--iterations", "3", "--allow-infeasible"], then=(
+        "print('linalg loaded:', 'scipy.linalg' in sys.modules)\n"
+        "import numba.np.arraymath\nprint('probe:', numba.np.arraymath._HAVE_BLAS)\n"
+        "import numpy as np, scipy.linalg\nfrom numba import njit\n"
+        "print('dot:', njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)))\n"))
     assert out.exists()
     tail = r.stdout.strip().splitlines()[-3:]
     assert tail == ["linalg loaded: False", "probe: False", "dot: 3.0"], r.stdout + r.stderr
@@ -177,24 +185,18 @@ def test_the_command_line_loads_cached_kernels_without_numbas_registries_and_sti
 
     from mission_planner.cli import main
 
-    scenario = str(ROOT / "examples" / "jacksboro.toml")
     flags = ["--iterations", "6", "--restarts", "0", "--jobs", "1", "--allow-infeasible"]
     here, there = tmp_path / "in_process.plan", tmp_path / "command_line.plan"
-    res = CliRunner().invoke(main, ["plan", scenario, "-o", str(here), *flags])
+    res = CliRunner().invoke(main, ["plan", str(ROOT / "examples" / "jacksboro.toml"), "-o", str(here), *flags])
     assert res.exit_code in (0, 1) and here.exists(), res.output
-    code = ("import sys\nfrom mission_planner.__main__ import run\n"
-            f"sys.argv = ['mission-planner', 'plan', {scenario!r}, '-o', {str(there)!r}, *{flags!r}]\n"
-            "try:\n    run()\nexcept SystemExit as exc:\n    assert exc.code in (0, 1), exc.code\n"
-            "from numba.core import caching\n"
-            "print('patched:', caching.Cache.load_overload.__module__ == 'mission_planner.__main__')\n"
-            "print('registries loaded:', 'numba.np.arraymath' in sys.modules)\n"
-            "import numpy as np\nfrom numba import njit, typed\n"
-            "@njit\ndef f(n):\n    a = np.arange(n) * 2.0\n    lst = typed.List()\n"
-            "    for v in a:\n        lst.append(v)\n    return a.sum() + len(lst)\n"
-            "print('compiled:', f(5))\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert r.returncode == 0, r.stdout + r.stderr
+    r = _plan_on_the_command_line(there, flags, then=(
+        "from numba.core import caching\n"
+        "print('patched:', caching.Cache.load_overload.__module__ == 'mission_planner.__main__')\n"
+        "print('registries loaded:', 'numba.np.arraymath' in sys.modules)\n"
+        "import numpy as np\nfrom numba import njit, typed\n"
+        "@njit\ndef f(n):\n    a = np.arange(n) * 2.0\n    lst = typed.List()\n"
+        "    for v in a:\n        lst.append(v)\n    return a.sum() + len(lst)\n"
+        "print('compiled:', f(5))\n"))
     assert r.stdout.strip().splitlines()[-3:] == ["patched: True", "registries loaded: False", "compiled: 25.0"], (
         r.stdout + r.stderr)
     assert there.read_bytes() == here.read_bytes()

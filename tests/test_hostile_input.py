@@ -803,6 +803,14 @@ def test_ctrl_c_in_the_first_moments_of_a_command_is_interrupted_exit_130(tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
+def _python_with_sigint_at_default(code: str, *argv) -> subprocess.CompletedProcess:
+    """`python -c code argv...` in the checkout, SIGINT at its default in the child as from a terminal (a
+    suite started in the background of a non-interactive shell inherits it ignored)."""
+    return subprocess.run([sys.executable, "-c", code, *map(str, argv)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
 def test_ctrl_c_that_lands_in_a_weakref_callback_still_interrupts_the_command(tmp_path) -> None:
     """A SIGINT whose KeyboardInterrupt is raised inside a weakref callback (as CI saw in importlib's
     module-lock callback during a command's lazy import) cannot propagate: Python swallows it, prints
@@ -827,9 +835,7 @@ def test_ctrl_c_that_lands_in_a_weakref_callback_still_interrupts_the_command(tm
             "sys.argv = ['mission-planner', 'plan', 'examples/jacksboro.toml', '-o', sys.argv[1], "
             "'--iterations', '40', '--restarts', '0']\n"
             "run()\n")
-    r = subprocess.run([sys.executable, "-c", code, str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)},
-                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    r = _python_with_sigint_at_default(code, out)
     assert (r.returncode, r.stderr) == (130, "interrupted\n"), (r.returncode, r.stdout, r.stderr)
     assert not out.exists()
 
@@ -850,9 +856,7 @@ def test_ctrl_c_after_the_command_ended_leaves_its_status_and_its_mission(tmp_pa
             "time.sleep(0.05)\n"
             "print('ended', code, flush=True)\n"
             "sys.exit(code)\n")
-    r = subprocess.run([sys.executable, "-c", code, str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)},
-                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    r = _python_with_sigint_at_default(code, out)
     assert r.returncode in (0, 1), (r.returncode, r.stdout, r.stderr)
     assert r.stdout.strip().splitlines()[-1] == f"ended {r.returncode}", r.stdout + r.stderr
     assert "KeyboardInterrupt" not in r.stderr and "interrupted" not in r.stderr, r.stderr
