@@ -22,7 +22,7 @@ would otherwise kill the process (status -2) after the mission was written.
 
 The command line also starts faster than a plain import would (each with the library source it relies on):
 boto3 hidden from rasterio, numba's BLAS probe skipped, and cached kernels loaded without numba's
-compile-only registries (`_without_boto3`, `_NumbaWithoutBlasProbe`, `_CachedKernelsWithoutRegistries`)."""
+compile-only registries (`_without_boto3`, `_without_blas_probe`, `_then_cached_kernels_without_registries`)."""
 
 import importlib.abc
 import importlib.machinery
@@ -33,6 +33,7 @@ import threading
 
 _INTERRUPTED = 130
 _sigint_seen = False
+_AGAIN_S = 0.001  # a swallowed interrupt comes again this much later (`_redeliver_swallowed_interrupt`)
 
 
 def _exit_interrupted(say: bool = True) -> None:
@@ -60,8 +61,6 @@ def _on_sigint(signum, frame) -> None:
         return
     raise KeyboardInterrupt
 
-
-_AGAIN_S = 0.001
 
 
 def _redeliver_swallowed_interrupt(unraisable) -> None:
@@ -94,41 +93,52 @@ def _without_boto3() -> None:
         sys.modules["boto3"] = None  # `import boto3` raises ImportError (importlib: None in sys.modules)
 
 
-class _NumbaWithoutBlasProbe(importlib.abc.MetaPathFinder):
+class _OnFirstImport(importlib.abc.MetaPathFinder):
+    """A one-shot finder: when module `name` is first imported, its code runs as `around(exec_module, module)`
+    (the loader's own `exec_module`, to call inside whatever `around` sets up); then it leaves `sys.meta_path`
+    and the other finders find the module itself."""
+
+    def __init__(self, name: str, around) -> None:
+        self.name, self.around = name, around
+
+    @classmethod
+    def install(cls, name: str, around) -> None:
+        if name not in sys.modules:
+            sys.meta_path.insert(0, cls(name, around))
+
+    def find_spec(self, name, path, target=None):
+        if name != self.name:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+        spec.loader.exec_module = lambda module: self.around(exec_module, module)
+        return spec
+
+
+_BLAS = "scipy.linalg.cython_blas"
+
+
+def _without_blas_probe(exec_module, module) -> None:
     """numba probes for BLAS when `numba.np.arraymath` is imported (`_HAVE_BLAS = _check_blas()`, at the first
     compiled call, cached or not: `numba/np/arraymath.py`, `numba/np/linalg.py` `ensure_blas`) by importing
     `scipy.linalg.cython_blas`, i.e. all of scipy.linalg: ~0.2 s of every command that plans or checks. The
     answer only picks np.correlate's / np.convolve's inner product (`_HAVE_BLAS`), which no kernel here calls;
     np.dot and np.linalg ask `ensure_blas` again when they are compiled. So while that one module runs, the
     command line makes the probe fail fast; scipy.linalg stays importable before and after."""
-
-    PROBED = "numba.np.arraymath"
-    BLAS = "scipy.linalg.cython_blas"
-
-    def find_spec(self, name, path, target=None):
-        if name != self.PROBED:
-            return None
-        sys.meta_path.remove(self)  # once; the other finders find the module itself
-        spec = importlib.machinery.PathFinder.find_spec(name, path)
-        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
-            return spec
-        exec_module = spec.loader.exec_module
-
-        def exec_without_probe(module) -> None:
-            hide = self.BLAS not in sys.modules
-            if hide:
-                sys.modules[self.BLAS] = None  # `import` of it raises ImportError at once (None in sys.modules)
-            try:
-                exec_module(module)
-            finally:
-                if hide and sys.modules.get(self.BLAS, 0) is None:
-                    del sys.modules[self.BLAS]
-
-        spec.loader.exec_module = exec_without_probe
-        return spec
+    hide = _BLAS not in sys.modules
+    if hide:
+        sys.modules[_BLAS] = None  # `import` of it raises ImportError at once (None in sys.modules)
+    try:
+        exec_module(module)
+    finally:
+        if hide and sys.modules.get(_BLAS, 0) is None:
+            del sys.modules[_BLAS]
 
 
-class _CachedKernelsWithoutRegistries(importlib.abc.MetaPathFinder):
+def _then_cached_kernels_without_registries(exec_module, caching) -> None:
     """numba's `Cache.load_overload` (`numba/core/caching.py`) refreshes the target context before it loads a
     cached kernel: `BaseContext.refresh` (`numba/core/base.py`) imports and installs every lowering registry
     (`CPUContext.load_additional_registries`, `numba/core/cpu.py`: numba.np.arraymath, npyimpl, the typed
@@ -136,30 +146,10 @@ class _CachedKernelsWithoutRegistries(importlib.abc.MetaPathFinder):
     needs them, and compiling refreshes both contexts itself (`CompilerBase.__init__`,
     `numba/core/compiler.py`). Rebuilding a cached kernel (`CompileResult._rebuild`: unserialise the
     library, `get_executable`, its `reload_init`s) needs only NRT initialised (`rtsys.initialize`, the first
-    line of `load_additional_registries`). So once `numba.core.caching` is imported, the command line's
+    line of `load_additional_registries`). So once `numba.core.caching` has run, the command line's
     `Cache.load_overload` initialises NRT and loads; a kernel not in the cache compiles as before. Where
     numba's `Cache` is not shaped so (another numba), it is left as it is."""
-
-    MODULE = "numba.core.caching"
-
-    def find_spec(self, name, path, target=None):
-        if name != self.MODULE:
-            return None
-        sys.meta_path.remove(self)
-        spec = importlib.machinery.PathFinder.find_spec(name, path)
-        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
-            return spec
-        exec_module = spec.loader.exec_module
-
-        def exec_then_patch(module) -> None:
-            exec_module(module)
-            _load_cached_without_registries(module)
-
-        spec.loader.exec_module = exec_then_patch
-        return spec
-
-
-def _load_cached_without_registries(caching) -> None:
+    exec_module(caching)
     cache = getattr(caching, "Cache", None)
     if cache is None or not all(hasattr(cache, a) for a in ("load_overload", "_load_overload",
                                                              "_guard_against_spurious_io_errors")):
@@ -190,10 +180,8 @@ def _command_done() -> None:
 def run() -> None:
     """Import the CLI (click, numpy, the commands' modules: most of a short command's time) and run it."""
     _without_boto3()
-    if "numba.np.arraymath" not in sys.modules:
-        sys.meta_path.insert(0, _NumbaWithoutBlasProbe())
-    if "numba.core.caching" not in sys.modules:
-        sys.meta_path.insert(0, _CachedKernelsWithoutRegistries())
+    _OnFirstImport.install("numba.np.arraymath", _without_blas_probe)
+    _OnFirstImport.install("numba.core.caching", _then_cached_kernels_without_registries)
     ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler  # SIG_IGN (a background job) is kept
     if ours:
         signal.signal(signal.SIGINT, _on_sigint_while_importing)
@@ -219,17 +207,14 @@ def _run_main(main, ours: bool) -> None:
             _exit_interrupted(say=False)
         if _sigint_seen and exc.code not in (0, None):
             _exit_interrupted()
-        if ours:
-            _command_done()
         raise
     except BaseException:
         if _sigint_seen:  # a KeyboardInterrupt that came out as another exception
             _exit_interrupted()
+        raise
+    finally:  # reached only where the command ended with its own status (`_exit_interrupted` never returns)
         if ours:
             _command_done()
-        raise
-    if ours:
-        _command_done()
 
 
 if __name__ == "__main__":

@@ -162,7 +162,7 @@ def _plan_on_the_command_line(out, flags: list[str], then: str) -> subprocess.Co
 
 def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp_path) -> None:
     """numba imports all of scipy.linalg to probe for BLAS when its array functions load (~0.2 s); the command
-    line makes that one probe fail (`__main__._NumbaWithoutBlasProbe`): a plan is written without scipy.linalg
+    line makes that one probe fail (`__main__._without_blas_probe`): a plan is written without scipy.linalg
     loaded, and afterwards scipy.linalg imports and numba still compiles np.dot (it asks for BLAS itself)."""
     out = tmp_path / "j.plan"
     r = _plan_on_the_command_line(out, ["--iterations", "3", "--allow-infeasible"], then=(
@@ -178,7 +178,7 @@ def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp
 def test_the_command_line_loads_cached_kernels_without_numbas_registries_and_still_compiles(tmp_path) -> None:
     """numba refreshes its target context (importing every lowering registry) before loading a cached
     kernel, which only compiling needs; the command line loads cached kernels with NRT initialised only
-    (`__main__._CachedKernelsWithoutRegistries`). The plan it writes is the one written in-process
+    (`__main__._then_cached_kernels_without_registries`). The plan it writes is the one written in-process
     without that (same bytes), numba's array registries were never imported, and a kernel compiled
     afterwards (arrays, a reduction, a typed list: registries numba must then load itself) is right."""
     from click.testing import CliRunner
