@@ -217,15 +217,15 @@ def test_infeasible_route_is_not_written_without_allow(tmp_path):
 
 
 def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_path):
-    # A small budget (8 iterations of 16 particles): seed 5's first run and the next find no flyable route,
-    # the third (seed 5 + 2 x 7919, 18 iterations) does. The same seed gives the same route, restarts included.
-    small = ("--iterations", "8", "--particles", "16", "--seed", "5")
+    # A small budget (8 iterations of 16 particles): seed 9's first run and the next find no flyable route,
+    # the third (seed 9 + 2 x 7919, 18 iterations) does. The same seed gives the same route, restarts included.
+    small = ("--iterations", "8", "--particles", "16", "--seed", "9")
     res, out, report = _plan(tmp_path, *small)
     assert res.exit_code == 0, res.output
     runs = json.loads(report.read_text())["anytime"]["runs"]
     assert [(r["seed"], r["iterations"], r["flyable"]) for r in runs] == [
-        (5, 8, False), (5 + 7919, 12, False), (5 + 2 * 7919, 18, True)]
-    assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7924" in res.output
+        (9, 8, False), (9 + 7919, 12, False), (9 + 2 * 7919, 18, True)]
+    assert "anytime planning: 3 runs" in res.output and "run 2 with seed 7928" in res.output
     first = out.read_bytes()
     # The restarts side by side (forked processes, two at a time) or one after the other on one core: the
     # same runs, the same chosen route.
@@ -233,13 +233,13 @@ def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_pa
         res, out, report = _plan(tmp_path, *small, "--jobs", jobs)
         anytime = json.loads(report.read_text())["anytime"]
         assert res.exit_code == 0 and out.read_bytes() == first, (jobs, res.output)
-        assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(5, False), (7924, False), (15843, True)]
+        assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(9, False), (7928, False), (15847, True)]
         assert anytime["parallel_restarts"] == parallel
     # switched off: the first run alone, not flyable, nothing written
     res, out, report = _plan(tmp_path / "off" if (tmp_path / "off").mkdir() is None else tmp_path, *small,
                              "--restarts", "0")
     assert res.exit_code == 1 and not out.exists()
-    assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [5]
+    assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [9]
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -366,3 +366,37 @@ def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
             pushed_any |= len(prob.threats) > 0 and not np.array_equal(got[2], route)
             raised_any |= bool((got[-1][:, 2] > route[:, 2]).any())
     assert pushed_any and raised_any
+
+
+def test_detours_leave_a_cluster_of_overlapping_threats_that_pushing_waypoints_cannot(problem):
+    """Planted on 30 fresh cases: two spheres of random radii straddle the route, overlapping where it flies,
+    so pushing each waypoint out of its deepest sphere (`_repairs`) lands it in the other one. Among
+    `_detours`' copies there is always one clear of both that adds no collision, turn or slope violation
+    to the route's own; a route clear of every threat gets none."""
+    from mission_planner.cost import threat_grid
+    from mission_planner.optimizers.dcastar_pso import _climb_profile, _detours, _raise_over_ground, _repairs
+
+    base = Problem(problem.scenario, n_waypoints=30)
+    route = base.straight_route()
+    _raise_over_ground(base, route, np.arange(len(route)))
+    route = _climb_profile(base, base.full(route[None])[0])
+    along = (base.goal - base.start)[:2] / np.linalg.norm((base.goal - base.start)[:2])
+    normal = np.array([-along[1], along[0]])
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        prob = copy.copy(base)
+        c = route[rng.integers(10, 20)]
+        r = rng.uniform(1200.0, 2200.0, 2)
+        overlap = rng.uniform(0.55, 0.8)  # centres this fraction of their radii off the route
+        prob.threats = np.array([[*(c[:2] + normal * r[0] * overlap), c[2] + rng.uniform(-150, 150), r[0]],
+                                 [*(c[:2] - normal * r[1] * overlap), c[2] + rng.uniform(-150, 150), r[1]]])
+        prob._tgrid = threat_grid(prob.threats)
+        own = prob.violations_from(prob.metrics(route[None]))[0]
+        assert own[3] > 0  # the planted cluster is on the route
+        pushed = _repairs(prob, route)[2]
+        assert prob.violations_from(prob.metrics(pushed[None]))[0][3] > 0, seed  # the fault the detours mend
+        v = prob.violations_from(prob.metrics(_detours(prob, route)))
+        assert ((v[:, 3] == 0) & np.all(v[:, :3] <= own[:3], axis=1)).any(), (seed, v)
+        prob.threats[:, :2] += 3.0 * (r[0] + r[1]) * normal  # the same spheres well off the route
+        prob._tgrid = threat_grid(prob.threats)
+        assert prob.violations_from(prob.metrics(route[None]))[0][3] == 0 and len(_detours(prob, route)) == 0

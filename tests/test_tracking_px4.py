@@ -177,7 +177,7 @@ def test_px4_sih_mission_lands_on_a_glide_px4_accepts(tmp_path):
 
     out = tmp_path / "valley.plan"
     res = CliRunner().invoke(main, ["plan", "examples/px4_sih_valley.toml", "-o", str(out), "--no-progress",
-                                    "--seed", "3", "--time-limit", "0"])
+                                    "--seed", "4", "--time-limit", "0"])
     assert res.exit_code == 0, res.output
     items = read_mission(out).items
     land = next(i for i in items if i.command == NAV_LAND)

@@ -27,7 +27,11 @@ SPEC.md §4–5. Choices where the paper is silent or ambiguous (kept here, in o
   gbest_DC candidates and compete for gbest whole: smoothed ones, which remove an isolated sharp
   turn, one with waypoints pushed out of the threats they sit in, and one with waypoints raised to
   the climb/dive limits. Without them, case III (Nw = 100) often ended one turn or one threat short
-  of feasible, and cases I–II at Nw = 20–25 one steep leg short.
+  of feasible, and cases I–II at Nw = 20–25 one steep leg short. While gbest enters a threat,
+  `dc_detour` adds copies that go round the threats it passes through (`_detours`): a stretch
+  squeezed between overlapping spheres cannot be pushed out one sphere at a time. Case III at
+  m = 200, Nd = 5, seeds 0–39: 19 runs feasible without them (the others inside threats, most in the
+  cluster of spheres 7, 12 and 26), 39 with them.
 - gbest also takes the best personal best (`pbest_to_gbest`), not only gbest_DC and the A* route.
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
@@ -67,7 +71,7 @@ class DCAStarPSO:
     defaults = {"w": 0.73, "c1": 1.5, "c2": 1.5, "dc": True, "astar": True, "vmax_frac": 0.1,
                 "sigma": 1.0, "groups_min": 1, "groups_max": 0, "g0": 0, "init_spread": 1.0,
                 "feasibility_first": True, "threat_weight": 50.0, "pbest_context": True,
-                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "pbest_to_gbest": True}
+                "gbest_context": True, "dc_swarm": True, "dc_repair": True, "dc_detour": True, "pbest_to_gbest": True}
 
     def run(self, problem, rng: np.random.Generator, iterations: int, particles: int, seed: int | None = None,
             callback=None, termination=None, **params) -> OptimizerResult:
@@ -367,6 +371,94 @@ def _repairs_kernel(pts, th, out):  # pragma: no cover - compiled
                 out[k_out, i, 1] = th[kb, 1] + dy / q * (1.15 * r_here)
 
 
+DETOUR_OFFSETS = (0.5, 1.0, 1.6, 2.4)  # `_detours`: lateral shifts, × the deepest entered threat's radius
+DETOUR_GAP = 3  # `_detours`: stretches inside threats fewer legs apart than this are one stretch
+
+
+def _detours(problem, route: np.ndarray) -> np.ndarray:
+    """Copies of `route` that go round the threats it passes through: each stretch of legs inside
+    threat spheres (or zones) is shifted sideways, square to the chord from the waypoint before it to
+    the one after, to both sides by DETOUR_OFFSETS × the largest radius among the spheres entered,
+    with cosine ramps in and out (two ramp lengths) — then every moved waypoint is raised where the
+    ground under its legs, plus D_safe and the collision clearance, is higher, and the route is raised
+    to the climb and dive limits (`_climb_profile`). Pushing waypoints out one sphere at a time
+    (`_repairs`) cannot leave a cluster of overlapping spheres, whose joint cross-section closes the
+    gap the route squeezes through; a detour round the whole cluster is another route class, which
+    the swarm, started across the whole width, has often left by then. None for a route clear of
+    every threat. Shape (k, Nw, 3)."""
+    nw = len(route)
+    mt = problem.metrics(route[None])
+    bad = np.nonzero(mt.inside[0] > 0.0)[0]  # segments s: full points s → s + 1, free waypoints s − 1 → s
+    if len(bad) == 0:
+        return np.empty((0, nw, 3))
+    pts = problem.full(route[None])[0]
+    runs, first = [], bad[0]
+    for a, b in zip(bad[:-1], bad[1:], strict=True):
+        if b - a > DETOUR_GAP:
+            runs.append((first, a))
+            first = b
+    runs.append((first, bad[-1]))
+    spacing = problem.direct_m / (nw + 1)
+    out = []
+    for s0, s1 in runs:
+        lo, hi = max(s0 - 1, 0), min(s1, nw - 1)  # free waypoints of the stretch
+        r_max = _entered_radius(problem, pts[s0:s1 + 2])
+        for ramp_m in (2.0 * r_max, 4.0 * r_max):
+            ext = max(2, int(math.ceil(ramp_m / spacing)))
+            a, b = max(lo - ext, 0), min(hi + ext, nw - 1)
+            chord = pts[b + 2, :2] - pts[a, :2]
+            normal = np.array([-chord[1], chord[0]]) / max(float(np.hypot(*chord)), 1e-9)
+            idx = np.arange(a, b + 1)
+            w = np.ones(len(idx))
+            up, down = idx < lo, idx > hi
+            w[up] = 0.5 - 0.5 * np.cos(np.pi * (idx[up] - a + 1) / (lo - a + 1))
+            w[down] = 0.5 - 0.5 * np.cos(np.pi * (b + 1 - idx[down]) / (b + 1 - hi))
+            for side in (1.0, -1.0):
+                for k in DETOUR_OFFSETS:
+                    r = route.copy()
+                    r[idx, :2] += (side * k * r_max) * w[:, None] * normal
+                    out.append(r)
+    out = problem.clip(np.array(out))
+    idx_all = np.arange(nw)
+    for r in out:
+        moved = idx_all[np.any(r[:, :2] != route[:, :2], axis=1)]
+        _raise_over_ground(problem, r, moved)
+        r[:] = _climb_profile(problem, problem.full(r[None])[0])
+    return problem.clip(out)
+
+
+def _entered_radius(problem, pts: np.ndarray) -> float:
+    """The largest radius among the threat spheres the polyline `pts` enters (the nearest point of
+    a leg within the radius); the mean radius where only zones are entered."""
+    th = problem.threats
+    if len(th) == 0:
+        return max(problem.direct_m / 20.0, 1.0)
+    a, d = pts[:-1, None, :], (pts[1:] - pts[:-1])[:, None, :]
+    c = th[None, :, :3]
+    t = np.clip(np.sum((c - a) * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(a + t[..., None] * d - c, axis=-1)
+    hit = np.any(dist < th[None, :, 3], axis=0)
+    return float(th[hit, 3].max()) if hit.any() else float(th[:, 3].mean())
+
+
+def _raise_over_ground(problem, r: np.ndarray, moved: np.ndarray, samples: int = 12) -> None:
+    """Waypoints `moved` of the route r (in place) raised to the highest ground under their two legs
+    (sampled) plus max(D_safe, the collision clearance) and 10 m; never lowered."""
+    if len(moved) == 0:
+        return
+    pts = problem.full(r[None])[0]
+    f = np.linspace(0.0, 1.0, samples)[None, :, None]
+    lift = max(problem.safe_m, problem.clearance_m) + 10.0
+    need = np.full(len(moved), -np.inf)
+    for off in (0, 1):  # the leg into waypoint i (full points i → i + 1) and the leg out of it
+        a, b = pts[moved + off, :2], pts[moved + off + 1, :2]
+        q = a[:, None, :] + f * (b - a)[:, None, :]
+        ground = problem.terrain.elevation(q[..., 0].ravel(), q[..., 1].ravel(), strict=False).reshape(q.shape[:2])
+        ground = np.where(np.isfinite(ground), ground, problem.z_max)
+        need = np.maximum(need, ground.max(axis=1) + lift)
+    r[moved, 2] = np.maximum(r[moved, 2], need)
+
+
 def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
     """The route with waypoints raised just enough that no leg climbs or dives beyond the limits
     (a forward pass for the dive limit, a backward one for the climb; S and T stay). Raising only
@@ -443,6 +535,8 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int) -> 
         fresh = np.concatenate([np.ones_like(mask), ~mask])
     if p["dc_repair"]:
         repaired = _repairs(problem, tr.best_route)
+        if p["dc_detour"] and not tr.best_feasible:  # a feasible gbest enters no threat
+            repaired = np.concatenate([repaired, _detours(problem, tr.best_route)])
         mt_rep = problem.metrics(repaired)
         parts.append((repaired, mt_rep))
         tr.evaluations += len(repaired)
