@@ -400,3 +400,41 @@ def test_detours_leave_a_cluster_of_overlapping_threats_that_pushing_waypoints_c
         prob.threats[:, :2] += 3.0 * (r[0] + r[1]) * normal  # the same spheres well off the route
         prob._tgrid = threat_grid(prob.threats)
         assert prob.violations_from(prob.metrics(route[None]))[0][3] == 0 and len(_detours(prob, route)) == 0
+
+
+def test_chords_straighten_a_route_that_doubles_back_where_smoothing_cannot(problem):
+    """Planted on 30 fresh cases: two neighbouring waypoints of a good route pulled back along it (the
+    route doubles back, turns beyond θ_max at three waypoints). `_detours` always has a copy with the
+    waypoints round it laid on a chord that clears every turn and adds no other violation; the smoothed
+    copies of `_repairs` leave a turn (or add a violation) in many of the same cases."""
+    from mission_planner.cost import threat_grid
+    from mission_planner.optimizers.dcastar_pso import _climb_profile, _detours, _raise_over_ground, _repairs
+
+    prob = Problem(problem.scenario, n_waypoints=30)
+    prob.threats = prob.threats[:0]
+    prob._tgrid = threat_grid(prob.threats)
+    route = prob.straight_route()
+    _raise_over_ground(prob, route, np.arange(len(route)))
+    route = _climb_profile(prob, prob.full(route[None])[0])
+    own = prob.violations_from(prob.metrics(route[None]))[0]
+    assert own[1] == 0
+    along = (prob.goal - prob.start)[:2] / np.linalg.norm((prob.goal - prob.start)[:2])
+    normal = np.array([-along[1], along[0]])
+    spacing = prob.direct_m / (prob.n_waypoints + 1)
+    smoothing_failed = 0
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        r = route.copy()
+        k = rng.integers(5, 25)
+        back, side = rng.uniform(0.8, 1.6) * spacing, rng.uniform(-0.5, 0.5) * spacing
+        r[k, :2] += -back * along + side * normal
+        r[k + 1, :2] += -(back + 1.5 * spacing) * along - side * normal
+        _raise_over_ground(prob, r, np.array([k, k + 1]))
+        r = _climb_profile(prob, prob.full(r[None])[0])
+        planted = prob.violations_from(prob.metrics(r[None]))[0]
+        assert planted[1] >= 2, seed
+        v = prob.violations_from(prob.metrics(_detours(prob, r)))
+        assert ((v[:, 1] == 0) & np.all(v <= own, axis=1)).any(), (seed, v)
+        vs = prob.violations_from(prob.metrics(_repairs(prob, r)))
+        smoothing_failed += not ((vs[:, 1] == 0) & np.all(vs <= own, axis=1)).any()
+    assert smoothing_failed >= 10

@@ -27,11 +27,12 @@ SPEC.md §4–5. Choices where the paper is silent or ambiguous (kept here, in o
   gbest_DC candidates and compete for gbest whole: smoothed ones, which remove an isolated sharp
   turn, one with waypoints pushed out of the threats they sit in, and one with waypoints raised to
   the climb/dive limits. Without them, case III (Nw = 100) often ended one turn or one threat short
-  of feasible, and cases I–II at Nw = 20–25 one steep leg short. While gbest enters a threat,
-  `dc_detour` adds copies that go round the threats it passes through (`_detours`): a stretch
-  squeezed between overlapping spheres cannot be pushed out one sphere at a time. Case III at
-  m = 200, Nd = 5, seeds 0–39: 19 runs feasible without them (the others inside threats, most in the
-  cluster of spheres 7, 12 and 26), 39 with them.
+  of feasible, and cases I–II at Nw = 20–25 one steep leg short. While gbest is infeasible,
+  `dc_detour` adds copies that change a whole stretch (`_detours`): round the threats it passes
+  through (a stretch squeezed between overlapping spheres cannot be pushed out one sphere at a
+  time) and straight through its sharp turns (a route doubling back survives smoothing). Case III
+  at m = 200, Nd = 5, seeds 0–39: 19 runs feasible without them (the others inside threats, most in
+  the cluster of spheres 7, 12 and 26), 40 with them; at m = 100, seeds 0–29: 19 and 29.
 - gbest also takes the best personal best (`pbest_to_gbest`), not only gbest_DC and the A* route.
 - `dc=false` falls back to whole-particle pbests and gbest = best pbest; `astar=false` drops the
   A* particle (the m-th particle then moves like the others).
@@ -372,35 +373,37 @@ def _repairs_kernel(pts, th, out):  # pragma: no cover - compiled
 
 
 DETOUR_OFFSETS = (0.5, 1.0, 1.6, 2.4)  # `_detours`: lateral shifts, × the deepest entered threat's radius
-DETOUR_GAP = 3  # `_detours`: stretches inside threats fewer legs apart than this are one stretch
+DETOUR_GAP = 3  # `_detours`: stretches (inside threats, or sharp turns) fewer legs apart than this are one
+CHORD_SPANS = (1, 2, 3, 5)  # `_detours`: waypoints each side of a sharp turn laid on one straight chord
+MAX_STRETCHES = 4  # `_detours`: stretches of each kind repaired per call, the first ones along the route
 
 
 def _detours(problem, route: np.ndarray) -> np.ndarray:
-    """Copies of `route` that go round the threats it passes through: each stretch of legs inside
-    threat spheres (or zones) is shifted sideways, square to the chord from the waypoint before it to
-    the one after, to both sides by DETOUR_OFFSETS × the largest radius among the spheres entered,
-    with cosine ramps in and out (two ramp lengths) — then every moved waypoint is raised where the
-    ground under its legs, plus D_safe and the collision clearance, is higher, and the route is raised
-    to the climb and dive limits (`_climb_profile`). Pushing waypoints out one sphere at a time
-    (`_repairs`) cannot leave a cluster of overlapping spheres, whose joint cross-section closes the
-    gap the route squeezes through; a detour round the whole cluster is another route class, which
-    the swarm, started across the whole width, has often left by then. None for a route clear of
-    every threat. Shape (k, Nw, 3)."""
+    """Copies of an infeasible `route` that leave the two violations the swarm most often ends on,
+    each a change over a stretch of waypoints that no waypoint-by-waypoint repair (`_repairs`) makes:
+
+    - round the threats it passes through: each stretch of legs inside threat spheres (or zones) is
+      shifted sideways, square to the chord from the waypoint before it to the one after, to both
+      sides by DETOUR_OFFSETS × the largest radius among the spheres entered, with cosine ramps in and
+      out (two ramp lengths). Pushing waypoints out one sphere at a time cannot leave a cluster of
+      overlapping spheres, whose joint cross-section closes the gap the route squeezes through; a
+      detour round the whole cluster is another route class, which the swarm, started across the
+      whole width, has often left by then;
+    - through its sharp turns: the waypoints within CHORD_SPANS of a stretch of turns beyond θ_max are
+      laid evenly on the straight chord between the waypoints either side. A zigzag (the route
+      doubling back for a waypoint or two) survives smoothing, which moves each waypoint towards its
+      neighbours' midpoint: the turn moves to the neighbour.
+
+    Then every moved waypoint is raised where the ground under its legs, plus D_safe and the collision
+    clearance, is higher, and the route is raised to the climb and dive limits (`_climb_profile`).
+    None for a route with neither violation. Shape (k, Nw, 3)."""
     nw = len(route)
     mt = problem.metrics(route[None])
-    bad = np.nonzero(mt.inside[0] > 0.0)[0]  # segments s: full points s → s + 1, free waypoints s − 1 → s
-    if len(bad) == 0:
-        return np.empty((0, nw, 3))
     pts = problem.full(route[None])[0]
-    runs, first = [], bad[0]
-    for a, b in zip(bad[:-1], bad[1:], strict=True):
-        if b - a > DETOUR_GAP:
-            runs.append((first, a))
-            first = b
-    runs.append((first, bad[-1]))
-    spacing = problem.direct_m / (nw + 1)
     out = []
-    for s0, s1 in runs:
+    # Threat stretches, by segment s (full points s → s + 1, free waypoints s − 1 → s).
+    spacing = problem.direct_m / (nw + 1)
+    for s0, s1 in _stretches(np.nonzero(mt.inside[0] > 0.0)[0]):
         lo, hi = max(s0 - 1, 0), min(s1, nw - 1)  # free waypoints of the stretch
         r_max = _entered_radius(problem, pts[s0:s1 + 2])
         for ramp_m in (2.0 * r_max, 4.0 * r_max):
@@ -418,6 +421,16 @@ def _detours(problem, route: np.ndarray) -> np.ndarray:
                     r = route.copy()
                     r[idx, :2] += (side * k * r_max) * w[:, None] * normal
                     out.append(r)
+    # Turn stretches, by free waypoint (turn_bad[i]: the heading change at free waypoint i).
+    for t0, t1 in _stretches(np.nonzero(mt.turn_bad[0] > 0.0)[0]):
+        for k in CHORD_SPANS:
+            lo, hi = max(t0 - k, 0), min(t1 + k, nw - 1)
+            f = np.arange(1, hi - lo + 2)[:, None] / (hi - lo + 2)
+            r = route.copy()
+            r[lo:hi + 1] = pts[lo] + f * (pts[hi + 2] - pts[lo])  # full points lo and hi + 2: either side
+            out.append(r)
+    if not out:
+        return np.empty((0, nw, 3))
     out = problem.clip(np.array(out))
     idx_all = np.arange(nw)
     for r in out:
@@ -425,6 +438,20 @@ def _detours(problem, route: np.ndarray) -> np.ndarray:
         _raise_over_ground(problem, r, moved)
         r[:] = _climb_profile(problem, problem.full(r[None])[0])
     return problem.clip(out)
+
+
+def _stretches(bad: np.ndarray) -> list[tuple[int, int]]:
+    """Sorted indices → (first, last) of each run of them fewer than DETOUR_GAP apart, the first
+    MAX_STRETCHES runs."""
+    if len(bad) == 0:
+        return []
+    runs, first = [], int(bad[0])
+    for a, b in zip(bad[:-1], bad[1:], strict=True):
+        if b - a > DETOUR_GAP:
+            runs.append((first, int(a)))
+            first = int(b)
+    runs.append((first, int(bad[-1])))
+    return runs[:MAX_STRETCHES]
 
 
 def _entered_radius(problem, pts: np.ndarray) -> float:
