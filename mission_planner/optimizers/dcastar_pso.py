@@ -373,7 +373,7 @@ def _repairs_kernel(pts, th, out):  # pragma: no cover - compiled
 
 
 DETOUR_OFFSETS = (0.5, 1.0, 1.6, 2.4)  # `_detours`: lateral shifts, × the deepest entered threat's radius
-DETOUR_GAP = 3  # `_detours`: stretches (inside threats, or sharp turns) fewer legs apart than this are one
+DETOUR_GAP = 3  # `_detours`: stretches (inside threats, or sharp turns) at most this many legs apart are one
 CHORD_SPANS = (1, 2, 3, 5)  # `_detours`: waypoints each side of a sharp turn laid on one straight chord
 MAX_STRETCHES = 4  # `_detours`: stretches of each kind repaired per call, the first ones along the route
 
@@ -441,7 +441,7 @@ def _detours(problem, route: np.ndarray) -> np.ndarray:
 
 
 def _stretches(bad: np.ndarray) -> list[tuple[int, int]]:
-    """Sorted indices → (first, last) of each run of them fewer than DETOUR_GAP apart, the first
+    """Sorted indices → (first, last) of each run of them at most DETOUR_GAP apart, the first
     MAX_STRETCHES runs."""
     if len(bad) == 0:
         return []
@@ -456,7 +456,8 @@ def _stretches(bad: np.ndarray) -> list[tuple[int, int]]:
 
 def _entered_radius(problem, pts: np.ndarray) -> float:
     """The largest radius among the threat spheres the polyline `pts` enters (the nearest point of
-    a leg within the radius); the mean radius where only zones are entered."""
+    a leg within the radius); the spheres' mean radius where only zones are entered, and a twentieth
+    of |T − S| where there are no spheres."""
     th = problem.threats
     if len(th) == 0:
         return max(problem.direct_m / 20.0, 1.0)
