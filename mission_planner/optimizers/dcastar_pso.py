@@ -228,15 +228,16 @@ class _Groups:
         n, nw = pool.shape[:2]
         group_of = _group_of(slices, nw)
         period = _period(slices)
+        starts = np.array([sl.start for sl in slices])
         for phase in range(min(period, len(slices))):
             members = np.arange(phase, len(slices), period)
             in_pass = (group_of % period) == phase  # waypoints of this pass's groups
             mask = np.broadcast_to(in_pass, (n, nw)) if fresh is None else fresh & in_pass
             mt_route = self.problem.metrics(route[None])
             keep = self.costs(route[None], g, mt_route)[0, members]
-            to_beat = np.broadcast_to(keep, (n, len(members)))
-            if fresh is not None:  # a repeated candidate is not tried
-                to_beat = np.where(fresh[:, [slices[j].start for j in members]], to_beat, -np.inf)
+            # Every row beats the route's own F_g (one row, broadcast by `set_in_costs`); a repeated
+            # candidate is not tried (−inf).
+            to_beat = keep[None] if fresh is None else np.where(fresh[:, starts[members]], keep, -np.inf)
             costs = self.screened_costs(mask, pool, route[None], (mt_route.inside, mt_route.under), (inside, under), g,
                                         members, to_beat, junctions=False)[0]
             costs = np.concatenate([keep[None], costs])
@@ -492,20 +493,23 @@ def _climb_profile(problem, pts: np.ndarray) -> np.ndarray:
     (a forward pass for the dive limit, a backward one for the climb; S and T stay). Raising only
     never takes a dividing point nearer the terrain."""
     z = pts[:, 2].copy()
-    h = np.hypot(*(np.diff(pts[:, :2], axis=0).T))
     # A hair inside the limits, so that rounding does not put a leg just over them.
     tan_dive, tan_climb = 0.999 * math.tan(-problem.phi_min), 0.999 * math.tan(problem.phi_max)
-    _raise_to_limits(z, h, tan_dive, tan_climb)
+    _raise_to_limits(z, np.ascontiguousarray(pts[:, :2]), tan_dive, tan_climb)
     route = pts[1:-1].copy()
     route[:, 2] = z[1:-1]
     return route
 
 
 @njit(cache=True, nogil=True)
-def _raise_to_limits(z, h, tan_dive, tan_climb):  # pragma: no cover - compiled
-    """`_climb_profile`'s two passes over the route's altitudes z (S .. T, in place; h the legs' horizontal
-    lengths): forward, no dive beyond tan_dive; backward, no climb beyond tan_climb."""
+def _raise_to_limits(z, xy, tan_dive, tan_climb):  # pragma: no cover - compiled
+    """`_climb_profile`'s two passes over the route's altitudes z (S .. T, in place; xy its points'
+    horizontal positions, the legs' lengths h as `np.hypot` of their differences gives them): forward, no
+    dive beyond tan_dive; backward, no climb beyond tan_climb."""
     n = z.shape[0] - 1  # index of T
+    h = np.empty(n)
+    for i in range(n):
+        h[i] = math.hypot(xy[i + 1, 0] - xy[i, 0], xy[i + 1, 1] - xy[i, 1])
     for i in range(n - 1):
         z[i + 1] = max(z[i + 1], z[i] - h[i] * tan_dive)
     for i in range(n - 1, 0, -1):
