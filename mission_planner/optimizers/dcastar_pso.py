@@ -127,9 +127,9 @@ class DCAStarPSO:
                 if use_astar:
                     self._astar_step(problem, x, tr, ff)
             if use_dc:
-                dc_route = _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask if it > 0 else None,
-                                     group_slices(nw, g), g)
-                f_dc, feas_dc = problem.evaluate(dc_route[None])
+                dc_route, mt_dc = _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask if it > 0 else None,
+                                            group_slices(nw, g), g)
+                f_dc, feas_dc = problem.evaluate(dc_route[None]) if mt_dc is None else problem.evaluate_from(mt_dc)
                 tr.evaluations += 1
                 tr.offer(dc_route[None], f_dc, feas_dc)
                 # (22) dynamic group count
@@ -223,18 +223,22 @@ class _Groups:
         and `under` are the pool's threat and terrain figures (rows, segments); `fresh` (pool rows ×
         waypoints, bool) marks the candidates that are not repeats of another row's. A candidate
         whose bound is not below the route's own F_g there is not measured (`screened_costs`): the
-        same group wins as when every candidate is measured."""
+        same group wins as when every candidate is measured. Returns the route and its metrics (None
+        where the last pass changed it)."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
         group_of = _group_of(slices, nw)
         period = _period(slices)
         starts = np.array([sl.start for sl in slices])
+        mt_route = own = None
         for phase in range(min(period, len(slices))):
             members = np.arange(phase, len(slices), period)
             in_pass = (group_of % period) == phase  # waypoints of this pass's groups
             mask = np.broadcast_to(in_pass, (n, nw)) if fresh is None else fresh & in_pass
-            mt_route = self.problem.metrics(route[None])
-            keep = self.costs(route[None], g, mt_route)[0, members]
+            if mt_route is None:  # the first pass, or the last one changed the route
+                mt_route = self.problem.metrics(route[None])
+                own = self.costs(route[None], g, mt_route)[0]
+            keep = own[members]
             # Every row beats the route's own F_g (one row, broadcast by `set_in_costs`); a repeated
             # candidate is not tried (−inf).
             to_beat = keep[None] if fresh is None else np.where(fresh[:, starts[members]], keep, -np.inf)
@@ -251,7 +255,8 @@ class _Groups:
                 row_of[members[take]] = best[take] - 1
                 wp = np.nonzero(keep_wp)[0]
                 route[wp] = pool[row_of[group_of[wp]], wp]
-        return route
+                mt_route = None
+        return route, mt_route
 
 
 def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[np.ndarray, np.ndarray]:
@@ -550,17 +555,18 @@ def _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g: int, in_context: bool):
     return pbest, mt, mask
 
 
-def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int) -> np.ndarray:
+def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
     """(20): gbest_DC, group by group the best candidate. With `gbest_context` the candidates are the
     pbests' groups, the current positions' (`dc_swarm`; `mask` marks those that just became pbest, the
     same candidate twice) and repaired copies of gbest (`dc_repair`), each scored in gbest's context;
-    otherwise the lowest-F_g group of any pbest, concatenated, as written."""
+    otherwise the lowest-F_g group of any pbest, concatenated, as written. Returns the route and its
+    metrics where they are known (else None)."""
     if not p["gbest_context"]:
         best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
         dc_route = np.empty((problem.n_waypoints, 3))
         for j, sl in enumerate(slices):
             dc_route[sl] = pbest[best_rows[j], sl]
-        return dc_route
+        return dc_route, None
     parts, fresh = [(pbest, mt)], None
     if p["dc_swarm"] and mask is not None:
         parts.append((x, mt_x))
