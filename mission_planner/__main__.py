@@ -62,7 +62,6 @@ def _on_sigint(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
-
 def _redeliver_swallowed_interrupt(unraisable) -> None:
     """`sys.unraisablehook` while `_on_sigint` is the handler: a KeyboardInterrupt that could not propagate
     (raised inside a weakref callback or `__del__`) comes again 1 ms later as SIGALRM, whose handler is

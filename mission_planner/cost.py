@@ -290,10 +290,14 @@ class Problem:
         swarm = np.concatenate([base[None], np.concatenate([xy, z[..., None]], axis=-1)], axis=0)
         return self.clip(swarm)
 
-    def _safe_z(self, x, y) -> np.ndarray:
+    def ground(self, x, y) -> np.ndarray:
+        """Terrain height under frame points; Z_max where there is none (outside the DEM, nodata), so that
+        whatever is built on it stays clear of an unknown ground."""
         ground = self.terrain.elevation(x, y, strict=False)
-        ground = np.where(np.isfinite(ground), ground, self.z_max)
-        return np.clip(ground + self.safe_m, self.z_min, self.z_max)
+        return np.where(np.isfinite(ground), ground, self.z_max)
+
+    def _safe_z(self, x, y) -> np.ndarray:
+        return np.clip(self.ground(x, y) + self.safe_m, self.z_min, self.z_max)
 
     def _cross_track_range(self, pts: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each point, the offsets t along `normal` that keep point + t·normal in the space."""

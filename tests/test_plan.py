@@ -368,20 +368,27 @@ def test_compiled_repairs_are_the_numpy_repairs_bit_for_bit(problem):
     assert pushed_any and raised_any
 
 
+def _straight_route_over_the_ground(prob):
+    """The straight route S → T raised over the ground under its legs and to the climb limits (the
+    detours' own two steps), and the unit vectors along S → T and square to it."""
+    from mission_planner.optimizers.dcastar_pso import _climb_profile, _raise_over_ground
+
+    route = prob.straight_route()
+    _raise_over_ground(prob, route, np.arange(len(route)))
+    route = _climb_profile(prob, prob.full(route[None])[0])
+    along = (prob.goal - prob.start)[:2] / np.linalg.norm((prob.goal - prob.start)[:2])
+    return route, along, np.array([-along[1], along[0]])
+
 def test_detours_leave_a_cluster_of_overlapping_threats_that_pushing_waypoints_cannot(problem):
     """Planted on 30 fresh cases: two spheres of random radii straddle the route, overlapping where it flies,
     so pushing each waypoint out of its deepest sphere (`_repairs`) lands it in the other one. Among
     `_detours`' copies there is always one clear of both that adds no collision, turn or slope violation
     to the route's own; a route clear of every threat gets none."""
     from mission_planner.cost import threat_grid
-    from mission_planner.optimizers.dcastar_pso import _climb_profile, _detours, _raise_over_ground, _repairs
+    from mission_planner.optimizers.dcastar_pso import _detours, _repairs
 
     base = Problem(problem.scenario, n_waypoints=30)
-    route = base.straight_route()
-    _raise_over_ground(base, route, np.arange(len(route)))
-    route = _climb_profile(base, base.full(route[None])[0])
-    along = (base.goal - base.start)[:2] / np.linalg.norm((base.goal - base.start)[:2])
-    normal = np.array([-along[1], along[0]])
+    route, along, normal = _straight_route_over_the_ground(base)
     for seed in range(30):
         rng = np.random.default_rng(seed)
         prob = copy.copy(base)
@@ -413,13 +420,9 @@ def test_chords_straighten_a_route_that_doubles_back_where_smoothing_cannot(prob
     prob = Problem(problem.scenario, n_waypoints=30)
     prob.threats = prob.threats[:0]
     prob._tgrid = threat_grid(prob.threats)
-    route = prob.straight_route()
-    _raise_over_ground(prob, route, np.arange(len(route)))
-    route = _climb_profile(prob, prob.full(route[None])[0])
+    route, along, normal = _straight_route_over_the_ground(prob)
     own = prob.violations_from(prob.metrics(route[None]))[0]
     assert own[1] == 0
-    along = (prob.goal - prob.start)[:2] / np.linalg.norm((prob.goal - prob.start)[:2])
-    normal = np.array([-along[1], along[0]])
     spacing = prob.direct_m / (prob.n_waypoints + 1)
     smoothing_failed = 0
     for seed in range(30):

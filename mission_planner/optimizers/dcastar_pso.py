@@ -129,7 +129,7 @@ class DCAStarPSO:
             if use_dc:
                 dc_route, mt_dc = _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask if it > 0 else None,
                                             group_slices(nw, g), g)
-                f_dc, feas_dc = problem.evaluate(dc_route[None]) if mt_dc is None else problem.evaluate_from(mt_dc)
+                f_dc, feas_dc = problem.evaluate_from(mt_dc)
                 tr.evaluations += 1
                 tr.offer(dc_route[None], f_dc, feas_dc)
                 # (22) dynamic group count
@@ -223,8 +223,8 @@ class _Groups:
         and `under` are the pool's threat and terrain figures (rows, segments); `fresh` (pool rows ×
         waypoints, bool) marks the candidates that are not repeats of another row's. A candidate
         whose bound is not below the route's own F_g there is not measured (`screened_costs`): the
-        same group wins as when every candidate is measured. Returns the route and its metrics (None
-        where the last pass changed it)."""
+        same group wins as when every candidate is measured. Returns the route and its metrics (those
+        of the last pass where it took no group)."""
         route = gbest.copy()
         n, nw = pool.shape[:2]
         group_of = _group_of(slices, nw)
@@ -256,7 +256,7 @@ class _Groups:
                 wp = np.nonzero(keep_wp)[0]
                 route[wp] = pool[row_of[group_of[wp]], wp]
                 mt_route = None
-        return route, mt_route
+        return route, (self.problem.metrics(route[None]) if mt_route is None else mt_route)
 
 
 def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[np.ndarray, np.ndarray]:
@@ -487,8 +487,7 @@ def _raise_over_ground(problem, r: np.ndarray, moved: np.ndarray, samples: int =
     for off in (0, 1):  # the leg into waypoint i (full points i → i + 1) and the leg out of it
         a, b = pts[moved + off, :2], pts[moved + off + 1, :2]
         q = a[:, None, :] + f * (b - a)[:, None, :]
-        ground = problem.terrain.elevation(q[..., 0].ravel(), q[..., 1].ravel(), strict=False).reshape(q.shape[:2])
-        ground = np.where(np.isfinite(ground), ground, problem.z_max)
+        ground = problem.ground(q[..., 0].ravel(), q[..., 1].ravel()).reshape(q.shape[:2])
         need = np.maximum(need, ground.max(axis=1) + lift)
     r[moved, 2] = np.maximum(r[moved, 2], need)
 
@@ -560,13 +559,13 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
     pbests' groups, the current positions' (`dc_swarm`; `mask` marks those that just became pbest, the
     same candidate twice) and repaired copies of gbest (`dc_repair`), each scored in gbest's context;
     otherwise the lowest-F_g group of any pbest, concatenated, as written. Returns the route and its
-    metrics where they are known (else None)."""
+    metrics."""
     if not p["gbest_context"]:
         best_rows = np.argmin(ctx.costs(pbest, g, mt), axis=0)
         dc_route = np.empty((problem.n_waypoints, 3))
         for j, sl in enumerate(slices):
             dc_route[sl] = pbest[best_rows[j], sl]
-        return dc_route, None
+        return dc_route, problem.metrics(dc_route[None])
     parts, fresh = [(pbest, mt)], None
     if p["dc_swarm"] and mask is not None:
         parts.append((x, mt_x))
