@@ -18,6 +18,7 @@ from numba import njit
 
 from mission_planner.airspace import ZoneArrays, leg_penetration, swarm_penetration
 from mission_planner.geometry import sphere_interval, sphere_length
+from mission_planner.jit import hot
 from mission_planner.raster import cell_pixel, map_cell, map_cell_bounds
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)
@@ -499,7 +500,7 @@ def window_cost(sl, sa, st, su, sb, sturn, nseg, direct_m, z_min, zr, threat_nor
     return f
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _group_kernel(length, alt, inside, under, slope, turn, b, direct_m, z_min, z_max, threat_norm, nd,
                   threat_penalty, threat_weight, pe, out):  # pragma: no cover - compiled
     """Group j holds waypoints first..last (1-based, first = j·b + 1); its window runs over route
@@ -547,10 +548,13 @@ def segment_inside(ax, ay, az, bx, by, bz, tcx, tcy, tcz, tr2, tbuf):  # pragma:
         return total
     seg = math.sqrt(qa)
     n = tcx.shape[0]
+    for k in range(n):  # the discriminant alone first: no square root or division for the spheres it misses
+        fx, fy, fz = ax - tcx[k], ay - tcy[k], az - tcz[k]
+        qb = 2.0 * (fx * dx + fy * dy + fz * dz)
+        tbuf[k] = qb * qb - 4.0 * qa * (fx * fx + fy * fy + fz * fz - tr2[k])
     for k in range(n):
-        tbuf[k] = sphere_length(ax, ay, az, dx, dy, dz, qa, seg, tcx[k], tcy[k], tcz[k], tr2[k])
-    for k in range(n):
-        total += tbuf[k]
+        if tbuf[k] > 0.0:  # a miss adds 0
+            total += sphere_length(ax, ay, az, dx, dy, dz, qa, seg, tcx[k], tcy[k], tcz[k], tr2[k])
     return total
 
 
@@ -684,10 +688,31 @@ def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep
     return u
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True)
+def threat_scratch(threats):  # pragma: no cover - compiled
+    """What `leg_inside` needs beside the spheres, for a `jit.hot` body: `stamp` (−1), the centres x, y, z
+    and squared radii as contiguous columns, and `tbuf` (one float per sphere)."""
+    return (np.full(threats.shape[0], -1, dtype=np.int64), threats[:, 0].copy(), threats[:, 1].copy(),
+            threats[:, 2].copy(), threats[:, 3] * threats[:, 3], np.empty(threats.shape[0]))
+
+
+@njit(cache=True, nogil=True)
 def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max,
                     max_turn, cmap, rmap, mx0, my0, mstep, z, zb, known, known_inside, known_under,
                     length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
+    """`_segment_body` with its scratch."""
+    ndiv = (pts.shape[1] - 1) * nd
+    _segment_body(pts, threats, *threat_scratch(threats), gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance,
+                  phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, z.ravel(), zb, known, known_inside,
+                  known_under, length, alt, inside, under, slope, turn, np.empty(ndiv), np.empty(ndiv, dtype=np.int64),
+                  np.empty(ndiv), np.empty(ndiv))
+
+
+@hot(error_model="numpy")
+def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd,
+                  clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb, known, known_inside,
+                  known_under, length, alt, inside, under, slope, turn, pz_pts, cell, fcs,
+                  frs):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
     (b_i), and the turn flag at every interior waypoint (a_i).
@@ -700,21 +725,11 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
     m, npts, _ = pts.shape
     use_known = known.shape[0] > 0
     nseg = npts - 1
-    n_threats = threats.shape[0]
-    stamp = np.full(n_threats, -1, dtype=np.int64)
-    tcx, tcy, tcz, tr2 = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy(), threats[:, 3] * threats[:, 3]
-    tbuf = np.empty(n_threats)
     rows, cols = z.shape
     map_rows, map_cols = cmap.shape
-    zf = z.ravel()
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     cos_turn = math.cos(max_turn)
     turn_possible = max_turn < math.pi
-    ndiv = nseg * nd
-    pz_pts = np.empty(ndiv)
-    cell = np.empty(ndiv, dtype=np.int64)
-    fcs = np.empty(ndiv)
-    frs = np.empty(ndiv)
     for p in range(m):
         for s in range(nseg):
             ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
@@ -771,40 +786,44 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
             under[p, s] = u_count
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True)
 def _set_in_kernel(x, base, mask, x_inside, x_under, b_inside, b_under, start, goal, members, b, to_beat, screen,
                    threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max, max_turn,
                    cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                    zstart, zvx, zvy, direct_m, z_min, z_max, threat_norm, threat_penalty, threat_weight, pe,
                    out, j_inside, j_under, counts):  # pragma: no cover - compiled
+    """`_set_in_body` with its scratch."""
+    nw = x.shape[1]
+    _set_in_body(x, base, mask, x_inside, x_under, b_inside, b_under, start, goal, members, b, to_beat, screen,
+                 threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max, max_turn,
+                 cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                 zstart, zvx, zvy, direct_m, z_min, z_max, threat_norm, threat_penalty, threat_weight, pe,
+                 out, j_inside, j_under, counts,
+                 *threat_scratch(threats), np.empty(zvx.shape[0] + 2), z.ravel(), np.empty((nw + 2, 3)),
+                 np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
+                 np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
+                 np.zeros(nw + 1, dtype=np.bool_), np.empty((3, 3)))
+
+
+@hot(error_model="numpy")
+def _set_in_body(x, base, mask, x_inside, x_under, b_inside, b_under, start, goal, members, b, to_beat, screen,
+                 threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance, phi_min, phi_max, max_turn,
+                 cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                 zstart, zvx, zvy, direct_m, z_min, z_max, threat_norm, threat_penalty, threat_weight, pe,
+                 out, j_inside, j_under, counts, stamp, tcx, tcy, tcz, tr2,
+                 tbuf, zbuf, zf, pts, src, f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy,
+                 xp):  # pragma: no cover - compiled
     """`Problem.set_in_costs`. The figures of every segment and waypoint of a window come from the same
     helpers as `_segment_kernel`'s and the sums run in `_group_kernel`'s order, so a cost is the one
     `group_costs(metrics(hybrid))` gives, bit for bit (tested)."""
     rows_n, nw, _ = x.shape
     one_base = base.shape[0] == 1
-    n_threats = threats.shape[0]
     n_zones = zshape.shape[0]
-    stamp = np.full(n_threats, -1, dtype=np.int64)
-    tcx, tcy, tcz, tr2 = threats[:, 0].copy(), threats[:, 1].copy(), threats[:, 2].copy(), threats[:, 3] * threats[:, 3]
-    tbuf = np.empty(n_threats)
-    zbuf = np.empty(zvx.shape[0] + 2)
     rows, cols = z.shape
-    zf = z.ravel()
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     cos_turn = math.cos(max_turn)
     turn_possible = max_turn < math.pi
     zr = z_max - z_min
-    pts = np.empty((nw + 2, 3))
-    src = np.empty(nw + 2, dtype=np.int64)
-    f_len = np.empty(nw + 1)
-    f_alt = np.empty(nw + 1)
-    f_slope = np.empty(nw + 1)
-    f_h = np.empty(nw + 1)
-    f_in = np.empty(nw + 1)
-    f_un = np.empty(nw + 1)
-    junction = np.zeros(nw + 1, dtype=np.bool_)
-    lazy = np.zeros(nw + 1, dtype=np.bool_)  # x's own leg, not measured yet (NaN figures): measured here
-    xp = np.empty((3, 3))
     sid = 0
     for r in range(rows_n):
         br = 0 if one_base else r

@@ -620,3 +620,34 @@ def test_merged_figures_are_reuse_known_with_the_set_in_junctions() -> None:
                        known, got_in, got_un)
         assert np.array_equal(got_in, want_in, equal_nan=True) and np.array_equal(got_un, want_un, equal_nan=True)
         assert np.array_equal(known, ~(np.isnan(want_in) | np.isnan(want_un))) and not known.all()
+
+
+def test_hot_kernels_compile_without_reference_counting() -> None:
+    """`jit.hot` bodies hold no NRT_incref/NRT_decref: the counting numba leaves around an inlined helper with a
+    loop (`leg_inside`) cost ~40 ns a segment. A loop over `leg_inside` compiled as `hot` compiles it with
+    none, compiled as plain njit with some (so the check can fail); the kernels' bodies are `hot`."""
+    from numba import njit
+
+    from mission_planner import cost, jit
+    from mission_planner.optimizers import dcastar_pso
+
+    def loop(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, out):
+        for s in range(pts.shape[0] - 1):
+            out[s] = cost.leg_inside(pts[s, 0], pts[s, 1], pts[s, 2], pts[s + 1, 0], pts[s + 1, 1], pts[s + 1, 2],
+                                     threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems,
+                                     stamp, s)
+
+    threats = np.array([[0.0, 0.0, 100.0, 50.0], [300.0, 20.0, 80.0, 60.0]])
+    pts = np.array([[-200.0, 0.0, 100.0], [0.0, 10.0, 100.0], [400.0, 0.0, 90.0]])
+    figures = {}
+    for name, options in (("hot", {**jit.HOT, "cache": False}), ("plain", {"cache": False, "nogil": True})):
+        f = njit(**options)(loop)
+        out = np.zeros(2)
+        f(pts, threats, *cost.threat_scratch(threats), *cost.threat_grid(threats), out)  # a fresh `stamp` each
+        figures[name] = out
+        ir = f.inspect_llvm(f.signatures[0])
+        assert ("NRT_incref" in ir) == (name == "plain"), name
+    assert np.array_equal(figures["hot"], figures["plain"]) and figures["hot"][0] > 0  # the same metres, some
+    for body in (cost._segment_body, cost._set_in_body, cost._group_kernel, dcastar_pso._astar_body,
+                 dcastar_pso._move_kernel, dcastar_pso._merged_kernel, dcastar_pso._repairs_kernel):
+        assert body.targetoptions.get("_nrt") is False, body.py_func.__name__

@@ -61,6 +61,7 @@ from mission_planner.cost import (
     segment_inside,
     threat_arrays,
 )
+from mission_planner.jit import hot
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 from mission_planner.optimizers.params import check_params
 
@@ -269,7 +270,7 @@ def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[n
     return v_new, x_new
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _move_kernel(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper, v_new, x_new):  # pragma: no cover
     m, nw, _ = x.shape
     for p in range(m):
@@ -295,7 +296,7 @@ def _unmeasured(m: int, nw: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.ones((m, nw + 1), dtype=bool), nan, nan
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _merged_kernel(from_x, b_in, b_un, x_in, x_un, figs, phase_of, known, inside, under):  # pragma: no cover
     """`_Groups.merged`'s figures in one pass: per leg of each new pbest, a junction between one of x's groups
     and a base group takes the figures of the `set_into` pass that set that x group in (`figs`, (2, passes,
@@ -342,7 +343,7 @@ def _repairs(problem, route: np.ndarray, p_profile: bool = True) -> np.ndarray:
     return problem.clip(out)
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _repairs_kernel(pts, th, out):  # pragma: no cover - compiled
     """`_repairs`' smoothed copies (out[0], out[1]) and, with threats, the threat push (out[2]: the deepest
     sphere a waypoint is within 1.15 × the cross-section radius of, the first on a tie, as argmax) in one
@@ -604,11 +605,19 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
 def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
                   phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil,
                   zcircle, zbbox, zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
+    """`_astar_body` with its scratch."""
+    _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn, phi_min,
+                phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                zstart, zvx, zvy, zbuf, out, np.empty(tcx.shape[0]), z.ravel(), np.empty(cands.shape[0]))
+
+
+@hot()
+def _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
+                phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil,
+                zcircle, zbbox, zstart, zvx, zvy, zbuf, out, tbuf, zf, part):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
     n_zones = zshape.shape[0]
-    tbuf = np.empty(tcx.shape[0])
     rows, cols = z.shape
-    zf = z.ravel()
     px, py, pz = start[0], start[1], start[2]
     qx, qy = 0.0, 0.0  # heading of the previous segment (horizontal)
     have_heading = False
@@ -619,7 +628,7 @@ def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clear
     turn_possible = max_turn < math.pi
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     qn = 0.0  # |q|
-    part = np.empty(m)  # per candidate: f without the threat and terrain terms (≥ 0), a lower bound of f
+    # part[c], per candidate: f without the threat and terrain terms (≥ 0), a lower bound of f
     for j in range(nw):
         to_goal = math.sqrt((tx - px) ** 2 + (ty - py) ** 2 + (tz - pz) ** 2)
         last = j == nw - 1
