@@ -43,6 +43,10 @@ class SegmentMetrics:
 
 FLOAT32_COPY_MAX_POSTS = 16_000_000  # `kernel_terrain`: DEMs up to ~4000² get a float32 copy for the kernels
 MIN_PARTICLES_PER_JOB = 8  # below this a thread's start-up costs more than it saves
+# A call predicted to take less than this on one thread runs on one: handing work to the pool and waiting for it
+# costs ~40–100 µs on the 2-core VM, so a smaller call ran slower threaded (Jacksboro's 12-waypoint plan: 0.24 s
+# with 2 threads, 0.15 s with 1).
+PARALLEL_MIN_S = 5e-4
 _POOLS: dict[int, Any] = {}
 _NONE_KNOWN = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))  # `metrics` without `known`
 
@@ -54,6 +58,32 @@ def _chunks(m: int, jobs: int) -> list[tuple[int, int]]:
     n = max(1, min(int(jobs), m // MIN_PARTICLES_PER_JOB))
     edges = [round(i * m / n) for i in range(n + 1)]
     return [(edges[i], edges[i + 1]) for i in range(n)]
+
+
+class _Split:
+    """Runs a kernel over particle ranges on `Problem.jobs` threads where the call is worth it: its predicted time on
+    one thread — its work units (dividing points to test, an upper bound) × the seconds per unit its kind took on
+    this problem's earlier calls (an exponential average; threaded calls count their wall time × threads) — at
+    least PARALLEL_MIN_S. A kind's first call runs on one thread. Only the split depends on the timing: each route
+    is measured on its own, so the figures are the same whatever it is (tested for 1–6 threads)."""
+
+    def __init__(self) -> None:
+        self.per_unit: dict[str, float] = {}
+
+    def run(self, kind: str, m: int, units: float, jobs: int, fn) -> None:
+        import time
+
+        per = self.per_unit.get(kind)
+        worth = jobs > 1 and per is not None and units * per >= PARALLEL_MIN_S
+        chunks = _chunks(m, jobs) if worth else [(0, m)]
+        t = time.perf_counter()
+        if len(chunks) == 1:
+            fn(0, m)
+        else:  # the kernels release the GIL (nogil): threads over particles
+            list(_pool(len(chunks)).map(lambda ab: fn(*ab), chunks))
+        if units > 0:
+            now = (time.perf_counter() - t) * len(chunks) / units
+            self.per_unit[kind] = now if per is None else 0.75 * per + 0.25 * now
 
 
 def _pool(n: int):
@@ -113,6 +143,7 @@ class Problem:
         self.terrain_args, self.ground_bounds = kernel_terrain(scenario.terrain)
         self._tgrid = threat_grid(self.threats)
         self.jobs = 1  # threads measuring the swarm (`plan --jobs`); the figures do not depend on it
+        self._split = _Split()
 
     # --- routes -----------------------------------------------------------------------------------
     def full(self, routes: np.ndarray) -> np.ndarray:
@@ -155,11 +186,8 @@ class Problem:
             if len(self.zones):
                 swarm_penetration(pts[a:b], self.turn_radius_m, *self.zones.args(), mask[part], inside[a:b])
 
-        chunks = _chunks(m, self.jobs)
-        if len(chunks) == 1:
-            measure(0, m)
-        else:  # the kernels release the GIL (nogil): threads over particles
-            list(_pool(len(chunks)).map(lambda ab: measure(*ab), chunks))
+        fresh = m * (npts - 1) - (int(np.count_nonzero(mask)) if mask.shape[0] else 0)  # legs measured, not copied
+        self._split.run("metrics", m, fresh * self.divisions, self.jobs, measure)
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
@@ -253,11 +281,7 @@ class Problem:
                            float(threat_penalty), float(threat_weight), PE, costs[a:c], j_inside[a:c], j_under[a:c],
                            counts[a:c])
 
-        chunks = _chunks(rows_n, self.jobs)
-        if len(chunks) == 1:
-            run(0, rows_n)
-        else:
-            list(_pool(len(chunks)).map(lambda ac: run(*ac), chunks))
+        self._split.run("set_in", rows_n, float(np.count_nonzero(args[0])) * self.divisions, self.jobs, run)
         if not junctions:
             return costs, None, None, int(counts.sum())
         return costs, j_inside, j_under, int(counts.sum())

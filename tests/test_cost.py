@@ -335,11 +335,17 @@ def test_a_violation_raises_only_the_groups_that_see_it(flat) -> None:
     assert math.isclose(p.group_costs(route[None], 1)[0, 0], p.evaluate(route[None])[0][0])
 
 
-def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem):
+def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem, monkeypatch):
     """plan --jobs N: threads over particles (the kernels release the GIL) give bit-identical segment
-    figures for every split, with and without reused segments, and the same DCA*PSO route."""
+    figures for every split, with and without reused segments, and the same DCA*PSO route. Every call is
+    threaded here (`PARALLEL_MIN_S` 0; the pool is watched), small as the problem is."""
+    from mission_planner import cost
     from mission_planner.optimizers import run_optimizer
 
+    monkeypatch.setattr(cost, "PARALLEL_MIN_S", 0.0)
+    handed = []
+    real_pool = cost._pool
+    monkeypatch.setattr(cost, "_pool", lambda n: handed.append(n) or real_pool(n))
     sc = make_scenario(flat_dem, threats=[{"lat": 45.11, "lon": 15.05, "alt_amsl_m": 200.0, "radius_m": 800.0}])
     problem = Problem(sc, n_waypoints=6)
     rng = np.random.default_rng(7)
@@ -347,17 +353,47 @@ def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem
     base = problem.metrics(routes)
     mask = rng.random((53, 7)) < 0.5
     reused = problem.metrics(routes, (mask, base.inside, base.under))
+    assert not handed
     for jobs in (2, 3, 6):
         problem.jobs = jobs
         for got, want in ((problem.metrics(routes), base), (problem.metrics(routes, (mask, base.inside, base.under)),
                                                             reused)):
             for name in ("length", "altitude", "inside", "under", "slope_bad", "turn_bad"):
                 assert np.array_equal(getattr(got, name), getattr(want, name)), (jobs, name)
+        assert handed[-1] == min(jobs, 53 // cost.MIN_PARTICLES_PER_JOB)
     runs = []
     for jobs in (1, 4):
         problem.jobs = jobs
+        handed.clear()
         runs.append(run_optimizer("dcastar-pso", problem, seed=3, iterations=15, particles=40))
+        assert bool(handed) == (jobs > 1)
     assert np.array_equal(runs[0].route, runs[1].route) and runs[0].cost == runs[1].cost
+
+
+def test_a_call_goes_to_threads_only_when_its_predicted_time_is_worth_the_hand_off(monkeypatch):
+    """`_Split`: a kind's first call runs on one thread and sets its seconds per work unit; later calls are
+    threaded where units × that ≥ PARALLEL_MIN_S, else they stay on one (the pool's hand-off cost more than it
+    saved on Jacksboro's small plan); one job never threads."""
+    from mission_planner import cost
+
+    monkeypatch.setattr(cost, "PARALLEL_MIN_S", 1e-3)
+    split = cost._Split()
+    ranges = []
+
+    def fn(a, b):
+        ranges.append((a, b))
+
+    split.run("k", 64, 1000.0, 2, fn)
+    assert ranges == [(0, 64)] and split.per_unit["k"] > 0  # the first call: one thread, measured
+    split.per_unit["k"] = 1e-7  # 100 ns a unit
+    for units, jobs, want in ((1000.0, 2, [(0, 64)]),  # 0.1 ms predicted: one thread
+                              (1e5, 2, [(0, 32), (32, 64)]),  # 10 ms: two
+                              (1e5, 1, [(0, 64)]),  # one job
+                              (1e5, 16, [(8 * i, 8 * i + 8) for i in range(8)])):  # at most m / 8 threads
+        ranges.clear()
+        split.per_unit["k"] = 1e-7
+        split.run("k", 64, units, jobs, fn)
+        assert sorted(ranges) == want, (units, jobs)
 
 
 def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeypatch):
