@@ -682,8 +682,8 @@ def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, g
 @njit(cache=True, nogil=True, inline="always")
 def leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
               zb):  # pragma: no cover - compiled
-    """u_i of one leg in one pass: its dividing points at or under terrain + clearance, with the
-    arithmetic of `_segment_kernel`'s two passes (the same counts; `zb`: `kernel_terrain`'s bounds)."""
+    """u_i of one leg: its dividing points at or under terrain + clearance (`ground_at`'s arithmetic; `zb`:
+    `kernel_terrain`'s bounds, which decide most points without a read)."""
     map_rows, map_cols = cmap.shape
     u = 0.0
     for kk in range(1, nd + 1):
@@ -725,27 +725,23 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
                     max_turn, cmap, rmap, mx0, my0, mstep, z, zb, known, known_inside, known_under,
                     length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
     """`_segment_body` with its scratch."""
-    ndiv = (pts.shape[1] - 1) * nd
     _segment_body(pts, threats, *threat_scratch(threats), gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, clearance,
                   phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, z.ravel(), zb, known, known_inside,
-                  known_under, length, alt, inside, under, slope, turn, np.empty(ndiv), np.empty(ndiv, dtype=np.int64),
-                  np.empty(ndiv), np.empty(ndiv))
+                  known_under, length, alt, inside, under, slope, turn)
 
 
 @hot(error_model="numpy")
 def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd,
                   clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb, known, known_inside,
-                  known_under, length, alt, inside, under, slope, turn, pz_pts, cell, fcs,
-                  frs):  # pragma: no cover - compiled
+                  known_under, length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
     (b_i), and the turn flag at every interior waypoint (a_i).
 
-    The terrain test runs in two passes per route (dividing points → DEM cell indices, then the
-    height gathers) so that the DEM reads, the slow part on a large raster, do not wait on each
-    other; the arithmetic is exactly `ground_at`'s. Where `known[p, s]` (shape (m, nseg), or (0, 0) for
-    none) the threat and terrain figures are copied from `known_inside` / `known_under` instead: a
-    segment whose two endpoints are unchanged keeps its figures."""
+    The terrain test is `leg_under`'s, leg by leg (the arithmetic of `ground_at`; two passes, the points' DEM
+    cells first and the reads after, were 0–8 % slower on the 1201², the 3601² and the 7201² rasters). Where
+    `known[p, s]` (shape (m, nseg), or (0, 0) for none) the threat and terrain figures are copied from
+    `known_inside` / `known_under` instead: a segment whose two endpoints are unchanged keeps its figures."""
     m, npts, _ = pts.shape
     use_known = known.shape[0] > 0
     nseg = npts - 1
@@ -763,51 +759,15 @@ def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv,
                 turn[p, s] = turn_flag(ax, ay, bx, by, pts[p, s + 2, 0], pts[p, s + 2, 1], h, cos_turn, turn_possible)
             if use_known and known[p, s]:
                 inside[p, s] = known_inside[p, s]
-                for kk in range(nd):
-                    cell[s * nd + kk] = -2  # pass 2: copy under[p, s]
+                under[p, s] = known_under[p, s]
                 continue
             inside[p, s] = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
                                       gny, gstart, gitems, stamp, p * nseg + s)
-            # Terrain, pass 1: dividing points D_k (4) → DEM cell and fractions (`locate`, as ground_at);
-            # a point above its map cell's highest ground + clearance (`zb[..., 0]`) is clear without a read, one
-            # at or below its lowest (`zb[..., 1]`) is under.
-            for kk in range(1, nd + 1):
-                f = kk / nd
-                px, py = ax + f * (bx - ax), ay + f * (by - ay)
-                q = s * nd + kk - 1
-                pz = az + f * (bz - az)
-                pz_pts[q] = pz
-                j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
-                if j < 0:
-                    cell[q] = -1
-                    continue
-                if pz > zb[j, i, 0] + clearance:
-                    cell[q] = -3
-                    continue
-                if pz <= zb[j, i, 1] + clearance:
-                    cell[q] = -1  # pass 2 counts it under
-                    continue
-                r0, c0, frs[q], fcs[q] = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
-                cell[q] = r0 * cols + c0 if r0 >= 0 else -1
-        # Terrain, pass 2: the height gathers; outside the DEM or nodata counts as under (C_collision).
-        for s in range(nseg):
-            if cell[s * nd] == -2:
-                under[p, s] = known_under[p, s]
-                continue
-            u_count = 0.0
-            for q in range(s * nd, (s + 1) * nd):
-                w = cell[q]
-                if w < 0:
-                    if w == -1:
-                        u_count += 1.0
-                    continue
-                fc = fcs[q]
-                top = zf[w] + fc * (zf[w + 1] - zf[w])
-                bot = zf[w + cols] + fc * (zf[w + cols + 1] - zf[w + cols])
-                g = top + frs[q] * (bot - top)
-                if not (pz_pts[q] > g + clearance):
-                    u_count += 1.0
-            under[p, s] = u_count
+            # Terrain: each dividing point D_k (4) above its map cell's highest ground + clearance (`zb[..., 0]`) is
+            # clear without a read, one at or below its lowest (`zb[..., 1]`) under; the rest read the DEM
+            # (`ground_at`'s arithmetic). Outside the DEM or on nodata counts as under (C_collision).
+            under[p, s] = leg_under(ax, ay, az, bx, by, bz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+                                    zb)
 
 
 @njit(cache=True, nogil=True)
