@@ -92,8 +92,8 @@ def _astar_reference(problem, swarm, hard=True):
 
     def hazards(a, b):
         inside = segment_inside(*a, *b, *tc, tbuf)
-        under = leg_under(*a, *b, problem.divisions, problem.clearance_m, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
-                          problem.ground_bounds)
+        under = leg_under(*a, *b, problem.divisions, problem.fk, problem.clearance_m, cmap, rmap, mx0, my0, mstep, zf,
+                          rows, cols, problem.ground_bounds)
         return inside, under
 
     def bad_turn(q, d):

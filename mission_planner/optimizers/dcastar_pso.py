@@ -595,24 +595,25 @@ def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
     out = np.empty((problem.n_waypoints, 3))
     zones = problem.zones
     _astar_kernel(np.ascontiguousarray(swarm), problem.start, problem.goal, *threat_arrays(problem.threats),
-                  problem.threat_norm, problem.divisions, problem.clearance_m, problem.z_min, problem.z_cost_top,
-                  problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard, *problem.terrain_args,
+                  problem.threat_norm, problem.divisions, problem.fk, problem.clearance_m, problem.z_min,
+                  problem.z_cost_top, problem.max_turn_rad, problem.phi_min, problem.phi_max, PE, hard,
+                  *problem.terrain_args,
                   problem.ground_bounds, *zones.args(), np.empty(zones.vx.shape[0] + 2), out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
+def _astar_kernel(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, fk, clearance, z_min, z_top, max_turn,
                   phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil,
                   zcircle, zbbox, zstart, zvx, zvy, zbuf, out):  # pragma: no cover - compiled
     """`_astar_body` with its scratch."""
-    _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn, phi_min,
+    _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, fk, clearance, z_min, z_top, max_turn, phi_min,
                 phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                 zstart, zvx, zvy, zbuf, out, np.empty(tcx.shape[0]), z.ravel(), np.empty(cands.shape[0]))
 
 
 @hot()
-def _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearance, z_min, z_top, max_turn,
+def _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, fk, clearance, z_min, z_top, max_turn,
                 phi_min, phi_max, pen, hard, cmap, rmap, mx0, my0, mstep, z, zb, zshape, zinc, zfloor, zceil,
                 zcircle, zbbox, zstart, zvx, zvy, zbuf, out, tbuf, zf, part):  # pragma: no cover - compiled
     m, nw, _ = cands.shape
@@ -673,14 +674,15 @@ def _astar_body(cands, start, goal, tcx, tcy, tcz, tr2, threat_norm, nd, clearan
                 continue
             nx, ny, nz = cands[c, j, 0], cands[c, j, 1], cands[c, j, 2]
             inside = segment_inside(px, py, pz, nx, ny, nz, tcx, tcy, tcz, tr2, tbuf)
-            under = leg_under(px, py, pz, nx, ny, nz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols, zb)
+            under = leg_under(px, py, pz, nx, ny, nz, nd, fk, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
+                              zb)
             if n_zones > 0:  # no-fly / keep-in zones count as threats (cost.Problem)
                 inside += segment_penetration(px, py, pz, nx, ny, nz, zshape, zinc, zfloor, zceil, zcircle, zbbox,
                                               zstart, zvx, zvy, zbuf)
             if last:
                 inside += segment_inside(nx, ny, nz, tx, ty, tz, tcx, tcy, tcz, tr2, tbuf)
-                under += leg_under(nx, ny, nz, tx, ty, tz, nd, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
-                                   zb)
+                under += leg_under(nx, ny, nz, tx, ty, tz, nd, fk, clearance, cmap, rmap, mx0, my0, mstep, zf, rows,
+                                   cols, zb)
                 if n_zones > 0:
                     inside += segment_penetration(nx, ny, nz, tx, ty, tz, zshape, zinc, zfloor, zceil, zcircle,
                                                   zbbox, zstart, zvx, zvy, zbuf)
