@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from time import perf_counter
 from typing import Any
 
 import numpy as np
@@ -70,19 +71,24 @@ class _Split:
     def __init__(self) -> None:
         self.per_unit: dict[str, float] = {}
 
-    def run(self, kind: str, m: int, units: float, jobs: int, fn) -> None:
-        import time
-
+    def worth(self, kind: str, units: float) -> bool:
+        """Whether a call of `kind` with `units` of work would go to threads."""
         per = self.per_unit.get(kind)
-        worth = jobs > 1 and per is not None and units * per >= PARALLEL_MIN_S
-        chunks = _chunks(m, jobs) if worth else [(0, m)]
-        t = time.perf_counter()
+        return per is not None and units * per >= PARALLEL_MIN_S
+
+    def run(self, kind: str, m: int, units: float, jobs: int, fn) -> None:
+        if jobs <= 1:  # nothing to decide (nor to time)
+            fn(0, m)
+            return
+        per = self.per_unit.get(kind)
+        chunks = _chunks(m, jobs) if self.worth(kind, units) else [(0, m)]
+        t = perf_counter()
         if len(chunks) == 1:
             fn(0, m)
         else:  # the kernels release the GIL (nogil): threads over particles
             list(_pool(len(chunks)).map(lambda ab: fn(*ab), chunks))
         if units > 0:
-            now = (time.perf_counter() - t) * len(chunks) / units
+            now = (perf_counter() - t) * len(chunks) / units
             self.per_unit[kind] = now if per is None else 0.75 * per + 0.25 * now
 
 
@@ -187,9 +193,17 @@ class Problem:
             if len(self.zones):
                 swarm_penetration(pts[a:b], self.turn_radius_m, *self.zones.args(), mask[part], inside[a:b])
 
-        fresh = m * (npts - 1) - (int(np.count_nonzero(mask)) if mask.shape[0] else 0)  # legs measured, not copied
-        self._split.run("metrics", m, fresh * self.divisions, self.jobs, measure)
+        if self.jobs <= 1:
+            measure(0, m)
+        else:  # the legs measured, not copied, are the work
+            fresh = m * (npts - 1) - (int(np.count_nonzero(mask)) if mask.shape[0] else 0)
+            self._split.run("metrics", m, fresh * self.divisions, self.jobs, measure)
         return SegmentMetrics(length, alt, inside, under, slope, turn)
+
+    def threaded(self, kind: str, units: float) -> bool:
+        """Whether a call of `kind` ("metrics", "set_in") with `units` of work (dividing points to test) would run
+        on threads (`_Split`); never with one job."""
+        return self.jobs > 1 and self._split.worth(kind, units)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
         """The six terms of F (5)–(17) for each route: {name: (m,)}."""
@@ -282,7 +296,10 @@ class Problem:
                            float(threat_penalty), float(threat_weight), PE, costs[a:c], j_inside[a:c], j_under[a:c],
                            counts[a:c])
 
-        self._split.run("set_in", rows_n, float(np.count_nonzero(args[0])) * self.divisions, self.jobs, run)
+        if self.jobs <= 1:
+            run(0, rows_n)
+        else:
+            self._split.run("set_in", rows_n, float(np.count_nonzero(args[0])) * self.divisions, self.jobs, run)
         if not junctions:
             return costs, None, None, int(counts.sum())
         return costs, j_inside, j_under, int(counts.sum())

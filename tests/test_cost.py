@@ -687,3 +687,38 @@ def test_hot_kernels_compile_without_reference_counting() -> None:
     for body in (cost._segment_body, cost._set_in_body, cost._group_kernel, dcastar_pso._astar_body,
                  dcastar_pso._move_kernel, dcastar_pso._merged_kernel, dcastar_pso._repairs_kernel):
         assert body.targetoptions.get("_nrt") is False, body.py_func.__name__
+
+
+@pytest.mark.parametrize("zones", [False, True])
+def test_gbest_assembled_in_one_compiled_call_is_the_one_assembled_pass_by_pass(monkeypatch, tmp_path, zones):
+    """gbest_DC's assembly runs as one compiled call where its set-in runs on one thread (`_assemble_kernel`),
+    pass by pass in Python where it is threaded: the same routes, costs, histories and evaluation counts, with
+    threats, terrain, the swarm's and repaired candidates, and (second case) a no-fly polygon across the route."""
+    from pathlib import Path
+
+    from mission_planner.optimizers import dcastar_pso, run_optimizer
+    from mission_planner.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml"
+    if zones:
+        text = path.read_text()
+        path = tmp_path / "zoned.toml"
+        path.write_text(text + "\n[[no_fly]]\nname = \"R-2\"\nfloor_m = 0\nceiling_m = 3000\n"
+                        "polygon = [[36.575, -84.255], [36.575, -84.225], [36.545, -84.225], [36.545, -84.255]]\n")
+    sc = load_scenario(path)
+    assert len(sc.zones) == (1 if zones else 0)
+    problem = Problem(sc, n_waypoints=12, divisions=5, clearance_m=40.0)
+    calls = []
+    real = dcastar_pso._assemble_kernel
+    monkeypatch.setattr(dcastar_pso, "_assemble_kernel", lambda *a: calls.append(1) or real(*a))
+    runs = {}
+    for path_taken in ("compiled", "python"):
+        if path_taken == "python":
+            monkeypatch.setattr(Problem, "threaded", lambda self, kind, units: True)
+        calls.clear()
+        runs[path_taken] = [run_optimizer("dcastar-pso", problem, seed=s, iterations=20, particles=30, g0=g0)
+                            for s, g0 in ((0, 0), (1, 12), (2, 2))]
+        assert bool(calls) == (path_taken == "compiled")
+    for a, b in zip(runs["compiled"], runs["python"], strict=True):
+        assert np.array_equal(a.route, b.route) and a.cost == b.cost
+        assert a.history == b.history and a.evaluations == b.evaluations

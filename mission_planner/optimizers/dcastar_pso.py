@@ -51,15 +51,19 @@ import math
 import numpy as np
 from numba import njit
 
-from mission_planner.airspace import segment_penetration
+from mission_planner.airspace import leg_penetration, segment_penetration
 from mission_planner.cost import (
     PE,
     SegmentMetrics,
+    _group_kernel,
+    _segment_body,
+    _set_in_body,
     group_slices,
     leg_under,
     reuse_from,
     segment_inside,
     threat_arrays,
+    threat_scratch,
 )
 from mission_planner.jit import hot
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
@@ -230,6 +234,8 @@ class _Groups:
         n, nw = pool.shape[:2]
         group_of = _group_of(slices, nw)
         period = _period(slices)
+        if not self.problem.threaded("set_in", n * nw * self.problem.divisions / period):
+            return self._assembled(pool, inside, under, route, group_of, period, len(slices), g, fresh)
         starts = np.array([sl.start for sl in slices])
         mt_route = own = None
         for phase in range(min(period, len(slices))):
@@ -258,6 +264,27 @@ class _Groups:
                 route[wp] = pool[row_of[group_of[wp]], wp]
                 mt_route = None
         return route, (self.problem.metrics(route[None]) if mt_route is None else mt_route)
+
+    def _assembled(self, pool, inside, under, route, group_of, period, n_groups, g, fresh):
+        """`assemble` in one compiled call (`_assemble_kernel`: the same passes, bounds, measurements and
+        choices, without ~15 numpy calls a pass between the kernels): where the set-in runs on one thread
+        anyway. The route is changed in place; returns it and its metrics."""
+        pr = self.problem
+        n, nw = pool.shape[:2]
+        out = (np.empty((1, nw + 1)), np.empty((1, nw + 1)), np.empty((1, nw + 1)), np.empty((1, nw + 1)),
+               np.empty((1, nw + 1)), np.empty((1, nw)))
+        measured = np.zeros(min(period, n_groups))
+        zones = pr.zones
+        fresh = np.zeros((0, 0), dtype=np.bool_) if fresh is None else np.ascontiguousarray(fresh, dtype=np.bool_)
+        _assemble_kernel(np.ascontiguousarray(pool, dtype=np.float64), inside, under, route, fresh,
+                         group_of.astype(np.int64), period, n_groups, int(math.ceil(nw / g)), SCREEN, pr.start, pr.goal,
+                         pr.threats, *pr._tgrid, pr.divisions, pr.fk, pr.clearance_m, pr.phi_min, pr.phi_max,
+                         pr.max_turn_rad, *pr.terrain_args, pr.ground_bounds, pr.turn_radius_m if len(zones) else 0.0,
+                         *zones.args(), pr.direct_m, pr.z_min, pr.z_cost_top, pr.threat_norm, float(self.tp),
+                         float(self.tw), PE, *out, measured)
+        for count in measured:  # as `screened_costs` counts each pass
+            self.tracker.evaluations += count / (nw + 1)
+        return route, SegmentMetrics(*out)
 
 
 def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[np.ndarray, np.ndarray]:
@@ -585,6 +612,129 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
     inside = np.concatenate([m_.inside for _, m_ in parts])
     under = np.concatenate([m_.under for _, m_ in parts])
     return ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
+
+
+@njit(cache=True, nogil=True)
+def _assemble_kernel(pool, inside, under, route, fresh, group_of, period, n_groups, b, screen, start, goal, threats,
+                     gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap,
+                     rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx,
+                     zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn,
+                     measured):  # pragma: no cover - compiled
+    """`_assemble_body` with its scratch."""
+    n, nw, _ = pool.shape
+    m_max = (n_groups + period - 1) // period
+    _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups, b, screen, start, goal, threats,
+                   gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
+                   mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
+                   direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn, measured,
+                   *threat_scratch(threats), np.empty(zvx.shape[0] + 2), z.ravel(), np.empty((1, nw + 2, 3)),
+                   np.empty((1, nw, 3)), np.empty((1, n_groups)), np.empty(m_max, dtype=np.int64),
+                   np.empty((n, nw), dtype=np.bool_), np.empty((n, m_max)), np.empty((n, m_max)),
+                   np.empty((n, nw + 1)), np.zeros(n, dtype=np.int64), np.empty((nw + 2, 3)),
+                   np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
+                   np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
+                   np.zeros(nw + 1, dtype=np.bool_), np.empty((3, 3)), np.zeros((0, 0), dtype=np.bool_),
+                   np.zeros((0, 0)))
+
+
+@hot()
+def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups, b, screen, start, goal, threats,
+                   gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
+                   mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
+                   direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn, measured,
+                   stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, pts_r, base, own, members, mask, to_beat, costs,
+                   j_scratch, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp,
+                   no_known, no_figs):  # pragma: no cover - compiled
+    """`_Groups.assemble`, pass by pass: the route's metrics and its own F_g (`_segment_body` and zones as
+    `Problem.metrics`, `_group_kernel` as `Problem.group_costs`), every candidate group of the pool set into
+    the route (`_set_in_body`, as `Problem.set_in_costs` without junction figures), the least F_g of each
+    member group kept — the route's own first, then the pool's rows in order, the first on a tie, a NaN
+    first as np.argmin — and the route's waypoints of each group taken from the winning row. `measured[phase]`
+    is each pass's count of junction legs measured; the route's final metrics are left in length..turn."""
+    n, nw, _ = pool.shape
+    use_fresh = fresh.shape[0] > 0
+    stale = True  # the route's metrics and own costs need measuring
+    for phase in range(min(period, n_groups)):
+        if stale:
+            for c in range(3):
+                pts_r[0, 0, c] = start[c]
+                pts_r[0, nw + 1, c] = goal[c]
+                for k in range(nw):
+                    pts_r[0, k + 1, c] = route[k, c]
+                    base[0, k, c] = route[k, c]
+            for t in range(stamp.shape[0]):
+                stamp[t] = -1
+            _segment_body(pts_r, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems,
+                          nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb,
+                          no_known, no_figs, no_figs, length, alt, r_in, r_un, slope, turn)
+            if zshape.shape[0] > 0:  # no-fly / keep-in zones count as threats (`Problem.metrics`)
+                for s in range(nw + 1):
+                    leg, chord = leg_penetration(pts_r[0], s, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
+                                                 zstart, zvx, zvy, zbuf)
+                    r_in[0, s] += leg
+                    r_in[0, s] += chord
+            _group_kernel(length, alt, r_in, r_un, slope, turn, b, direct_m, z_min, z_top, threat_norm, float(nd), tp,
+                          tw, pe, own)
+            stale = False
+        n_mem = 0
+        for j in range(phase, n_groups, period):
+            members[n_mem] = j
+            n_mem += 1
+        for r in range(n):
+            for k in range(nw):
+                in_pass = group_of[k] % period == phase
+                mask[r, k] = (fresh[r, k] and in_pass) if use_fresh else in_pass
+            for mi in range(n_mem):
+                keep = own[0, members[mi]]
+                to_beat[r, mi] = keep if (not use_fresh or fresh[r, members[mi] * b]) else -np.inf
+            counts[r] = 0
+        for t in range(stamp.shape[0]):
+            stamp[t] = -1
+        _set_in_body(pool, base, mask, inside, under, r_in, r_un, start, goal, members[:n_mem], b, to_beat[:, :n_mem],
+                     screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
+                     max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
+                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs[:, :n_mem],
+                     j_scratch, j_scratch, counts, stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, w_pts, w_src, f_len,
+                     f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp)
+        total = 0
+        for r in range(n):
+            total += counts[r]
+        measured[phase] = total
+        for mi in range(n_mem):
+            j = members[mi]
+            best = own[0, j]
+            row = -1
+            if not np.isnan(best):
+                for r in range(n):
+                    v = costs[r, mi]
+                    if np.isnan(v):
+                        row = r
+                        break
+                    if v < best:
+                        best = v
+                        row = r
+            if row >= 0:
+                for k in range(j * b, min((j + 1) * b, nw)):
+                    for c in range(3):
+                        route[k, c] = pool[row, k, c]
+                stale = True
+    if stale:
+        for c in range(3):
+            pts_r[0, 0, c] = start[c]
+            pts_r[0, nw + 1, c] = goal[c]
+            for k in range(nw):
+                pts_r[0, k + 1, c] = route[k, c]
+        for t in range(stamp.shape[0]):
+            stamp[t] = -1
+        _segment_body(pts_r, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd,
+                      fk, clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb, no_known,
+                      no_figs, no_figs, length, alt, r_in, r_un, slope, turn)
+        if zshape.shape[0] > 0:
+            for s in range(nw + 1):
+                leg, chord = leg_penetration(pts_r[0], s, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart,
+                                             zvx, zvy, zbuf)
+                r_in[0, s] += leg
+                r_in[0, s] += chord
 
 
 def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
