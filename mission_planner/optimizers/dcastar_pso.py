@@ -198,10 +198,10 @@ class _Groups:
         passes = min(period, len(slices))
         out = np.empty((x.shape[0], len(slices)))
         figs = np.empty((2, passes) + mt_base.inside.shape)
+        phase_of = _group_of(slices, x.shape[1]) % period  # each waypoint's pass
         for phase in range(passes):
-            mask = np.zeros(x.shape[:2], dtype=bool)
-            for j in range(phase, len(slices), period):
-                mask[:, slices[j]] = True
+            mask = np.empty(x.shape[:2], dtype=bool)
+            mask[...] = phase_of == phase  # this pass's groups' waypoints, every row
             members = np.arange(phase, len(slices), period)
             out[:, members], figs[0, phase], figs[1, phase] = self.screened_costs(
                 mask, x, base, (mt_base.inside, mt_base.under), (mt_x.inside, mt_x.under), g, members,
@@ -574,9 +574,7 @@ def _pbest_by_groups(ctx, x, mt_x, pbest, mt, slices, g: int, in_context: bool):
     else:
         gx = ctx.costs(x, g, mt_x)
     better = gx < gp  # (m, g): the offspring's group replaces the pbest's group
-    mask = np.zeros(x.shape[:2], dtype=bool)
-    for j, sl in enumerate(slices):
-        mask[:, sl] = better[:, j:j + 1]
+    mask = better[:, _group_of(slices, x.shape[1])]  # per waypoint: its group's verdict
     pbest = np.where(mask[..., None], x, pbest)
     mt = ctx.merged(pbest, mask, mt, mt_x, figs, slices) if figs is not None else ctx.measure(pbest, mask, mt, mt_x)
     return pbest, mt, mask
