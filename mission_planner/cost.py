@@ -45,9 +45,10 @@ class SegmentMetrics:
 FLOAT32_COPY_MAX_POSTS = 16_000_000  # `kernel_terrain`: DEMs up to ~4000² get a float32 copy for the kernels
 MIN_PARTICLES_PER_JOB = 8  # below this a thread's start-up costs more than it saves
 # A call predicted to take less than this on one thread runs on one: handing work to the pool and waiting for it
-# costs ~40–100 µs on the 2-core VM, so a smaller call ran slower threaded (Jacksboro's 12-waypoint plan: 0.24 s
-# with 2 threads, 0.15 s with 1).
-PARALLEL_MIN_S = 5e-4
+# costs ~40–100 µs on the 2-core VM, and the rows' work is uneven (screening), so a smaller call ran slower
+# threaded (Jacksboro's 12-waypoint plan: 0.24 s with 2 threads against 0.15 s with 1 when every call of 16 rows
+# or more was threaded; 0.147 against 0.114 s at 0.5 ms; the same at 1 ms).
+PARALLEL_MIN_S = 1e-3
 _POOLS: dict[int, Any] = {}
 _NONE_KNOWN = (np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 0)), np.zeros((0, 0)))  # `metrics` without `known`
 
@@ -64,9 +65,9 @@ def _chunks(m: int, jobs: int) -> list[tuple[int, int]]:
 class _Split:
     """Runs a kernel over particle ranges on `Problem.jobs` threads where the call is worth it: its predicted time on
     one thread — its work units (dividing points to test, an upper bound) × the seconds per unit its kind took on
-    this problem's earlier calls (an exponential average; threaded calls count their wall time × threads) — at
-    least PARALLEL_MIN_S. A kind's first call runs on one thread. Only the split depends on the timing: each route
-    is measured on its own, so the figures are the same whatever it is (tested for 1–6 threads)."""
+    this problem's earlier one-thread calls (an exponential average) — at least PARALLEL_MIN_S. A kind's first call
+    runs on one thread. Only the split depends on the timing: each route is measured on its own, so the figures
+    are the same whatever it is (tested for 1–6 threads)."""
 
     def __init__(self) -> None:
         self.per_unit: dict[str, float] = {}
@@ -80,15 +81,20 @@ class _Split:
         if jobs <= 1:  # nothing to decide (nor to time)
             fn(0, m)
             return
-        per = self.per_unit.get(kind)
         chunks = _chunks(m, jobs) if self.worth(kind, units) else [(0, m)]
         t = perf_counter()
         if len(chunks) == 1:
             fn(0, m)
         else:  # the kernels release the GIL (nogil): threads over particles
             list(_pool(len(chunks)).map(lambda ab: fn(*ab), chunks))
+        if len(chunks) == 1:  # a threaded call's wall time says little of one thread's
+            self.record(kind, units, perf_counter() - t)
+
+    def record(self, kind: str, units: float, seconds: float) -> None:
+        """A call of `kind` on one thread took `seconds` for `units` of work."""
         if units > 0:
-            now = (perf_counter() - t) * len(chunks) / units
+            per = self.per_unit.get(kind)
+            now = seconds / units
             self.per_unit[kind] = now if per is None else 0.75 * per + 0.25 * now
 
 
@@ -201,9 +207,14 @@ class Problem:
         return SegmentMetrics(length, alt, inside, under, slope, turn)
 
     def threaded(self, kind: str, units: float) -> bool:
-        """Whether a call of `kind` ("metrics", "set_in") with `units` of work (dividing points to test) would run
-        on threads (`_Split`); never with one job."""
+        """Whether a call of `kind` ("metrics", "set_in", or a caller's own) with `units` of work (dividing points
+        to test) would be worth threads (`_Split`); never with one job."""
         return self.jobs > 1 and self._split.worth(kind, units)
+
+    def timed(self, kind: str, units: float, seconds: float) -> None:
+        """A call of `kind` ran on one thread in `seconds` (for `threaded`'s next answer); ignored with one job."""
+        if self.jobs > 1:
+            self._split.record(kind, units, seconds)
 
     def terms(self, routes: np.ndarray) -> dict[str, np.ndarray]:
         """The six terms of F (5)–(17) for each route: {name: (m,)}."""

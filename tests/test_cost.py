@@ -373,7 +373,7 @@ def test_the_swarm_measured_on_threads_gives_the_same_figures_and_route(flat_dem
 def test_a_call_goes_to_threads_only_when_its_predicted_time_is_worth_the_hand_off(monkeypatch):
     """`_Split`: a kind's first call runs on one thread and sets its seconds per work unit; later calls are
     threaded where units × that ≥ PARALLEL_MIN_S, else they stay on one (the pool's hand-off cost more than it
-    saved on Jacksboro's small plan); one job never threads."""
+    saved on Jacksboro's small plan), and only one-thread calls update the estimate; one job never threads."""
     from mission_planner import cost
 
     monkeypatch.setattr(cost, "PARALLEL_MIN_S", 1e-3)
@@ -394,6 +394,8 @@ def test_a_call_goes_to_threads_only_when_its_predicted_time_is_worth_the_hand_o
         split.per_unit["k"] = 1e-7
         split.run("k", 64, units, jobs, fn)
         assert sorted(ranges) == want, (units, jobs)
+        if len(want) > 1:  # a threaded call's wall time is not taken for one thread's
+            assert split.per_unit["k"] == 1e-7
 
 
 def test_screened_group_candidates_give_the_route_of_measuring_every_one(monkeypatch):

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 from numba import njit
@@ -234,8 +235,12 @@ class _Groups:
         n, nw = pool.shape[:2]
         group_of = _group_of(slices, nw)
         period = _period(slices)
-        if not self.problem.threaded("set_in", n * nw * self.problem.divisions / period):
-            return self._assembled(pool, inside, under, route, group_of, period, len(slices), g, fresh)
+        units = n * nw * self.problem.divisions / period
+        if not self.problem.threaded("assemble", units):  # one compiled call, timed for the next decision
+            t = time.perf_counter()
+            done = self._assembled(pool, inside, under, route, group_of, period, len(slices), g, fresh)
+            self.problem.timed("assemble", units, time.perf_counter() - t)
+            return done
         starts = np.array([sl.start for sl in slices])
         mt_route = own = None
         for phase in range(min(period, len(slices))):
