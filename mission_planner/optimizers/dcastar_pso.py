@@ -656,8 +656,11 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
     is each pass's count of junction legs measured; the route's final metrics are left in length..turn."""
     n, nw, _ = pool.shape
     use_fresh = fresh.shape[0] > 0
-    stale = True  # the route's metrics and own costs need measuring
-    for phase in range(min(period, n_groups)):
+    passes = min(period, n_groups)
+    stale = True  # the route's metrics (and, before a pass, its own costs) need measuring
+    for phase in range(passes + 1):  # the last turn only measures a route the last pass changed
+        if phase == passes and not stale:
+            break
         if stale:
             for c in range(3):
                 pts_r[0, 0, c] = start[c]
@@ -676,6 +679,8 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                                                  zstart, zvx, zvy, zbuf)
                     r_in[0, s] += leg
                     r_in[0, s] += chord
+            if phase == passes:
+                break
             _group_kernel(length, alt, r_in, r_un, slope, turn, b, direct_m, z_min, z_top, threat_norm, float(nd), tp,
                           tw, pe, own)
             stale = False
@@ -721,23 +726,6 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                     for c in range(3):
                         route[k, c] = pool[row, k, c]
                 stale = True
-    if stale:
-        for c in range(3):
-            pts_r[0, 0, c] = start[c]
-            pts_r[0, nw + 1, c] = goal[c]
-            for k in range(nw):
-                pts_r[0, k + 1, c] = route[k, c]
-        for t in range(stamp.shape[0]):
-            stamp[t] = -1
-        _segment_body(pts_r, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd,
-                      fk, clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb, no_known,
-                      no_figs, no_figs, length, alt, r_in, r_un, slope, turn)
-        if zshape.shape[0] > 0:
-            for s in range(nw + 1):
-                leg, chord = leg_penetration(pts_r[0], s, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart,
-                                             zvx, zvy, zbuf)
-                r_in[0, s] += leg
-                r_in[0, s] += chord
 
 
 def astar_route(problem, swarm: np.ndarray, hard: bool = True) -> np.ndarray:
