@@ -144,10 +144,10 @@ def _bad_files(tmp: Path) -> dict[str, Path]:
     folder = tmp / "folder"
     folder.mkdir()
     return {"text": text, "nocrs": nocrs, "truncated": truncated, "empty": empty,
-            "missing": tmp / "nope.hgt", "directory": folder}
+            "missing": tmp / "nope.hgt", "directory": folder, "name too long": tmp / ("n" * 300 + ".tif")}
 
 
-@pytest.mark.parametrize("case", ["text", "nocrs", "truncated", "empty", "missing", "directory"])
+@pytest.mark.parametrize("case", ["text", "nocrs", "truncated", "empty", "missing", "directory", "name too long"])
 def test_bad_dem_files_exit_2_naming_the_file(case: str, tmp_path: Path) -> None:
     path = _bad_files(tmp_path)[case]
     for args in (["dem", "info", str(path)], ["elevation", "--dem", str(path), "1", "2"]):

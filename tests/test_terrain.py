@@ -373,6 +373,15 @@ def _directory(tmp: Path) -> Path:
     return p
 
 
+def _name_too_long(tmp: Path) -> Path:
+    return tmp / ("n" * 300 + ".tif")  # os.stat: ENAMETOOLONG (Path.exists raised it on Python 3.11)
+
+
+def _under_a_file(tmp: Path) -> Path:
+    (tmp / "plain").write_text("x")
+    return tmp / "plain" / "dem.tif"  # ENOTDIR
+
+
 BAD_INPUTS = {
     "text file": (_text_file, "not a raster"),
     "no CRS": (_no_crs, "no CRS"),
@@ -381,6 +390,8 @@ BAD_INPUTS = {
     "every cell nodata": (_all_nodata, "no valid elevation"),
     "missing": (_missing, "no such file"),
     "directory": (_directory, "directory"),
+    "name too long": (_name_too_long, "cannot open it: File name too long"),
+    "under a file": (_under_a_file, "no such file|cannot open it: Not a directory"),
 }
 
 

@@ -4,6 +4,8 @@ Jacksboro DEM that matplotlib ships. Nodata becomes NaN; it is never a silent ze
 from __future__ import annotations
 
 import math
+import os
+import stat
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -198,10 +200,15 @@ def _check_vertical(crs, source: str) -> None:
 
 
 def _check_path(path: str) -> None:
-    """A DemError naming `path` when it is missing or a directory."""
-    if not Path(path).exists():
-        raise DemError(f"{path}: no such file")
-    if Path(path).is_dir():
+    """A DemError naming `path` when it is missing, a directory, or not a name the system can look up (too long,
+    a component not a folder, no permission: `Path.exists` raises those, errno ENAMETOOLONG and the like)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise DemError(f"{path}: no such file") from None
+    except (OSError, ValueError) as exc:  # ValueError: an embedded NUL
+        raise DemError(f"{path}: cannot open it: {getattr(exc, 'strerror', None) or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
         raise DemError(f"{path}: is a directory, not a DEM file")
     from mission_planner.export.atomic import check_input_file
 
