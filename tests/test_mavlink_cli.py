@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -59,6 +60,9 @@ def test_upload_download_clear(vehicle, plan, tmp_path):
     (["--connect", "nonsense"], "not a connection string"),
     (["--connect", "tcp:127.0.0.1:5760", "--baud", "57600"], "serial links only"),
     (["--connect", "udpout:127.0.0.1:9", "--signing-key", "abc"], "--signing-key"),
+    # a key file name too long to look up (Path.is_file raised ENAMETOOLONG), and 300 hex characters
+    (["--connect", "udpout:127.0.0.1:9", "--signing-key", "/tmp/" + "k" * 300], "readable key file"),
+    (["--connect", "udpout:127.0.0.1:9", "--signing-key", "a" * 300], "300 hex characters"),
 ])
 def test_bad_input_exits_2(plan, args, text):
     path, _ = plan
@@ -69,6 +73,17 @@ def test_bad_input_exits_2(plan, args, text):
 def test_missing_plan_exits_2(tmp_path):
     result = CliRunner().invoke(main, ["upload", str(tmp_path / "nope.plan"), "--connect", "udpout:127.0.0.1:9"])
     assert result.exit_code == 2 and "no such mission file" in result.output
+
+
+@pytest.mark.parametrize("name", ["nope.plan", "n" * 300 + ".plan"])
+def test_fly_names_a_missing_or_unreadable_mission_and_exits_2(tmp_path, name):
+    """`fly` looks its files up before anything starts: a missing one, or one whose name is too long to look
+    up (Path.is_file raised ENAMETOOLONG there), is an error naming it, exit 2."""
+    scenario = Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml"
+    result = CliRunner().invoke(main, ["fly", str(scenario), str(tmp_path / name), "--connect", "udpout:127.0.0.1:9"])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: ") and str(tmp_path / name) in result.output
+    assert "no such mission file" in result.output or "File name too long" in result.output
 
 
 def test_cut_link_exits_3_saying_how_far(vehicle, plan):

@@ -144,6 +144,12 @@ def test_bad_inputs(tmp_path):
         read_log(junk)
     with pytest.raises(LogError, match="no such"):
         read_log(tmp_path / "none.BIN")
+    with pytest.raises(LogError, match="is a directory"):
+        read_log(tmp_path)
+    long_name = tmp_path / ("n" * 300 + ".BIN")  # Path.is_dir raises ENAMETOOLONG on Python 3.11
+    with pytest.raises(LogError, match="File name too long") as info:
+        read_log(long_name)
+    assert str(long_name) in str(info.value)
     mission = read_mission(require_shared(f"{CMAC}/mission_flown.waypoints"))
     with pytest.raises(LogError, match="armed"):
         validate(mission, read_log(require_shared("fixtures/logs/pymavlink__test.BIN")))

@@ -42,9 +42,10 @@ def fly(scenario_path, plan_path, sitl, url, out_dir, timeout_s, speedup, arm_ti
 
     if (sitl is None) == (url is None):
         raise MissionPlannerError("fly: give exactly one of --sitl arduplane|px4 and --connect URL")
+    from mission_planner.export.atomic import check_input_file
+
     for label, path in (("scenario", scenario_path), ("mission", plan_path)):
-        if not Path(path).is_file():
-            raise MissionFileError(f"{path}: no such {label} file")
+        check_input_file(path, what=f"{label} file", error=MissionFileError)  # missing, a folder, too long...
     from mission_planner.export import read_mission
     from mission_planner.scenario import load_scenario
 

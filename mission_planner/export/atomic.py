@@ -273,6 +273,16 @@ def _mib(n: int) -> str:
     return f"{n / (1024 * 1024):.0f} MiB"
 
 
+def stat_or_none(path: str | os.PathLike) -> os.stat_result | None:
+    """os.stat of `path` (symlinks followed), or None where there is nothing the system can look up: missing,
+    a name too long, a component that is not a folder, no permission, an embedded NUL. `Path.exists` and
+    `is_file` raise on some of those (ENAMETOOLONG, on Python 3.11), so a user's path is looked up here."""
+    try:
+        return os.stat(path)
+    except (OSError, ValueError):
+        return None
+
+
 def check_input_file(path: str | os.PathLike, max_bytes: int = MAX_INPUT_BYTES, what: str = "file",
                      error=MissionFileError) -> os.stat_result:
     """The stat of input `path`, a regular file of at most `max_bytes` (symlinks followed): `error` naming

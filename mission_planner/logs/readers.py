@@ -65,7 +65,11 @@ def read_log(path: str | Path) -> FlightLog:
     from mission_planner.export.atomic import MAX_LOG_BYTES, check_input_file
 
     path = Path(path)
-    if path.is_dir():
+    try:
+        folder = path.is_dir()
+    except OSError:  # a name too long to look up (Path.is_dir raises ENAMETOOLONG): check_input_file says so
+        folder = False
+    if folder:
         raise LogError(f"{path}: is a directory, not a log file")
     check_input_file(path, MAX_LOG_BYTES, "log file", LogError)  # no FIFO, device, loop or huge file
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,11 +93,14 @@ def load_signing_key(value: str) -> bytes:
     text = value.strip()
     if re.fullmatch(r"[0-9a-fA-F]{64}", text):
         return bytes.fromhex(text)
-    if re.fullmatch(r"[0-9a-fA-F]+", text) and not Path(text).exists():
+    from mission_planner.export.atomic import stat_or_none
+
+    if re.fullmatch(r"[0-9a-fA-F]+", text) and stat_or_none(text) is None:
         raise MissionPlannerError(f"--signing-key: {len(text)} hex characters; a MAVLink 2 key is 32 bytes, "
                                   "64 hex characters")
     path = Path(text).expanduser()
-    if not path.is_file():
+    st = stat_or_none(path)
+    if st is None or not stat.S_ISREG(st.st_mode):
         raise MissionPlannerError(
             f"--signing-key: neither 64 hex characters nor a readable key file: {value!r}")
     try:
