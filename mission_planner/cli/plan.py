@@ -90,8 +90,8 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               help="Anytime planning: at most this many runs after the first ([planner] restarts, default 20; "
               "0 switches it off).")
 @click.option("--jobs", type=click.IntRange(1, 1024), default=None,
-              help="Threads measuring the swarm, and anytime restarts run side by side (default: every core). "
-                   "The route is the same for any number.")
+              help="Threads measuring the swarm where a pass is large enough to gain from them, and anytime "
+                   "restarts run side by side (default: every core). The route is the same for any number.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a terminal only).")
 def plan(scenario_path, output, algorithm, seed, waypoints, particles, iterations, divisions, params, firmware,
          ending, altitude_frame, report_path, allow_infeasible, paper_collision, repair, no_fly, fence,
