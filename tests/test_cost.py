@@ -693,9 +693,10 @@ def test_hot_kernels_compile_without_reference_counting() -> None:
 
 @pytest.mark.parametrize("zones", [False, True])
 def test_gbest_assembled_in_one_compiled_call_is_the_one_assembled_pass_by_pass(monkeypatch, tmp_path, zones):
-    """gbest_DC's assembly runs as one compiled call where its set-in runs on one thread (`_assemble_kernel`),
-    pass by pass in Python where it is threaded: the same routes, costs, histories and evaluation counts, with
-    threats, terrain, the swarm's and repaired candidates, and (second case) a no-fly polygon across the route."""
+    """gbest_DC's assembly and the pbests' set-in passes run as one compiled call each where their set-in runs on
+    one thread (`_assemble_kernel`, `_set_into_kernel`), pass by pass in Python where it is threaded: the same
+    routes, costs, histories and evaluation counts, with threats, terrain, the swarm's and repaired candidates,
+    and (second case) a no-fly polygon across the route."""
     from pathlib import Path
 
     from mission_planner.optimizers import dcastar_pso, run_optimizer
@@ -711,8 +712,9 @@ def test_gbest_assembled_in_one_compiled_call_is_the_one_assembled_pass_by_pass(
     assert len(sc.zones) == (1 if zones else 0)
     problem = Problem(sc, n_waypoints=12, divisions=5, clearance_m=40.0)
     calls = []
-    real = dcastar_pso._assemble_kernel
-    monkeypatch.setattr(dcastar_pso, "_assemble_kernel", lambda *a: calls.append(1) or real(*a))
+    for name in ("_assemble_kernel", "_set_into_kernel"):
+        real = getattr(dcastar_pso, name)
+        monkeypatch.setattr(dcastar_pso, name, lambda *a, _name=name, _real=real: calls.append(_name) or _real(*a))
     runs = {}
     for path_taken in ("compiled", "python"):
         if path_taken == "python":
@@ -720,7 +722,7 @@ def test_gbest_assembled_in_one_compiled_call_is_the_one_assembled_pass_by_pass(
         calls.clear()
         runs[path_taken] = [run_optimizer("dcastar-pso", problem, seed=s, iterations=20, particles=30, g0=g0)
                             for s, g0 in ((0, 0), (1, 12), (2, 2))]
-        assert bool(calls) == (path_taken == "compiled")
+        assert set(calls) == ({"_assemble_kernel", "_set_into_kernel"} if path_taken == "compiled" else set())
     for a, b in zip(runs["compiled"], runs["python"], strict=True):
         assert np.array_equal(a.route, b.route) and a.cost == b.cost
         assert a.history == b.history and a.evaluations == b.evaluations

@@ -200,6 +200,23 @@ class _Groups:
         out = np.empty((x.shape[0], len(slices)))
         figs = np.empty((2, passes) + mt_base.inside.shape)
         phase_of = _group_of(slices, x.shape[1]) % period  # each waypoint's pass
+        pr = self.problem
+        units = x.shape[0] * x.shape[1] * pr.divisions / period  # a pass's, as `set_in_costs` counts them
+        if not pr.threaded("set_in", units):  # every pass in one compiled call, timed for the next decision
+            t = time.perf_counter()
+            measured = np.zeros(passes)
+            zones = pr.zones
+            _set_into_kernel(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(base, dtype=np.float64),
+                             mt_x.inside, mt_x.under, mt_base.inside, mt_base.under, phase_of.astype(np.int64), period,
+                             len(slices), int(math.ceil(x.shape[1] / g)), np.ascontiguousarray(gp, dtype=np.float64),
+                             SCREEN, pr.start, pr.goal, pr.threats, *pr._tgrid, pr.divisions, pr.fk, pr.clearance_m,
+                             pr.phi_min, pr.phi_max, pr.max_turn_rad, *pr.terrain_args, pr.ground_bounds,
+                             pr.turn_radius_m if len(zones) else 0.0, *zones.args(), pr.direct_m, pr.z_min,
+                             pr.z_cost_top, pr.threat_norm, float(self.tp), float(self.tw), PE, out, figs, measured)
+            for count in measured:  # as `screened_costs` counts each pass
+                self.tracker.evaluations += count / (x.shape[1] + 1)
+            pr.timed("set_in", units * passes, time.perf_counter() - t)
+            return out, figs
         for phase in range(passes):
             mask = np.empty(x.shape[:2], dtype=bool)
             mask[...] = phase_of == phase  # this pass's groups' waypoints, every row
@@ -615,6 +632,68 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
     inside = np.concatenate([m_.inside for _, m_ in parts])
     under = np.concatenate([m_.under for _, m_ in parts])
     return ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
+
+
+@njit(cache=True, nogil=True)
+def _set_into_kernel(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, b, gp, screen, start, goal, threats,
+                     gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap,
+                     rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx,
+                     zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, out, figs,
+                     measured):  # pragma: no cover - compiled
+    """`_set_into_body` with its scratch."""
+    n, nw, _ = x.shape
+    m_max = (n_groups + period - 1) // period
+    _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, b, gp, screen, start, goal, threats,
+                   gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
+                   mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
+                   direct_m, z_min, z_top, threat_norm, tp, tw, pe, out, figs, measured, *threat_scratch(threats),
+                   np.empty(zvx.shape[0] + 2), z.ravel(), np.empty(m_max, dtype=np.int64),
+                   np.empty((n, nw), dtype=np.bool_), np.empty((n, m_max)), np.empty((n, m_max)),
+                   np.zeros(n, dtype=np.int64), np.empty((nw + 2, 3)),
+                   np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
+                   np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
+                   np.zeros(nw + 1, dtype=np.bool_), np.empty((3, 3)))
+
+
+@hot()
+def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, b, gp, screen, start, goal, threats,
+                   gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
+                   mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
+                   direct_m, z_min, z_top, threat_norm, tp, tw, pe, out, figs, measured, stamp, tcx, tcy, tcz, tr2,
+                   tbuf, zbuf, zf, members, mask, to_beat, costs, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h,
+                   f_in, f_un, junction, lazy, xp):  # pragma: no cover - compiled
+    """`_Groups.set_into`'s passes: each pass's groups of x set into `base` row by row (`_set_in_body`, as
+    `Problem.set_in_costs` with junction figures, into figs[0 / 1, phase], zero where not measured), bounded by
+    base's own F_g `gp`; out[r, j] the cost of group j, measured[phase] each pass's junction legs measured."""
+    n, nw, _ = x.shape
+    for phase in range(min(period, n_groups)):
+        n_mem = 0
+        for j in range(phase, n_groups, period):
+            members[n_mem] = j
+            n_mem += 1
+        for r in range(n):
+            for k in range(nw):
+                mask[r, k] = phase_of[k] == phase
+            for mi in range(n_mem):
+                to_beat[r, mi] = gp[r, members[mi]]
+            for s in range(nw + 1):
+                figs[0, phase, r, s] = 0.0
+                figs[1, phase, r, s] = 0.0
+            counts[r] = 0
+        for t in range(stamp.shape[0]):
+            stamp[t] = -1
+        _set_in_body(x, base, mask, x_in, x_un, b_in, b_un, start, goal, members[:n_mem], b, to_beat[:, :n_mem],
+                     screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
+                     max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
+                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs[:, :n_mem],
+                     figs[0, phase], figs[1, phase], counts, stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, w_pts, w_src,
+                     f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp)
+        total = 0
+        for r in range(n):
+            total += counts[r]
+            for mi in range(n_mem):
+                out[r, members[mi]] = costs[r, mi]
+        measured[phase] = total
 
 
 @njit(cache=True, nogil=True)
