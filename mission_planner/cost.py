@@ -78,17 +78,13 @@ class _Split:
         return per is not None and units * per >= PARALLEL_MIN_S
 
     def run(self, kind: str, m: int, units: float, jobs: int, fn) -> None:
-        if jobs <= 1:  # nothing to decide (nor to time)
-            fn(0, m)
-            return
         chunks = _chunks(m, jobs) if self.worth(kind, units) else [(0, m)]
-        t = perf_counter()
-        if len(chunks) == 1:
+        if len(chunks) == 1:  # timed: a threaded call's wall time says little of one thread's
+            t = perf_counter()
             fn(0, m)
+            self.record(kind, units, perf_counter() - t)
         else:  # the kernels release the GIL (nogil): threads over particles
             list(_pool(len(chunks)).map(lambda ab: fn(*ab), chunks))
-        if len(chunks) == 1:  # a threaded call's wall time says little of one thread's
-            self.record(kind, units, perf_counter() - t)
 
     def record(self, kind: str, units: float, seconds: float) -> None:
         """A call of `kind` on one thread took `seconds` for `units` of work."""
@@ -613,8 +609,7 @@ def segment_inside(ax, ay, az, bx, by, bz, tcx, tcy, tcz, tr2, tbuf):  # pragma:
 
 def threat_arrays(threats: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The spheres as `segment_inside` reads them: centres x, y, z and squared radii, contiguous."""
-    t = np.ascontiguousarray(threats, dtype=np.float64).reshape(-1, 4)
-    return t[:, 0].copy(), t[:, 1].copy(), t[:, 2].copy(), t[:, 3] * t[:, 3]
+    return threat_scratch(np.ascontiguousarray(threats, dtype=np.float64).reshape(-1, 4))[1:5]
 
 
 def threat_grid(threats: np.ndarray, max_cells: int = 65536) -> tuple:

@@ -205,16 +205,11 @@ class _Groups:
         if not pr.threaded("set_in", units):  # every pass in one compiled call, timed for the next decision
             t = time.perf_counter()
             measured = np.zeros(passes)
-            zones = pr.zones
             _set_into_kernel(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(base, dtype=np.float64),
                              mt_x.inside, mt_x.under, mt_base.inside, mt_base.under, phase_of.astype(np.int64), period,
                              len(slices), int(math.ceil(x.shape[1] / g)), np.ascontiguousarray(gp, dtype=np.float64),
-                             SCREEN, pr.start, pr.goal, pr.threats, *pr._tgrid, pr.divisions, pr.fk, pr.clearance_m,
-                             pr.phi_min, pr.phi_max, pr.max_turn_rad, *pr.terrain_args, pr.ground_bounds,
-                             pr.turn_radius_m if len(zones) else 0.0, *zones.args(), pr.direct_m, pr.z_min,
-                             pr.z_cost_top, pr.threat_norm, float(self.tp), float(self.tw), PE, out, figs, measured)
-            for count in measured:  # as `screened_costs` counts each pass
-                self.tracker.evaluations += count / (x.shape[1] + 1)
+                             *self._constants(), out, figs, measured)
+            self._count_passes(measured, x.shape[1])
             pr.timed("set_in", units * passes, time.perf_counter() - t)
             return out, figs
         for phase in range(passes):
@@ -291,22 +286,32 @@ class _Groups:
         """`assemble` in one compiled call (`_assemble_kernel`: the same passes, bounds, measurements and
         choices, without ~15 numpy calls a pass between the kernels): where the set-in runs on one thread
         anyway. The route is changed in place; returns it and its metrics."""
-        pr = self.problem
-        n, nw = pool.shape[:2]
+        nw = pool.shape[1]
         out = (np.empty((1, nw + 1)), np.empty((1, nw + 1)), np.empty((1, nw + 1)), np.empty((1, nw + 1)),
                np.empty((1, nw + 1)), np.empty((1, nw)))
         measured = np.zeros(min(period, n_groups))
-        zones = pr.zones
         fresh = np.zeros((0, 0), dtype=np.bool_) if fresh is None else np.ascontiguousarray(fresh, dtype=np.bool_)
         _assemble_kernel(np.ascontiguousarray(pool, dtype=np.float64), inside, under, route, fresh,
-                         group_of.astype(np.int64), period, n_groups, int(math.ceil(nw / g)), SCREEN, pr.start, pr.goal,
-                         pr.threats, *pr._tgrid, pr.divisions, pr.fk, pr.clearance_m, pr.phi_min, pr.phi_max,
-                         pr.max_turn_rad, *pr.terrain_args, pr.ground_bounds, pr.turn_radius_m if len(zones) else 0.0,
-                         *zones.args(), pr.direct_m, pr.z_min, pr.z_cost_top, pr.threat_norm, float(self.tp),
-                         float(self.tw), PE, *out, measured)
-        for count in measured:  # as `screened_costs` counts each pass
-            self.tracker.evaluations += count / (nw + 1)
+                         group_of.astype(np.int64), period, n_groups, int(math.ceil(nw / g)), *self._constants(), *out,
+                         measured)
+        self._count_passes(measured, nw)
         return route, SegmentMetrics(*out)
+
+    def _constants(self) -> tuple:
+        """What the compiled passes (`_set_into_kernel`, `_assemble_kernel`) read of the problem, in their order:
+        SCREEN, S and T, the spheres and their grid, the collision test, the terrain, the zones, F_g's
+        normalisers and the feasibility-first penalties."""
+        pr = self.problem
+        zones = pr.zones
+        return (SCREEN, pr.start, pr.goal, pr.threats, *pr._tgrid, pr.divisions, pr.fk, pr.clearance_m, pr.phi_min,
+                pr.phi_max, pr.max_turn_rad, *pr.terrain_args, pr.ground_bounds,
+                pr.turn_radius_m if len(zones) else 0.0, *zones.args(), pr.direct_m, pr.z_min, pr.z_cost_top,
+                pr.threat_norm, float(self.tp), float(self.tw), PE)
+
+    def _count_passes(self, measured: np.ndarray, nw: int) -> None:
+        """A compiled call's junction legs measured, pass by pass, counted as `screened_costs` counts each pass."""
+        for count in measured:
+            self.tracker.evaluations += count / (nw + 1)
 
 
 def _moved(v, x, pbest, gbest, r1, r2, w, c1, c2, vmax, lower, upper) -> tuple[np.ndarray, np.ndarray]:
