@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from mission_planner.errors import MissionFileError, ScenarioError
+from mission_planner.jit import hot
 
 POLYGON, CIRCLE = 0, 1
 MAX_VERTICES = 1000  # per polygon: far above what an autopilot stores (ArduPilot's fence: ~70–100 points)
@@ -136,7 +137,7 @@ class ZoneArrays:
 
 
 # --- geometry (compiled) --------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@hot()
 def _point_in_ring(x, y, vx, vy):  # pragma: no cover - compiled
     """Even–odd rule."""
     n = vx.shape[0]
@@ -151,7 +152,7 @@ def _point_in_ring(x, y, vx, vy):  # pragma: no cover - compiled
     return inside
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _inside_fraction_polygon(ax, ay, dx, dy, vx, vy, lo, hi, buf):  # pragma: no cover - compiled
     """The part of t ∈ [lo, hi] where a + t·d lies inside the polygon (vx, vy): crossings of the
     segment with every edge split [lo, hi]; each piece is inside or not (its midpoint decides)."""
@@ -173,10 +174,18 @@ def _inside_fraction_polygon(ax, ay, dx, dy, vx, vy, lo, hi, buf):  # pragma: no
         j = i
     buf[k] = hi
     k += 1
-    ts = np.sort(buf[:k])
+    # Sorted in place (insertion: a handful of crossings): a `jit.hot` function may not allocate (np.sort returns a
+    # new array).
+    for q in range(1, k):
+        v = buf[q]
+        p = q - 1
+        while p >= 0 and buf[p] > v:
+            buf[p + 1] = buf[p]
+            p -= 1
+        buf[p + 1] = v
     total = 0.0
     for q in range(k - 1):
-        t0, t1 = ts[q], ts[q + 1]
+        t0, t1 = buf[q], buf[q + 1]
         if t1 > t0:
             tm = 0.5 * (t0 + t1)
             if _point_in_ring(ax + tm * dx, ay + tm * dy, vx, vy):
@@ -184,7 +193,7 @@ def _inside_fraction_polygon(ax, ay, dx, dy, vx, vy, lo, hi, buf):  # pragma: no
     return total
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def _inside_fraction_circle(ax, ay, dx, dy, cx, cy, r, lo, hi):  # pragma: no cover - compiled
     qa = dx * dx + dy * dy
     fx, fy = ax - cx, ay - cy
@@ -201,7 +210,7 @@ def _inside_fraction_circle(ax, ay, dx, dy, cx, cy, r, lo, hi):  # pragma: no co
     return t2 - t1 if t2 > t1 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@hot()
 def segment_penetration(ax, ay, az, bx, by, bz, shape, inclusion, floor, ceiling, circle, bbox, start, vx, vy,
                         buf):  # pragma: no cover - compiled
     """Metres of segment a→b inside the exclusion zones plus outside the inclusion zones (horizontally),

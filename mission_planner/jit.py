@@ -12,15 +12,26 @@ A function compiled by `hot` has no runtime: it may not allocate an array or ret
 is written as a body (`hot`, every array it needs passed in, scratch included) and, where it needs
 scratch, a thin njit wrapper that allocates it and calls the body once. The figures are the same, bit
 for bit (the arithmetic is untouched; tested throughout the suite).
+
+Whatever a `hot` function calls and numba does not inline is `hot` too. numba compiles a callee under the
+flags of the first caller that needs it, for the options the callee leaves unset (`Flags.inherit_if_not_set`
+in numba/core/cpu.py: "nrt", "error_model", "fastmath"), so a plain njit callee gets the runtime or not, and
+one error model or the other, by which caller compiled it first in that cache. A plain callee that
+allocated (airspace's np.sort) failed to compile in a fresh install's first plan, where `_astar_body` came
+first, and compiled where a zone's plain caller had come first (tested: tests/test_cost.py, the hot
+kernels' callees). `hot` sets both, so its functions compile the same whoever calls them.
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-HOT = {"cache": True, "nogil": True, "_nrt": False}  # `hot`'s njit options
+# `hot`'s njit options. The error model is numba's default, set so that it is not inherited (a division by zero
+# raises in the python model; a caller of the numpy model would get inf or NaN instead).
+HOT = {"cache": True, "nogil": True, "_nrt": False, "error_model": "python"}
 
 
 def hot(**options):
-    """njit(cache=True, nogil=True, without NRT) with `options` (e.g. error_model) on top."""
-    return njit(**HOT, **options)
+    """njit(cache=True, nogil=True, without NRT, the python error model) with `options` (e.g.
+    error_model="numpy") in their place."""
+    return njit(**{**HOT, **options})

@@ -691,6 +691,110 @@ def test_hot_kernels_compile_without_reference_counting() -> None:
         assert body.targetoptions.get("_nrt") is False, body.py_func.__name__
 
 
+def _hot_callee_faults(roots) -> tuple[list[str], set[str]]:
+    """Walk what the `hot` functions `roots` call (by name, through inlined helpers, which compile under their
+    caller's flags): each callee numba does not inline that leaves the runtime or the error model to be inherited.
+    Returns (faults, every callee reached)."""
+    import ast
+    import inspect
+    import textwrap
+    import types
+
+    from numba.core.registry import CPUDispatcher
+
+    faults, seen, todo = [], set(), list(roots)
+    while todo:
+        fn = todo.pop()
+        g = {**fn.py_func.__globals__, **inspect.getclosurevars(fn.py_func).nonlocals}
+        for node in ast.walk(ast.parse(textwrap.dedent(inspect.getsource(fn.py_func)))):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            target = g.get(f.id) if isinstance(f, ast.Name) else None
+            if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name):
+                mod = g.get(f.value.id)
+                target = getattr(mod, f.attr, None) if isinstance(mod, types.ModuleType) else None
+            if not isinstance(target, CPUDispatcher):
+                continue
+            name = f"{target.py_func.__module__}.{target.py_func.__name__}"
+            if name in seen:
+                continue
+            seen.add(name)
+            opts = target.targetoptions
+            if opts.get("inline") != "always" and (opts.get("_nrt") is not False or "error_model" not in opts):
+                faults.append(f"{fn.py_func.__name__} -> {name}")
+            todo.append(target)
+    return faults, seen
+
+
+def test_what_a_hot_kernel_calls_compiles_the_same_whoever_calls_it_first() -> None:
+    """numba compiles a callee under its first caller's flags where the callee leaves them unset (the runtime, the
+    error model): a plain njit callee of a `hot` body compiled without the runtime when that body came first, and
+    there one that allocated (airspace's np.sort) failed to compile — a fresh install's first plan failed in
+    `_astar_body`. Every callee of every `hot` function in the package that numba does not inline sets both (is
+    `hot`); the walk finds the zone geometry the kernels call, and flags a plain callee planted under a hot one."""
+    import importlib
+    import pkgutil
+    from pathlib import Path
+
+    from numba import njit
+    from numba.core.registry import CPUDispatcher
+
+    import mission_planner
+    from mission_planner.jit import hot
+
+    roots = []
+    for info in pkgutil.walk_packages(mission_planner.__path__, "mission_planner."):
+        spec = importlib.util.find_spec(info.name)
+        if spec.origin and spec.origin.endswith(".py") and "@hot(" in Path(spec.origin).read_text():
+            module = importlib.import_module(info.name)
+            roots += [v for v in vars(module).values()
+                      if isinstance(v, CPUDispatcher) and v.targetoptions.get("_nrt") is False]
+    assert len(roots) >= 12
+    faults, seen = _hot_callee_faults(roots)
+    assert faults == []
+    assert {"mission_planner.airspace.segment_penetration", "mission_planner.airspace._inside_fraction_polygon",
+            "mission_planner.cost._set_in_body", "mission_planner.cost.leg_inside"} <= seen
+
+    @njit(cache=False)
+    def plain(a):
+        return np.sort(a)
+
+    @hot(cache=False)
+    def caller(a):
+        return plain(a)[0]
+
+    planted = _hot_callee_faults([caller])[0]
+    assert len(planted) == 1 and planted[0].startswith("caller -> ") and planted[0].endswith(".plain")
+
+
+def test_a_fresh_install_compiles_the_a_star_scan_first(tmp_path) -> None:
+    """The failure the rule above prevents, for real: in a process with an empty numba cache, the A* layer scan is
+    the first kernel compiled (as in a fresh install's first plan, whose scenario has no zone) and it compiles
+    and scans."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scenario = Path(__file__).resolve().parents[1] / "examples" / "jacksboro.toml"
+    code = (
+        "import numpy as np\n"
+        "from pathlib import Path\n"
+        "from mission_planner.cost import Problem\n"
+        "from mission_planner.optimizers.dcastar_pso import astar_route\n"
+        "from mission_planner.scenario import load_scenario\n"
+        f"p = Problem(load_scenario(Path({str(scenario)!r})), 6, 4)\n"
+        "swarm = p.initial_swarm(8, np.random.default_rng(0))\n"
+        "route = astar_route(p, swarm)\n"
+        "print(route.shape, bool(np.isfinite(route).all()))\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip() == "(6, 3) True"
+    assert any((tmp_path / "numba").rglob("*astar_body*.nbc"))  # compiled here, not loaded
+
+
 @pytest.mark.parametrize("zones", [False, True])
 def test_gbest_assembled_in_one_compiled_call_is_the_one_assembled_pass_by_pass(monkeypatch, tmp_path, zones):
     """gbest_DC's assembly and the pbests' set-in passes run as one compiled call each where their set-in runs on
