@@ -146,8 +146,9 @@ def _then_cached_kernels_without_registries(exec_module, caching) -> None:
     `numba/core/compiler.py`). Rebuilding a cached kernel (`CompileResult._rebuild`: unserialise the
     library, `get_executable`, its `reload_init`s) needs only NRT initialised (`rtsys.initialize`, the first
     line of `load_additional_registries`). So once `numba.core.caching` has run, the command line's
-    `Cache.load_overload` initialises NRT and loads; a kernel not in the cache compiles as before. Where
-    numba's `Cache` is not shaped so (another numba), it is left as it is."""
+    `Cache.load_overload` initialises NRT and loads; a kernel not in the cache compiles as before, and the first
+    such miss says so on a terminal (`_say_compiling`). Where numba's `Cache` is not shaped so (another numba),
+    it is left as it is."""
     exec_module(caching)
     cache = getattr(caching, "Cache", None)
     if cache is None or not all(hasattr(cache, a) for a in ("load_overload", "_load_overload",
@@ -157,11 +158,35 @@ def _then_cached_kernels_without_registries(exec_module, caching) -> None:
 
     def load_overload(self, sig, target_context):
         rtsys.initialize(target_context)  # what loading needs of `target_context.refresh()`
+        loaded = None  # stays None where the `with` swallows an I/O error: the kernel compiles (numba's fallback)
         with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
-        # None where the `with` swallowed an I/O error: the kernel compiles (numba's own fallback)
+            loaded = self._load_overload(sig, target_context)
+        if loaded is None:
+            _say_compiling()
+        return loaded
 
     cache.load_overload = load_overload
+
+
+COMPILING_NOTE = ("note: compiling the planner's kernels for this machine: once after an install or an upgrade, "
+                  "a minute or two; later runs load them from numba's cache")
+_compiling_said = False
+
+
+def _say_compiling() -> None:
+    """A kernel is not in numba's cache and compiles now (a fresh install's first plan: ~80 s of silence on a 2-core
+    VM otherwise): said once, on stderr when it is a terminal (as the progress bars; a pipe's reader gets the
+    command's own lines only)."""
+    global _compiling_said
+    if _compiling_said:
+        return
+    _compiling_said = True
+    try:
+        if sys.stderr.isatty():
+            sys.stderr.write(COMPILING_NOTE + "\n")
+            sys.stderr.flush()
+    except Exception:  # a closed stream: nothing to tell
+        pass
 
 
 def _command_done() -> None:

@@ -175,6 +175,59 @@ def test_the_command_line_skips_numbas_blas_probe_and_keeps_scipy_and_np_dot(tmp
     assert tail == ["linalg loaded: False", "probe: False", "dot: 3.0"], r.stdout + r.stderr
 
 
+def _kernels_on_the_command_line(module_dir, cache_dir, tty: bool) -> tuple[str, str]:
+    """`mission-planner --help` through `__main__.run` in a fresh Python (which installs its numba hooks), then two
+    cached kernels of `module_dir`/kern_mod.py called, with NUMBA_CACHE_DIR `cache_dir` and stderr a terminal
+    (`tty`) or a pipe: (stdout, stderr)."""
+    import pty
+
+    from mission_planner.__main__ import COMPILING_NOTE
+
+    assert COMPILING_NOTE.startswith("note: compiling")
+    code = ("import sys\nfrom mission_planner.__main__ import run\nsys.argv = ['mission-planner', '--help']\n"
+            "try:\n    run()\nexcept SystemExit as exc:\n    assert exc.code in (0, None), exc.code\n"
+            f"sys.path.insert(0, {str(module_dir)!r})\nimport kern_mod\n"
+            "print('kernels:', kern_mod.f(1), kern_mod.g(2))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(cache_dir)}
+    if not tty:
+        r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout, r.stderr
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, stderr=slave, env=env)
+    os.close(slave)
+    err = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # EIO: the child has closed the terminal
+            break
+        if not chunk:
+            break
+        err += chunk
+    out = p.communicate(timeout=300)[0]
+    os.close(master)
+    assert p.returncode == 0, out + err
+    return out.decode(), err.decode().replace("\r\n", "\n")
+
+
+def test_a_kernel_compiled_on_the_command_line_says_so_once_on_a_terminal(tmp_path) -> None:
+    """A fresh install's first plan compiles its kernels (~80 s on the 2-core VM) before any line of its own: the
+    command line says so on a terminal, once however many kernels compile (`__main__._say_compiling`), not when
+    they load from numba's cache, and not to a pipe (a script reads the command's own lines only)."""
+    from mission_planner.__main__ import COMPILING_NOTE
+
+    (tmp_path / "kern_mod.py").write_text("from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n"
+                                          "    return x + 1\n\n\n@njit(cache=True)\ndef g(x):\n    return x * 2\n")
+    cache = tmp_path / "numba"
+    out, err = _kernels_on_the_command_line(tmp_path, cache, tty=True)  # compiles both
+    assert "kernels: 2 4" in out and err.count(COMPILING_NOTE) == 1, err
+    out, err = _kernels_on_the_command_line(tmp_path, cache, tty=True)  # loads both
+    assert "kernels: 2 4" in out and COMPILING_NOTE not in err, err
+    out, err = _kernels_on_the_command_line(tmp_path, tmp_path / "numba2", tty=False)  # compiles, to a pipe
+    assert "kernels: 2 4" in out and COMPILING_NOTE not in err, err
+
+
 def test_the_command_line_loads_cached_kernels_without_numbas_registries_and_still_compiles(tmp_path) -> None:
     """numba refreshes its target context (importing every lowering registry) before loading a cached
     kernel, which only compiling needs; the command line loads cached kernels with NRT initialised only
