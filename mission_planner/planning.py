@@ -409,14 +409,53 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
 
     With `jobs` ≥ 2 the first run measures its swarm on that many threads; the restarts, if any, then run
     side by side, one per process (`_parallel_restarts`), and are taken in seed order: the route chosen is the
-    one a single core would choose (the first flyable run), found sooner."""
-    import time as _time
+    one a single core would choose (the first flyable run), found sooner.
 
+    The time limit is planning time: seconds numba spends compiling the kernels meanwhile (a fresh install's
+    first plan: ~80 s on a 2-core VM) are not counted (`_PlanningClock`), and the report says how many there were
+    ("anytime" "compile_s")."""
+    with _PlanningClock() as clock:
+        return _anytime(scenario, clock, time_limit_s, restarts, progress, kwargs)
+
+
+class _PlanningClock:
+    """Wall seconds since it was entered less the seconds numba spent compiling meanwhile: numba broadcasts a
+    "numba:compile" event around every compile (`Dispatcher.compile`, numba/core/dispatcher.py), and its
+    `TimingListener` (numba/core/event.py) sums them, a compile inside a compile once. A kernel loaded from the
+    cache is no compile."""
+
+    def __enter__(self):
+        import time
+
+        from numba.core import event
+
+        self._listener = event.TimingListener()
+        event.register("numba:compile", self._listener)
+        self._t0 = time.monotonic()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+
+    def compiling(self) -> float:
+        """Seconds spent compiling so far."""
+        return self._listener.duration if self._listener.done else 0.0
+
+    def now(self) -> float:
+        """Seconds of planning so far."""
+        import time
+
+        return time.monotonic() - self._t0 - self.compiling()
+
+
+def _anytime(scenario, clock: _PlanningClock, time_limit_s, restarts, progress, kwargs: dict) -> PlanResult:
+    """`plan_anytime`'s runs, timed by `clock`."""
     pl = scenario.planner
     limit = pl.time_limit_s if time_limit_s is None else time_limit_s
     most = pl.restarts if restarts is None else restarts
     jobs = int(kwargs.get("jobs") or 1)
-    t0 = _time.monotonic()
     runs: list[dict] = []
     best, chosen = None, 0  # the first run with the fewest violations (a flyable one has none), its number
 
@@ -435,17 +474,16 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
         if best is None or runs[-1]["violations"] < runs[chosen - 1]["violations"]:
             best, chosen = planned, k + 1
 
-    t = _time.monotonic()
+    t = clock.now()
     planned = plan_route(run_of(0), **kwargs)
-    first_s = _time.monotonic() - t
-    record(0, planned, first_s)
+    record(0, planned, clock.now() - t)
 
     def expected(k: int) -> float:
         """Run k's expected time: the fastest seconds per iteration measured so far times its iterations. The
-        first run alone may include compiling the kernels (a cold cache: ~25 s), so while only it is measured
-        and half the limit is left, a restart is expected to take at most a quarter of the limit."""
+        first run alone carries the process's first calls (loading the cached kernels, ~0.5 s), so while only it
+        is measured and half the limit is left, a restart is expected to take at most a quarter of the limit."""
         seconds = min(r["seconds"] / max(r["iterations"], 1) for r in runs) * iterations_of(k)
-        if len(runs) == 1 and _time.monotonic() - t0 <= 0.5 * limit:
+        if len(runs) == 1 and clock.now() <= 0.5 * limit:
             seconds = min(seconds, 0.25 * limit)
         return seconds
 
@@ -455,7 +493,7 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
             parallel = min(jobs, most)
 
             def fits(k: int) -> bool:  # run k's expected time fits in what is left
-                return _time.monotonic() - t0 + expected(k) <= limit
+                return clock.now() + expected(k) <= limit
 
             for k, planned, seconds in _parallel_restarts(run_of, kwargs, most, parallel, fits, progress):
                 record(k, planned, seconds)
@@ -463,26 +501,30 @@ def plan_anytime(scenario, *, time_limit_s: float | None = None, restarts: int |
                     break
         else:
             k = 1
-            while k <= most and _time.monotonic() - t0 + expected(k) <= limit:
+            while k <= most and clock.now() + expected(k) <= limit:
                 run = run_of(k)
                 if progress is not None:
                     progress(k, run.planner.seed, run.planner.iterations)
-                t = _time.monotonic()
+                t = clock.now()
                 planned = plan_route(run, **kwargs)
-                record(k, planned, _time.monotonic() - t)
+                record(k, planned, clock.now() - t)
                 if planned.feasible:
                     break
                 k += 1
-    total = round(_time.monotonic() - t0, 2)
+    total = round(clock.now(), 2)
+    compiled = round(clock.compiling(), 2)
     stopped = ("a flyable route" if best.feasible else
                f"{len(runs)} runs, the most allowed" if len(runs) > most else f"the time limit ({limit:g} s)")
     best.report["anytime"] = {"runs": runs, "time_limit_s": limit, "restarts": most, "seconds": total,
-                              "stopped_by": stopped, "chosen_run": chosen, "parallel_restarts": parallel}
+                              "compile_s": compiled, "stopped_by": stopped, "chosen_run": chosen,
+                              "parallel_restarts": parallel}
     if len(runs) > 1:
         side = f", restarts {parallel} at a time" if parallel else ""
         best.notes.append(
             f"anytime planning: {len(runs)} runs in {total:g} s (seeds {', '.join(str(r['seed']) for r in runs)}; "
-            f"iterations up to {runs[-1]['iterations']}{side}); stopped by {stopped}"
+            f"iterations up to {runs[-1]['iterations']}{side}"
+            + (f"; {compiled:g} s more compiling the kernels, not counted" if compiled >= 0.5 else "")
+            + f"); stopped by {stopped}"
             + ("" if best.feasible else "; none flyable, the run with the fewest violations is reported"))
     return best
 

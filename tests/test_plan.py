@@ -242,6 +242,37 @@ def test_anytime_planning_runs_again_until_a_route_is_flyable_and_says_so(tmp_pa
     assert [r["seed"] for r in json.loads(report.read_text())["anytime"]["runs"]] == [9]
 
 
+def test_anytime_planning_does_not_count_compiling_against_its_time_limit(tmp_path, monkeypatch):
+    """A fresh install's first plan compiles the kernels inside its first run (~80 s on the 2-core VM), longer than
+    the 60 s limit: it used to stop there, unflyable, where a second plan restarted to a flyable route. The first
+    run here broadcasts a numba compile of 6.5 s (numba's own event, as `Dispatcher.compile` does) and the limit is
+    6 s: the restarts still run, to the flyable third run of the test above, and the report says what compiling
+    took, apart."""
+    import time
+
+    from numba.core import event
+
+    from mission_planner import planning
+
+    real, calls = planning.plan_route, []
+
+    def compiling_first(*args, **kwargs):
+        if not calls:
+            with event.trigger_event("numba:compile", data={"dispatcher": None, "args": (), "return_type": None}):
+                time.sleep(6.5)
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planning, "plan_route", compiling_first)
+    res, out, report = _plan(tmp_path, "--iterations", "8", "--particles", "16", "--seed", "9", "--jobs", "1",
+                             "--time-limit", "6")
+    assert res.exit_code == 0, res.output
+    anytime = json.loads(report.read_text())["anytime"]
+    assert [(r["seed"], r["flyable"]) for r in anytime["runs"]] == [(9, False), (7928, False), (15847, True)]
+    assert anytime["compile_s"] >= 6.5 and anytime["runs"][0]["seconds"] < 6.0 and anytime["seconds"] < 6.0
+    assert "s more compiling the kernels, not counted" in res.output
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--algorithm", "nope"], "nope"),
     (["--param", "bogus=1"], "bogus"),

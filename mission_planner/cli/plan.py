@@ -85,7 +85,8 @@ def _parse_params(values: tuple[str, ...]) -> dict:
               "predicted track ends the takeoff there (default: from the autopilot's parameters).")
 @click.option("--time-limit", "time_limit_s", type=FiniteRange(min=0.0, max=86400.0), default=None,
               help="Anytime planning ([planner] time_limit_s, default 60): while no run has found a flyable "
-              "route, run again with the next seed and a larger budget within this many seconds. 0: one run.")
+              "route, run again with the next seed and a larger budget within this many seconds of planning (a "
+              "fresh install's compiling of the kernels not counted). 0: one run.")
 @click.option("--restarts", type=click.IntRange(0, 10000), default=None,
               help="Anytime planning: at most this many runs after the first ([planner] restarts, default 20; "
               "0 switches it off).")
