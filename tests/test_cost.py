@@ -768,6 +768,22 @@ def test_what_a_hot_kernel_calls_compiles_the_same_whoever_calls_it_first() -> N
     assert len(planted) == 1 and planted[0].startswith("caller -> ") and planted[0].endswith(".plain")
 
 
+def test_the_compiled_passes_hand_the_set_in_the_array_types_set_in_costs_does() -> None:
+    """`_set_in_body` compiles once per array types: the compiled passes' bars and costs are C-contiguous (n, n_mem)
+    views of flat scratch (`dcastar_pso._pass_views`), the types `Problem.set_in_costs` passes, not column slices of
+    an (n, m_max) array ('A' layout: a second compile of the largest kernel, ~15 s of a cold cache)."""
+    import numba
+
+    from mission_planner.optimizers.dcastar_pso import _pass_views
+
+    n, m_max, n_mem = 7, 5, 3
+    beat, costs = _pass_views(np.arange(n * m_max, dtype=np.float64), np.zeros(n * m_max), n, n_mem)
+    assert beat.shape == costs.shape == (n, n_mem) and np.array_equal(beat.ravel(), np.arange(n * n_mem))
+    want = numba.typeof(np.empty((n, n_mem)))  # set_in_costs's to_beat and costs (C-contiguous, made so there)
+    assert numba.typeof(beat) == numba.typeof(costs) == want
+    assert numba.typeof(np.empty((n, m_max))[:, :n_mem]) != want  # what the slices were
+
+
 def test_a_fresh_install_compiles_the_a_star_scan_first(tmp_path) -> None:
     """The failure the rule above prevents, for real: in a process with an empty numba cache, the A* layer scan is
     the first kernel compiled (as in a fresh install's first plan, whose scenario has no zone) and it compiles

@@ -639,6 +639,14 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
     return ctx.assemble(pool, inside, under, tr.best_route, slices, g, fresh)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _pass_views(beat_buf, cost_buf, n, n_mem):  # pragma: no cover - compiled
+    """A pass's bars and costs, (n, n_mem) C-contiguous views of the flat scratch: `_set_in_body` then gets the
+    same array types from the compiled passes as from `Problem.set_in_costs` and compiles once, not twice (a
+    column slice of an (n, m_max) array is 'A'-layout; ~15 s of a cold cache's ~75 s)."""
+    return beat_buf[:n * n_mem].reshape((n, n_mem)), cost_buf[:n * n_mem].reshape((n, n_mem))
+
+
 @njit(cache=True, nogil=True)
 def _set_into_kernel(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, b, gp, screen, start, goal, threats,
                      gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap,
@@ -653,7 +661,7 @@ def _set_into_kernel(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups
                    mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
                    direct_m, z_min, z_top, threat_norm, tp, tw, pe, out, figs, measured, *threat_scratch(threats),
                    np.empty(zvx.shape[0] + 2), z.ravel(), np.empty(m_max, dtype=np.int64),
-                   np.empty((n, nw), dtype=np.bool_), np.empty((n, m_max)), np.empty((n, m_max)),
+                   np.empty((n, nw), dtype=np.bool_), np.empty(n * m_max), np.empty(n * m_max),
                    np.zeros(n, dtype=np.int64), np.empty((nw + 2, 3)),
                    np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
                    np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
@@ -665,7 +673,7 @@ def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, 
                    gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
                    mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
                    direct_m, z_min, z_top, threat_norm, tp, tw, pe, out, figs, measured, stamp, tcx, tcy, tcz, tr2,
-                   tbuf, zbuf, zf, members, mask, to_beat, costs, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h,
+                   tbuf, zbuf, zf, members, mask, beat_buf, cost_buf, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h,
                    f_in, f_un, junction, lazy, xp):  # pragma: no cover - compiled
     """`_Groups.set_into`'s passes: each pass's groups of x set into `base` row by row (`_set_in_body`, as
     `Problem.set_in_costs` with junction figures, into figs[0 / 1, phase], zero where not measured), bounded by
@@ -676,6 +684,7 @@ def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, 
         for j in range(phase, n_groups, period):
             members[n_mem] = j
             n_mem += 1
+        to_beat, costs = _pass_views(beat_buf, cost_buf, n, n_mem)
         for r in range(n):
             for k in range(nw):
                 mask[r, k] = phase_of[k] == phase
@@ -687,10 +696,10 @@ def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, 
             counts[r] = 0
         for t in range(stamp.shape[0]):
             stamp[t] = -1
-        _set_in_body(x, base, mask, x_in, x_un, b_in, b_un, start, goal, members[:n_mem], b, to_beat[:, :n_mem],
+        _set_in_body(x, base, mask, x_in, x_un, b_in, b_un, start, goal, members[:n_mem], b, to_beat,
                      screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
                      max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
-                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs[:, :n_mem],
+                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs,
                      figs[0, phase], figs[1, phase], counts, stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, w_pts, w_src,
                      f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp)
         total = 0
@@ -716,7 +725,7 @@ def _assemble_kernel(pool, inside, under, route, fresh, group_of, period, n_grou
                    direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn, measured,
                    *threat_scratch(threats), np.empty(zvx.shape[0] + 2), z.ravel(), np.empty((1, nw + 2, 3)),
                    np.empty((1, nw, 3)), np.empty((1, n_groups)), np.empty(m_max, dtype=np.int64),
-                   np.empty((n, nw), dtype=np.bool_), np.empty((n, m_max)), np.empty((n, m_max)),
+                   np.empty((n, nw), dtype=np.bool_), np.empty(n * m_max), np.empty(n * m_max),
                    np.empty((n, nw + 1)), np.zeros(n, dtype=np.int64), np.empty((nw + 2, 3)),
                    np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
                    np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
@@ -729,7 +738,7 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                    gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap,
                    mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox, zstart, zvx, zvy,
                    direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn, measured,
-                   stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, pts_r, base, own, members, mask, to_beat, costs,
+                   stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, pts_r, base, own, members, mask, beat_buf, cost_buf,
                    j_scratch, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp,
                    no_known, no_figs):  # pragma: no cover - compiled
     """`_Groups.assemble`, pass by pass: the route's metrics and its own F_g (`_segment_body` and zones as
@@ -772,6 +781,7 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
         for j in range(phase, n_groups, period):
             members[n_mem] = j
             n_mem += 1
+        to_beat, costs = _pass_views(beat_buf, cost_buf, n, n_mem)
         for r in range(n):
             for k in range(nw):
                 in_pass = group_of[k] % period == phase
@@ -782,10 +792,10 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
             counts[r] = 0
         for t in range(stamp.shape[0]):
             stamp[t] = -1
-        _set_in_body(pool, base, mask, inside, under, r_in, r_un, start, goal, members[:n_mem], b, to_beat[:, :n_mem],
+        _set_in_body(pool, base, mask, inside, under, r_in, r_un, start, goal, members[:n_mem], b, to_beat,
                      screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
                      max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
-                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs[:, :n_mem],
+                     zbbox, zstart, zvx, zvy, direct_m, z_min, z_top, threat_norm, tp, tw, pe, costs,
                      j_scratch, j_scratch, counts, stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, w_pts, w_src, f_len,
                      f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp)
         total = 0
