@@ -139,7 +139,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "stall_iterations": Key((int,), 20, "a run stops once its best route is feasible and its F has improved by "
                                 "less than 0.1 % over this many iterations (0: every iteration is run)", 0, 1000000),
         "time_limit_s": Key(NUM, 60.0, "anytime planning: while no run has found a flyable route, run again "
-                            "(next seed, a larger budget) within this many seconds; 0: one run", 0, 86400),
+                            "(next seed, a larger budget) within this many seconds of planning (a fresh install's "
+                            "compiling of the kernels not counted); 0: one run", 0, 86400),
         "altitude_weight": Key(NUM, 0.25, "weight of J_altitude in the cost F that `plan` minimises (the paper's "
                                "F: 1): below 1 a route is shorter rather than lower above sea level — round "
                                "a ridge through a valley pays in length; the height above the ground hardly "
