@@ -31,10 +31,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from mission_planner.errors import MissionFileError, ScenarioError
-from mission_planner.jit import hot
+from mission_planner.jit import hot, njit
 
 POLYGON, CIRCLE = 0, 1
 MAX_VERTICES = 1000  # per polygon: far above what an autopilot stores (ArduPilot's fence: ~70–100 points)

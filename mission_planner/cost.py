@@ -15,11 +15,10 @@ from time import perf_counter
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from mission_planner.airspace import ZoneArrays, leg_penetration, swarm_penetration
 from mission_planner.geometry import sphere_interval, sphere_length
-from mission_planner.jit import hot
+from mission_planner.jit import hot, njit
 from mission_planner.raster import cell_pixel, map_cell, map_cell_bounds
 
 PE = 3.5  # penalty constant Pe of (13)–(17); optimizers rank an infeasible route as F + Pe (base.rank)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from mission_planner.jit import njit
 
 
 @njit(cache=True, nogil=True, inline="always")

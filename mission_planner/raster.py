@@ -5,7 +5,8 @@ bilinear ground there. The arguments are `Terrain.kernel_args`."""
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from mission_planner.jit import njit
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -57,8 +57,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from mission_planner.jit import njit
 from mission_planner.raster import ground_at
 
 G = 9.80665

@@ -53,8 +53,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from mission_planner.jit import njit
 from mission_planner.tracking import (
     DT_S,
     HELD_RATE_SHARE,

@@ -768,6 +768,61 @@ def test_what_a_hot_kernel_calls_compiles_the_same_whoever_calls_it_first() -> N
     assert len(planted) == 1 and planted[0].startswith("caller -> ") and planted[0].endswith(".plain")
 
 
+def _cached_call_after_an_edit(tmp_path, stamped: bool) -> tuple[str, str]:
+    """A package of two files, `helpers.py` (an inlined helper, x + 1) and `kern.py` (a cached kernel calling it),
+    called in a fresh Python, then again after an edit of helpers.py alone (x + 100), with one numba cache; with
+    `stamped` the package's functions are cached under `jit.package_locators`. The two printed results."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    pkg = tmp_path / ("stamped" if stamped else "plain") / "pkgx"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    helper = "from numba import njit\n\n\n@njit(cache=True, inline='always')\ndef bump(x):\n    return x + {}\n"
+    (pkg / "helpers.py").write_text(helper.format(1))
+    (pkg / "kern.py").write_text("from numba import njit\n\nfrom pkgx.helpers import bump\n\n\n"
+                                 "@njit(cache=True)\ndef f(x):\n    return bump(x)\n")
+    code = ("import sys\nfrom pathlib import Path\n"
+            f"sys.path.insert(0, {str(pkg.parent)!r})\n"
+            "from mission_planner import jit\n"
+            + (f"jit._numba_name('CacheImpl')._locator_classes[:0] = jit.package_locators(Path({str(pkg)!r}))\n"
+               if stamped else "")
+            + "import pkgx.kern\nprint(pkgx.kern.f(1))\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(pkg.parent / "cache")}
+    out = []
+    for bump in (1, 100):
+        if bump != 1:
+            time.sleep(0.01)
+            (pkg / "helpers.py").write_text(helper.format(bump))
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out.append(r.stdout.strip())
+    return out[0], out[1]
+
+
+def test_a_cached_kernel_is_compiled_again_when_a_file_it_inlines_changes(tmp_path) -> None:
+    """numba keys a function's cache by its own file only: a kernel that inlines a helper of another file keeps
+    the old helper's code after that file changes (the stale pair below, the hazard of a `git pull` into the
+    editable install, seen on the A* scan after an edit of `cost.leg_under`). Under the package's locators
+    (`jit.package_locators`: the digest of every compiled source file in the stamp) it compiles again; and
+    every cached function of mission_planner is under them."""
+    from numba.core.registry import CPUDispatcher
+
+    from mission_planner import airspace, cost, geometry, raster, tracking, tracking_px4
+    from mission_planner.optimizers import dcastar_pso
+    from mission_planner.terrain import grid
+
+    assert _cached_call_after_an_edit(tmp_path, stamped=False) == ("2", "2")  # numba alone: stale
+    assert _cached_call_after_an_edit(tmp_path, stamped=True) == ("2", "101")
+    cached = [v for m in (airspace, cost, geometry, raster, tracking, tracking_px4, dcastar_pso, grid)
+              for v in vars(m).values() if isinstance(v, CPUDispatcher) and type(v._cache).__name__ != "NullCache"]
+    assert len(cached) > 40
+    assert {type(d._cache._impl.locator).__name__ for d in cached} <= {
+        "PackageUserProvidedCacheLocator", "PackageInTreeCacheLocator", "PackageUserWideCacheLocator"}
+
+
 def test_the_compiled_passes_hand_the_set_in_the_array_types_set_in_costs_does() -> None:
     """`_set_in_body` compiles once per array types: the compiled passes' bars and costs are C-contiguous (n, n_mem)
     views of flat scratch (`dcastar_pso._pass_views`), the types `Problem.set_in_costs` passes, not column slices of

@@ -50,7 +50,6 @@ import math
 import time
 
 import numpy as np
-from numba import njit
 
 from mission_planner.airspace import leg_penetration, segment_penetration
 from mission_planner.cost import (
@@ -66,7 +65,7 @@ from mission_planner.cost import (
     threat_arrays,
     threat_scratch,
 )
-from mission_planner.jit import hot
+from mission_planner.jit import hot, njit
 from mission_planner.optimizers.base import INFEASIBLE_RANK, OptimizerResult, Tracker, rank
 from mission_planner.optimizers.params import check_params
 

@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from mission_planner.errors import DemError
+from mission_planner.jit import njit
 from mission_planner.raster import ground_at, locate  # noqa: F401 - re-exported
 from mission_planner.terrain.dem import Dem
 from mission_planner.terrain.frame import LocalFrame
