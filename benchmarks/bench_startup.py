@@ -1,6 +1,6 @@
 """Process start to result of the short commands: `--help`, `dem info`, and the README's main job.
 
-    python benchmarks/bench_startup.py [--repeats 5] [--root CHECKOUT] [--save-baseline]
+    python benchmarks/bench_startup.py [--repeats 5] [--root CHECKOUT] [--save-baseline] [--cold]
 
 Each command runs in a fresh process (`python -m mission_planner ...`, as the `mission-planner` script
 does), `repeats` times, after one unmeasured run that fills numba's on-disk cache; the best and the
@@ -10,14 +10,18 @@ median wall time are printed beside the issue's targets ("Speed": `--help` and `
 and the cached machine code loaded), loading the scenario, the planner, the proof. The best times are
 also checked against `benchmarks/baseline.json` (`guard.py`). The package's bytecode is compiled first, as an
 installed package's is. `--root` times another checkout of the
-project (an earlier commit, `git worktree add`) the same way, for a side-by-side comparison.
+project (an earlier commit, `git worktree add`) the same way, for a side-by-side comparison. `--cold` also runs
+the plan once with an empty numba cache, as a fresh install's first plan (~1 min on the 2-core VM): its wall
+time, exit status and the seconds it spent compiling (the report's anytime `compile_s`; no target).
 """
 
 from __future__ import annotations
 
 import argparse
 import compileall
+import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -66,6 +70,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--root", type=Path, default=ROOT, help="the checkout to time (default: this one)")
     ap.add_argument("--save-baseline", action="store_true", help="store these figures as the guard's baseline")
+    ap.add_argument("--cold", action="store_true", help="also time the plan with an empty numba cache")
     args = ap.parse_args()
     import guard
 
@@ -93,8 +98,33 @@ def main() -> None:
               + ", ".join(f"{k} {v:.2f}" for k, v in sorted(imports.items(), key=lambda kv: -kv[1])))
         print("(boto3 and scipy.linalg are absent where the command line skips them, see __main__.py)")
         profile_plan(plan)
+        if args.cold:
+            cold_plan(Path(tmp))
     for line in guards:
         print(line)
+
+
+def cold_plan(tmp: Path) -> None:
+    """The README's main job with an empty numba cache (every kernel compiled): wall time, exit status and the
+    report's compile seconds (a checkout from before the report had them prints n/a)."""
+    report = tmp / "cold.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(tmp / "numba-cold")}
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "mission_planner", "plan", "examples/jacksboro.toml", "-o",
+                        str(tmp / "cold.plan"), "--no-progress", "--report", str(report)], cwd=ROOT, env=env,
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    compiled = json.loads(report.read_text()).get("anytime", {}).get("compile_s") if report.exists() else None
+    print(f"\ncold cache: plan examples/jacksboro.toml {wall:.1f} s, exit {r.returncode}, compiling "
+          + (f"{compiled:.1f} s" if compiled is not None else "n/a")
+          + (f"\n  crashed: {_error_line(r.stderr)}" if "Traceback" in r.stderr else ""))
+
+
+def _error_line(stderr: str) -> str:
+    """The exception's own line of a traceback (numba's colours removed)."""
+    lines = [re.sub(r"\x1b\[[0-9;]*m", "", line).strip() for line in stderr.splitlines()]
+    errors = [line for line in lines if re.match(r"^[\w.]+(Error|Exception):", line)]
+    return (errors or [line for line in lines if line] or ["?"])[0][:200]
 
 
 def profile_plan(plan: list[str]) -> None:
