@@ -825,14 +825,18 @@ def test_a_cached_kernel_is_compiled_again_when_a_file_it_inlines_changes(tmp_pa
 
 def test_the_compiled_passes_hand_the_set_in_the_array_types_set_in_costs_does() -> None:
     """`_set_in_body` compiles once per array types: the compiled passes' bars and costs are C-contiguous (n, n_mem)
-    views of flat scratch (`dcastar_pso._pass_views`), the types `Problem.set_in_costs` passes, not column slices of
-    an (n, m_max) array ('A' layout: a second compile of the largest kernel, ~15 s of a cold cache)."""
+    views of flat scratch (`dcastar_pso._pass_start`), the types `Problem.set_in_costs` passes, not column slices of
+    an (n, m_max) array ('A' layout: a second compile of the largest kernel, ~15 s of a cold cache). The same call
+    lists the pass's member groups and resets the legs' stamps."""
     import numba
 
-    from mission_planner.optimizers.dcastar_pso import _pass_views
+    from mission_planner.optimizers.dcastar_pso import _pass_start
 
-    n, m_max, n_mem = 7, 5, 3
-    beat, costs = _pass_views(np.arange(n * m_max, dtype=np.float64), np.zeros(n * m_max), n, n_mem)
+    n, m_max = 7, 5
+    members, stamp = np.full(m_max, -9, dtype=np.int64), np.arange(4, dtype=np.int64)
+    n_mem, beat, costs = _pass_start(1, 8, 3, n, members, stamp, np.arange(n * m_max, dtype=np.float64),
+                                     np.zeros(n * m_max))
+    assert n_mem == 3 and members[:n_mem].tolist() == [1, 4, 7] and (stamp == -1).all()  # groups 1, 4, 7 of 8
     assert beat.shape == costs.shape == (n, n_mem) and np.array_equal(beat.ravel(), np.arange(n * n_mem))
     want = numba.typeof(np.empty((n, n_mem)))  # set_in_costs's to_beat and costs (C-contiguous, made so there)
     assert numba.typeof(beat) == numba.typeof(costs) == want

@@ -639,11 +639,19 @@ def _gbest_dc(problem, ctx, tr, p, pbest, mt, x, mt_x, mask, slices, g: int):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _pass_views(beat_buf, cost_buf, n, n_mem):  # pragma: no cover - compiled
-    """A pass's bars and costs, (n, n_mem) C-contiguous views of the flat scratch: `_set_in_body` then gets the
-    same array types from the compiled passes as from `Problem.set_in_costs` and compiles once, not twice (a
-    column slice of an (n, m_max) array is 'A'-layout; ~15 s of a cold cache's ~75 s)."""
-    return beat_buf[:n * n_mem].reshape((n, n_mem)), cost_buf[:n * n_mem].reshape((n, n_mem))
+def _pass_start(phase, n_groups, period, n, members, stamp, beat_buf, cost_buf):  # pragma: no cover - compiled
+    """A compiled pass's scratch, set up alike by `_set_into_body` and `_assemble_body`: the pass's member groups
+    phase, phase + period, ... into `members`, `stamp` reset (no leg tested yet), and the pass's bars and costs as
+    (n, n_mem) C-contiguous views of the flat scratch — `_set_in_body` then gets the same array types from the
+    compiled passes as from `Problem.set_in_costs` and compiles once, not twice (a column slice of an (n, m_max)
+    array is 'A'-layout; ~15 s of a cold cache's ~75 s). Returns (n_mem, bars, costs)."""
+    n_mem = 0
+    for j in range(phase, n_groups, period):
+        members[n_mem] = j
+        n_mem += 1
+    for t in range(stamp.shape[0]):
+        stamp[t] = -1
+    return n_mem, beat_buf[:n * n_mem].reshape((n, n_mem)), cost_buf[:n * n_mem].reshape((n, n_mem))
 
 
 @njit(cache=True, nogil=True)
@@ -679,11 +687,7 @@ def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, 
     base's own F_g `gp`; out[r, j] the cost of group j, measured[phase] each pass's junction legs measured."""
     n, nw, _ = x.shape
     for phase in range(min(period, n_groups)):
-        n_mem = 0
-        for j in range(phase, n_groups, period):
-            members[n_mem] = j
-            n_mem += 1
-        to_beat, costs = _pass_views(beat_buf, cost_buf, n, n_mem)
+        n_mem, to_beat, costs = _pass_start(phase, n_groups, period, n, members, stamp, beat_buf, cost_buf)
         for r in range(n):
             for k in range(nw):
                 mask[r, k] = phase_of[k] == phase
@@ -693,8 +697,6 @@ def _set_into_body(x, base, x_in, x_un, b_in, b_un, phase_of, period, n_groups, 
                 figs[0, phase, r, s] = 0.0
                 figs[1, phase, r, s] = 0.0
             counts[r] = 0
-        for t in range(stamp.shape[0]):
-            stamp[t] = -1
         _set_in_body(x, base, mask, x_in, x_un, b_in, b_un, start, goal, members[:n_mem], b, to_beat,
                      screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
                      max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
@@ -776,11 +778,7 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
             _group_kernel(length, alt, r_in, r_un, slope, turn, b, direct_m, z_min, z_top, threat_norm, float(nd), tp,
                           tw, pe, own)
             stale = False
-        n_mem = 0
-        for j in range(phase, n_groups, period):
-            members[n_mem] = j
-            n_mem += 1
-        to_beat, costs = _pass_views(beat_buf, cost_buf, n, n_mem)
+        n_mem, to_beat, costs = _pass_start(phase, n_groups, period, n, members, stamp, beat_buf, cost_buf)
         for r in range(n):
             for k in range(nw):
                 in_pass = group_of[k] % period == phase
@@ -789,8 +787,6 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                 keep = own[0, members[mi]]
                 to_beat[r, mi] = keep if (not use_fresh or fresh[r, members[mi] * b]) else -np.inf
             counts[r] = 0
-        for t in range(stamp.shape[0]):
-            stamp[t] = -1
         _set_in_body(pool, base, mask, inside, under, r_in, r_un, start, goal, members[:n_mem], b, to_beat,
                      screen, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance, phi_min, phi_max,
                      max_turn, cmap, rmap, mx0, my0, mstep, z, zb, zradius, zshape, zinc, zfloor, zceil, zcircle,
