@@ -64,6 +64,8 @@ def package_locators(root: Path) -> list[type]:
 
     def stamped(base: type) -> type:
         class Locator(base):
+            package_root = root
+
             @classmethod
             def from_function(cls, py_func, py_file):
                 try:
@@ -93,10 +95,7 @@ def _install_package_locators() -> None:
     from here). Other packages' functions fall through to numba's own locators."""
     classes = _numba_name("CacheImpl")._locator_classes
     if not any(getattr(c, "package_root", None) == PACKAGE for c in classes):
-        ours = package_locators(PACKAGE)
-        for c in ours:
-            c.package_root = PACKAGE
-        classes[:0] = ours
+        classes[:0] = package_locators(PACKAGE)
 
 
 _install_package_locators()
