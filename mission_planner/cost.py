@@ -725,17 +725,75 @@ def leg_under(ax, ay, az, bx, by, bz, nd, fk, clearance, cmap, rmap, mx0, my0, m
         if pz <= zb[j, i, 1] + clearance:
             u += 1.0
             continue
-        r0, c0, fr, fc = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
-        if r0 < 0:
+        u += read_under(j, i, fv, fu, pz, clearance, cmap, rmap, zf, rows, cols)
+    return u
+
+
+@njit(cache=True, nogil=True, inline="always")
+def read_under(j, i, fv, fu, pz, clearance, cmap, rmap, zf, rows, cols):  # pragma: no cover - compiled
+    """1.0 where a dividing point (altitude `pz`, at fractions (fv, fu) of map cell (j, i)) is at or under the
+    DEM's ground + clearance or off the DEM, else 0.0: `ground_at`'s arithmetic."""
+    r0, c0, fr, fc = cell_pixel(j, i, fv, fu, cmap, rmap, rows, cols)
+    if r0 < 0:
+        return 1.0
+    w = r0 * cols + c0
+    top = zf[w] + fc * (zf[w + 1] - zf[w])
+    bot = zf[w + cols] + fc * (zf[w + cols + 1] - zf[w + cols])
+    g = top + fr * (bot - top)
+    return 0.0 if pz > g + clearance else 1.0
+
+
+HELD_READS = 1024  # dividing points `leg_under_held` holds for `read_held` before they are read
+
+
+@njit(cache=True, nogil=True)
+def held_reads(nd):  # pragma: no cover - compiled
+    """Scratch for `leg_under_held`: (p, s, j, i) and (fv, fu, pz) of up to HELD_READS + nd points."""
+    return np.empty((HELD_READS + nd, 4), dtype=np.int64), np.empty((HELD_READS + nd, 3))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def leg_under_held(ax, ay, az, bx, by, bz, nd, fk, clearance, map_rows, map_cols, mx0, my0, mstep, zb, p, s,
+                   held_i, held_f, n):  # pragma: no cover - compiled
+    """`leg_under` of leg (p, s) with its DEM reads held back: the points `zb`'s bounds decide are counted
+    without a branch on the bound, and the rest are written to rows n, n + 1, … of `held_i` (p, s, j, i) and
+    `held_f` (fv, fu, pz) for `read_held` to add. Returns (u of the decided points, the new n).
+
+    Why: branching on each bound's verdict (three ways, ~73 / 16 / 10 % of a case III swarm's points) is a
+    guess the CPU misses often, and every miss waits for the bound's load; a read's two dependent gathers (the
+    frame→pixel map, then the DEM, both beyond L2) then stall the legs after it. Decided without a branch and
+    read in batches, with no branch from one read to the next, a case III full-swarm evaluation runs 1.28×
+    faster on the full-width swarm, 1.11× at spread 0.2 (docs/performance.md). The count is `leg_under`'s:
+    u is a sum of ones, so the order the reads are added in does not change it."""
+    u = 0.0
+    for kk in range(1, nd + 1):
+        f = fk[kk]
+        px, py = ax + f * (bx - ax), ay + f * (by - ay)
+        pz = az + f * (bz - az)
+        j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+        if j < 0:
             u += 1.0
             continue
-        w = r0 * cols + c0
-        top = zf[w] + fc * (zf[w + 1] - zf[w])
-        bot = zf[w + cols] + fc * (zf[w + cols + 1] - zf[w + cols])
-        g = top + fr * (bot - top)
-        if not (pz > g + clearance):
-            u += 1.0
-    return u
+        clear = pz > zb[j, i, 0] + clearance
+        low = pz <= zb[j, i, 1] + clearance
+        u += 1.0 if (low and not clear) else 0.0
+        held_i[n, 0] = p
+        held_i[n, 1] = s
+        held_i[n, 2] = j
+        held_i[n, 3] = i
+        held_f[n, 0] = fv
+        held_f[n, 1] = fu
+        held_f[n, 2] = pz
+        n += 0 if (clear or low) else 1
+    return u, n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def read_held(n, held_i, held_f, under, clearance, cmap, rmap, zf, rows, cols):  # pragma: no cover - compiled
+    """The DEM reads `leg_under_held` held back, each point's verdict added to its leg's `under[p, s]`."""
+    for q in range(n):
+        under[held_i[q, 0], held_i[q, 1]] += read_under(held_i[q, 2], held_i[q, 3], held_f[q, 0], held_f[q, 1],
+                                                        held_f[q, 2], clearance, cmap, rmap, zf, rows, cols)
 
 
 @njit(cache=True, nogil=True)
@@ -753,19 +811,20 @@ def _segment_kernel(pts, threats, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, 
     """`_segment_body` with its scratch."""
     _segment_body(pts, threats, *threat_scratch(threats), gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk, clearance,
                   phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, z.ravel(), zb, known, known_inside,
-                  known_under, length, alt, inside, under, slope, turn)
+                  known_under, length, alt, inside, under, slope, turn, *held_reads(nd))
 
 
 @hot(error_model="numpy")
 def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, nd, fk,
                   clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb, known, known_inside,
-                  known_under, length, alt, inside, under, slope, turn):  # pragma: no cover - compiled
+                  known_under, length, alt, inside, under, slope, turn, held_i, held_f):  # pragma: no cover - compiled
     """Every segment of every route: length, mean altitude, length inside threats (exact, spheres
     culled by `threat_grid`), dividing points at or below terrain + clearance (u_i), the slope flag
     (b_i), and the turn flag at every interior waypoint (a_i).
 
-    The terrain test is `leg_under`'s, leg by leg (the arithmetic of `ground_at`; two passes, the points' DEM
-    cells first and the reads after, were 0–8 % slower on the 1201², the 3601² and the 7201² rasters). Where
+    The terrain test is `leg_under`'s (the arithmetic of `ground_at`), with the points its bounds leave open
+    held and read in batches of HELD_READS (`leg_under_held`, `read_held`; an earlier two-pass form that stored
+    every point's DEM cell first and decided by branches was 0–8 % slower than leg by leg). Where
     `known[p, s]` (shape (m, nseg), or (0, 0) for none) the threat and terrain figures are copied from
     `known_inside` / `known_under` instead: a segment whose two endpoints are unchanged keeps its figures."""
     m, npts, _ = pts.shape
@@ -776,6 +835,8 @@ def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv,
     tan_min, tan_max = math.tan(phi_min), math.tan(phi_max)
     cos_turn = math.cos(max_turn)
     turn_possible = max_turn < math.pi
+    cap_held = held_i.shape[0] - nd  # room for one more leg's points
+    n_held = 0
     for p in range(m):
         for s in range(nseg):
             ax, ay, az = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
@@ -790,10 +851,15 @@ def _segment_body(pts, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv,
             inside[p, s] = leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx,
                                       gny, gstart, gitems, stamp, p * nseg + s)
             # Terrain: each dividing point D_k (4) above its map cell's highest ground + clearance (`zb[..., 0]`) is
-            # clear without a read, one at or below its lowest (`zb[..., 1]`) under; the rest read the DEM
-            # (`ground_at`'s arithmetic). Outside the DEM or on nodata counts as under (C_collision).
-            under[p, s] = leg_under(ax, ay, az, bx, by, bz, nd, fk, clearance, cmap, rmap, mx0, my0, mstep, zf, rows,
-                                    cols, zb)
+            # clear without a read, one at or below its lowest (`zb[..., 1]`) under; the rest are held and read
+            # from the DEM in a batch (`ground_at`'s arithmetic). Outside the DEM or on nodata counts as under
+            # (C_collision).
+            under[p, s], n_held = leg_under_held(ax, ay, az, bx, by, bz, nd, fk, clearance, map_rows, map_cols, mx0,
+                                                 my0, mstep, zb, p, s, held_i, held_f, n_held)
+            if n_held > cap_held:
+                read_held(n_held, held_i, held_f, under, clearance, cmap, rmap, zf, rows, cols)
+                n_held = 0
+    read_held(n_held, held_i, held_f, under, clearance, cmap, rmap, zf, rows, cols)
 
 
 @njit(cache=True, nogil=True)

@@ -465,7 +465,8 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
     over real, steep terrain (the built-in DEM) and a DEM with a nodata hole, the upper bound is never below
     the ground anywhere in its cell and the lower never above it, they are +inf / −inf where a cell reaches
     nodata or the DEM's edge, and the counts of dividing points under terrain + clearance are those of
-    `Terrain.elevation`, point by point, with points placed just above and just below the ground."""
+    `Terrain.elevation`, point by point, with points placed just above and just below the ground — more of
+    them left open by the bounds than the segment kernel holds for one batch of DEM reads."""
     from pathlib import Path
 
     from mission_planner.scenario import load_scenario
@@ -489,11 +490,11 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
         assert (low[ok] <= g[ok]).all() and (low[~ok] == -np.inf).all()
         # Tight somewhere: bounds that are always ±inf skip nothing.
         assert (bound - g)[ok].min() < 1.0 and (g - low)[ok].min() < 1.0
-        swarm = rng.uniform(p.lower, p.upper, (60, 8, 3))
+        swarm = rng.uniform(p.lower, p.upper, (150, 8, 3))
         f = np.arange(1, 6) / 5
         # Waypoints hugging the ground (± 3 m about ground + clearance) so that many points are near it.
         wp_ground = sc.terrain.elevation(swarm[..., 0], swarm[..., 1], strict=False)
-        swarm[..., 2] = np.nan_to_num(wp_ground, nan=500.0) + clearance + rng.uniform(-3, 3, (60, 8))
+        swarm[..., 2] = np.nan_to_num(wp_ground, nan=500.0) + clearance + rng.uniform(-3, 3, (150, 8))
         pts = p.full(swarm)
         d = pts[:, :-1, None, :] + f[None, None, :, None] * (pts[:, 1:, None, :] - pts[:, :-1, None, :])
         ground = sc.terrain.elevation(d[..., 0], d[..., 1], strict=False)
@@ -501,6 +502,12 @@ def test_the_ground_bound_that_skips_dem_reads_never_changes_a_dividing_points_v
         got = p.metrics(swarm).under
         assert np.array_equal(got, expect)
         assert 0 < expect.sum() < 5 * expect.size  # both verdicts occur
+        # Most points lie between their cell's bounds: the segment kernel holds more of them for reading than one
+        # batch (`cost.HELD_READS`), so its reads are made mid-swarm and at the end, and still give these counts.
+        dj = np.minimum(((d[..., 1] - my0) / mstep).astype(int), cmap.shape[0] - 2)
+        di = np.minimum(((d[..., 0] - mx0) / mstep).astype(int), cmap.shape[1] - 2)
+        hi, lo = p.ground_bounds[dj, di, 0] + clearance, p.ground_bounds[dj, di, 1] + clearance
+        assert ((d[..., 2] <= hi) & (d[..., 2] > lo)).sum() > 2 * cost.HELD_READS
 
 
 @pytest.mark.parametrize("zones", [False, True])

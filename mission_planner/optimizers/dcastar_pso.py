@@ -59,6 +59,7 @@ from mission_planner.cost import (
     _segment_body,
     _set_in_body,
     group_slices,
+    held_reads,
     leg_under,
     reuse_from,
     segment_inside,
@@ -731,7 +732,7 @@ def _assemble_kernel(pool, inside, under, route, fresh, group_of, period, n_grou
                    np.empty(nw + 2, dtype=np.int64), np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1),
                    np.empty(nw + 1), np.empty(nw + 1), np.empty(nw + 1), np.zeros(nw + 1, dtype=np.bool_),
                    np.zeros(nw + 1, dtype=np.bool_), np.empty((3, 3)), np.zeros((0, 0), dtype=np.bool_),
-                   np.zeros((0, 0)))
+                   np.zeros((0, 0)), *held_reads(nd))
 
 
 @hot()
@@ -741,7 +742,7 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                    direct_m, z_min, z_top, threat_norm, tp, tw, pe, length, alt, r_in, r_un, slope, turn, measured,
                    stamp, tcx, tcy, tcz, tr2, tbuf, zbuf, zf, pts_r, base, own, members, mask, beat_buf, cost_buf,
                    j_scratch, counts, w_pts, w_src, f_len, f_alt, f_slope, f_h, f_in, f_un, junction, lazy, xp,
-                   no_known, no_figs):  # pragma: no cover - compiled
+                   no_known, no_figs, held_i, held_f):  # pragma: no cover - compiled
     """`_Groups.assemble`, pass by pass: the route's metrics and its own F_g (`_segment_body` and zones as
     `Problem.metrics`, `_group_kernel` as `Problem.group_costs`), every candidate group of the pool set into
     the route (`_set_in_body`, as `Problem.set_in_costs` without junction figures), the least F_g of each
@@ -766,7 +767,7 @@ def _assemble_body(pool, inside, under, route, fresh, group_of, period, n_groups
                 stamp[t] = -1
             _segment_body(pts_r, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems,
                           nd, fk, clearance, phi_min, phi_max, max_turn, cmap, rmap, mx0, my0, mstep, z, zf, zb,
-                          no_known, no_figs, no_figs, length, alt, r_in, r_un, slope, turn)
+                          no_known, no_figs, no_figs, length, alt, r_in, r_un, slope, turn, held_i, held_f)
             if zshape.shape[0] > 0:  # no-fly / keep-in zones count as threats (`Problem.metrics`)
                 for s in range(nw + 1):
                     leg, chord = leg_penetration(pts_r[0], s, zradius, zshape, zinc, zfloor, zceil, zcircle, zbbox,
