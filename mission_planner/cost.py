@@ -693,14 +693,14 @@ def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, g
     if 4 * (i1 - i0 + 1) * (j1 - j0 + 1) > n_threats:  # a long leg: every sphere (vectorised, cheaper there)
         return segment_inside(ax, ay, az, bx, by, bz, tcx, tcy, tcz, tr2, tbuf)
     for j in range(j0, j1 + 1):
-        for i in range(i0, i1 + 1):
-            c = j * gnx + i
-            for q in range(gstart[c], gstart[c + 1]):
-                k = gitems[q]
-                if stamp[k] != sid:
-                    stamp[k] = sid
-                    total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0], threats[k, 1],
-                                            threats[k, 2], threats[k, 3])
+        # The items of cells (j, i0) … (j, i1) lie side by side in `gitems`: one run per row of the box, in the
+        # order cell by cell would visit them, without a bound per cell (most of the box's cells are empty).
+        for q in range(gstart[j * gnx + i0], gstart[j * gnx + i1 + 1]):
+            k = gitems[q]
+            if stamp[k] != sid:
+                stamp[k] = sid
+                total += _sphere_inside(ax, ay, az, dx, dy, dz, qa, seg, threats[k, 0], threats[k, 1],
+                                        threats[k, 2], threats[k, 3])
     return total
 
 

@@ -615,6 +615,44 @@ def test_the_branch_free_sphere_length_is_the_sphere_interval_bit_for_bit() -> N
     assert 1000 < hits < 19000
 
 
+def test_a_legs_threat_metres_are_every_sphere_it_meets_once() -> None:
+    """`leg_inside` (the spheres in the `threat_grid` cells under a leg's box, each row's cells as one run of
+    items; every sphere for a long leg) gives each leg's metres inside the spheres: a leg meeting one sphere its
+    `sphere_interval` length bit for bit, and every leg the sum over all spheres to 1e-12 — no sphere lost at a
+    row's last cell or counted twice where it covers several cells — on 4 000 legs short and long, over 60
+    spheres of mixed radii, many overlapping."""
+    from numba import njit
+
+    from mission_planner import jit
+    from mission_planner.geometry import sphere_interval
+
+    def loop(a, b, threats, stamp, tcx, tcy, tcz, tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, out):
+        for s in range(a.shape[0]):
+            out[s] = cost.leg_inside(a[s, 0], a[s, 1], a[s, 2], b[s, 0], b[s, 1], b[s, 2], threats, tcx, tcy, tcz,
+                                     tr2, tbuf, gx0, gy0, ginv, gnx, gny, gstart, gitems, stamp, s)
+
+    rng = np.random.default_rng(5)
+    threats = np.column_stack([rng.uniform(0, 40000, (60, 2)), rng.uniform(0, 1500, 60), rng.uniform(300, 4000, 60)])
+    a = rng.uniform(-2000, 42000, (4000, 3)) * [1, 1, 0] + [0, 0, 1] * rng.uniform(0, 1500, (4000, 1))
+    length = rng.choice([500.0, 3000.0, 20000.0], 4000)
+    heading = rng.uniform(0, 2 * np.pi, 4000)
+    b = a + np.column_stack([length * np.cos(heading), length * np.sin(heading), rng.uniform(-300, 300, 4000)])
+    got = np.zeros(4000)
+    njit(**{**jit.HOT, "cache": False})(loop)(a, b, threats, *cost.threat_scratch(threats),
+                                             *cost.threat_grid(threats), got)
+    d = b - a
+    qa = (d * d).sum(axis=1)
+    each = np.zeros((4000, 60))
+    for s in range(4000):
+        for k in range(60):
+            t1, t2 = sphere_interval(*a[s], *d[s], qa[s], *threats[k])
+            each[s, k] = (t2 - t1) * math.sqrt(qa[s]) if t2 > t1 else 0.0
+    met = (each > 0).sum(axis=1)
+    assert np.array_equal(got[met == 1], each[met == 1].sum(axis=1))
+    assert np.allclose(got, each.sum(axis=1), rtol=1e-12, atol=0.0)
+    assert (met == 0).any() and (met == 1).sum() > 400 and (met >= 2).sum() > 200  # misses, one sphere, several
+
+
 def test_a_run_stops_once_feasible_and_no_longer_improving(flat) -> None:
     """`stall_iterations` (`[planner] stall_iterations`, plan's default 20): the run ends ("stall") at the first
     iteration whose gbest is feasible and whose F is within 0.1 % of the F `stall_iterations` iterations before;
