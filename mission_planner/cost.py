@@ -705,6 +705,16 @@ def leg_inside(ax, ay, az, bx, by, bz, threats, tcx, tcy, tcz, tr2, tbuf, gx0, g
 
 
 @njit(cache=True, nogil=True, inline="always")
+def dividing_point(ax, ay, az, bx, by, bz, f, mx0, my0, mstep, map_rows, map_cols):  # pragma: no cover - compiled
+    """The dividing point a + f·(b − a) of a leg: its map cell (j, i) and fractions (fv, fu) (`map_cell`, j = −1
+    off the map) and its altitude."""
+    px, py = ax + f * (bx - ax), ay + f * (by - ay)
+    pz = az + f * (bz - az)
+    j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+    return j, i, fv, fu, pz
+
+
+@njit(cache=True, nogil=True, inline="always")
 def leg_under(ax, ay, az, bx, by, bz, nd, fk, clearance, cmap, rmap, mx0, my0, mstep, zf, rows, cols,
               zb):  # pragma: no cover - compiled
     """u_i of one leg: its dividing points at or under terrain + clearance (`ground_at`'s arithmetic; `zb`:
@@ -713,10 +723,7 @@ def leg_under(ax, ay, az, bx, by, bz, nd, fk, clearance, cmap, rmap, mx0, my0, m
     map_rows, map_cols = cmap.shape
     u = 0.0
     for kk in range(1, nd + 1):
-        f = fk[kk]
-        px, py = ax + f * (bx - ax), ay + f * (by - ay)
-        pz = az + f * (bz - az)
-        j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+        j, i, fv, fu, pz = dividing_point(ax, ay, az, bx, by, bz, fk[kk], mx0, my0, mstep, map_rows, map_cols)
         if j < 0:
             u += 1.0
             continue
@@ -767,10 +774,7 @@ def leg_under_held(ax, ay, az, bx, by, bz, nd, fk, clearance, map_rows, map_cols
     u is a sum of ones, so the order the reads are added in does not change it."""
     u = 0.0
     for kk in range(1, nd + 1):
-        f = fk[kk]
-        px, py = ax + f * (bx - ax), ay + f * (by - ay)
-        pz = az + f * (bz - az)
-        j, i, fv, fu = map_cell(px, py, mx0, my0, mstep, map_rows, map_cols)
+        j, i, fv, fu, pz = dividing_point(ax, ay, az, bx, by, bz, fk[kk], mx0, my0, mstep, map_rows, map_cols)
         if j < 0:
             u += 1.0
             continue
