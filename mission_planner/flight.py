@@ -477,45 +477,56 @@ def exact_minimum_points(terrain, p: np.ndarray) -> np.ndarray:
     least: where the chord crosses a row or a column of the DEM's posts and, between two crossings
     (where the ground along a straight chord is a quadratic and the altitude linear), at the
     clearance's vertex. The minimum clearance over these points is the chord's exact minimum (to the
-    accuracy of the frame-to-pixel map), not a sample of it."""
+    accuracy of the frame-to-pixel map), not a sample of it.
+
+    Every chord at once (a climb-out's spiral or a long route has thousands; the launch search of
+    `choose_takeoff` asks for thousands of paths): on each chord the crossings t = (m − q0) / (q1 − q0) of
+    the integer columns and rows m strictly between its ends' pixel coordinates q0, q1 (an end off the DEM,
+    q < 0, gives none on that axis), with t = 0 and 1, sorted and without repeats; the midpoint of each
+    interval between two of them, to find the quadratic's vertex from three values; and the vertex where it
+    lies inside the interval. Returned: every chord's start, its crossings, midpoints and vertices inside
+    (0, 1) in order of t, and the last point."""
     if len(p) < 2:
         return p
     if not hasattr(terrain, "pixel"):
         return p
+    p = np.asarray(p, dtype=float)
+    nc = len(p) - 1
     col, row = terrain.pixel(p[:, 0], p[:, 1])
-    ts: list[list[float]] = []
-    for k in range(len(p) - 1):
-        cut = [0.0, 1.0]
-        for q0, q1 in ((col[k], col[k + 1]), (row[k], row[k + 1])):
-            if q0 < 0 or q1 < 0 or q0 == q1:
-                continue
-            lo, hi = (q0, q1) if q0 < q1 else (q1, q0)
-            cut.extend((m - q0) / (q1 - q0) for m in range(math.floor(lo) + 1, math.ceil(hi)))
-        cut = sorted(set(cut))
-        # Each sub-interval's midpoint, to find the quadratic's vertex from three values.
-        ts.append(cut + [0.5 * (a + b) for a, b in zip(cut[:-1], cut[1:], strict=False)])
-    chord = np.concatenate([np.full(len(t), k) for k, t in enumerate(ts)])
-    tt = np.concatenate([np.asarray(t) for t in ts])
-    q = p[chord] + tt[:, None] * (p[chord + 1] - p[chord])
+    chords, cuts = [np.arange(nc), np.arange(nc)], [np.zeros(nc), np.ones(nc)]
+    for q in (col, row):
+        q0, q1 = q[:-1], q[1:]
+        ok = (q0 >= 0) & (q1 >= 0) & (q0 != q1)
+        lo, hi = np.minimum(q0, q1), np.maximum(q0, q1)
+        first = np.where(ok, np.floor(lo) + 1, 0.0)
+        count = np.where(ok, np.maximum(np.ceil(hi) - first, 0.0), 0.0).astype(np.int64)
+        k = np.repeat(np.arange(nc), count)
+        m = first[k] + (np.arange(k.size) - np.repeat(np.cumsum(count) - count, count))
+        chords.append(k)
+        cuts.append((m - q0[k]) / (q1[k] - q0[k]))
+    chord, t = np.concatenate(chords), np.concatenate(cuts)
+    order = np.lexsort((t, chord))
+    chord, t = chord[order], t[order]
+    fresh = np.ones(t.size, dtype=bool)
+    fresh[1:] = (chord[1:] != chord[:-1]) | (t[1:] != t[:-1])
+    chord, t = chord[fresh], t[fresh]
+    # Interval j of a chord runs from cut j to cut j + 1 (both on that chord).
+    inner = np.flatnonzero(chord[:-1] == chord[1:])
+    mid = 0.5 * (t[inner] + t[inner + 1])
+    tt = np.concatenate([t, mid])
+    kk = np.concatenate([chord, chord[inner]])
+    q = p[kk] + tt[:, None] * (p[kk + 1] - p[kk])
     clr = q[:, 2] - np.asarray(terrain.elevation(q[:, 0], q[:, 1], strict=False), dtype=float)
-    extra_t, extra_k = [], []
-    pos = 0
-    for k, t in enumerate(ts):
-        m = (len(t) + 1) // 2  # the cuts, then the midpoints
-        cuts, mids = t[:m], t[m:]
-        for j, tm in enumerate(mids):
-            ya, yb, ym = clr[pos + j], clr[pos + j + 1], clr[pos + m + j]
-            d2 = ya - 2 * ym + yb
-            if np.isfinite(d2) and d2 > 1e-12:
-                h = 0.5 * (cuts[j + 1] - cuts[j])
-                vert = tm + h * (ya - yb) / (2 * d2)
-                if cuts[j] < vert < cuts[j + 1]:
-                    extra_t.append(vert)
-                    extra_k.append(k)
-        pos += len(t)
+    ya, yb, ym = clr[inner], clr[inner + 1], clr[t.size:]
+    d2 = ya - 2 * ym + yb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curved = np.isfinite(d2) & (d2 > 1e-12)
+        h = 0.5 * (t[inner + 1] - t[inner])
+        vert = mid + h * (ya - yb) / (2 * np.where(curved, d2, 1.0))
+    vertex = curved & (t[inner] < vert) & (vert < t[inner + 1])
     keep = (tt > 0) & (tt < 1)
-    chord = np.concatenate([chord[keep], np.asarray(extra_k, dtype=int), np.arange(len(p) - 1)])
-    tt = np.concatenate([tt[keep], np.asarray(extra_t, dtype=float), np.zeros(len(p) - 1)])
+    chord = np.concatenate([kk[keep], chord[inner][vertex], np.arange(nc)])
+    tt = np.concatenate([tt[keep], vert[vertex], np.zeros(nc)])
     order = np.lexsort((tt, chord))
     chord, tt = chord[order], tt[order]
     out = p[chord] + tt[:, None] * (p[chord + 1] - p[chord])

@@ -215,6 +215,99 @@ def test_exact_minimum_is_the_dense_minimum(jacksboro) -> None:
         assert brute - 0.01 <= exact <= brute + 1e-3  # to a millimetre (the frame-to-pixel map)
 
 
+def _exact_minimum_points_chord_by_chord(terrain, p: np.ndarray) -> np.ndarray:
+    """`flight.exact_minimum_points` as it was written before it cut every chord at once: one chord at a time."""
+    col, row = terrain.pixel(p[:, 0], p[:, 1])
+    ts = []
+    for k in range(len(p) - 1):
+        cut = [0.0, 1.0]
+        for q0, q1 in ((col[k], col[k + 1]), (row[k], row[k + 1])):
+            if q0 < 0 or q1 < 0 or q0 == q1:
+                continue
+            lo, hi = (q0, q1) if q0 < q1 else (q1, q0)
+            cut.extend((m - q0) / (q1 - q0) for m in range(math.floor(lo) + 1, math.ceil(hi)))
+        cut = sorted(set(cut))
+        ts.append(cut + [0.5 * (a + b) for a, b in zip(cut[:-1], cut[1:], strict=False)])
+    chord = np.concatenate([np.full(len(t), k) for k, t in enumerate(ts)])
+    tt = np.concatenate([np.asarray(t) for t in ts])
+    q = p[chord] + tt[:, None] * (p[chord + 1] - p[chord])
+    clr = q[:, 2] - np.asarray(terrain.elevation(q[:, 0], q[:, 1], strict=False), dtype=float)
+    extra_t, extra_k, pos = [], [], 0
+    for k, t in enumerate(ts):
+        m = (len(t) + 1) // 2
+        cuts, mids = t[:m], t[m:]
+        for j, tm in enumerate(mids):
+            ya, yb, ym = clr[pos + j], clr[pos + j + 1], clr[pos + m + j]
+            d2 = ya - 2 * ym + yb
+            if np.isfinite(d2) and d2 > 1e-12:
+                vert = tm + 0.5 * (cuts[j + 1] - cuts[j]) * (ya - yb) / (2 * d2)
+                if cuts[j] < vert < cuts[j + 1]:
+                    extra_t.append(vert)
+                    extra_k.append(k)
+        pos += len(t)
+    keep = (tt > 0) & (tt < 1)
+    chord = np.concatenate([chord[keep], np.asarray(extra_k, dtype=int), np.arange(len(p) - 1)])
+    tt = np.concatenate([tt[keep], np.asarray(extra_t, dtype=float), np.zeros(len(p) - 1)])
+    order = np.lexsort((tt, chord))
+    chord, tt = chord[order], tt[order]
+    return np.vstack([p[chord] + tt[:, None] * (p[chord + 1] - p[chord]), p[-1:]])
+
+
+def test_exact_minimum_points_cut_at_once_are_the_chord_by_chord_points(jacksboro) -> None:
+    """Bit for bit, on walks of short and long legs, spirals like a climb-out's, polylines partly off the DEM,
+    on a grid of the frame, with vertical and repeated legs (a crossing or vertex given to the wrong chord, or a
+    midpoint lost, changes the points)."""
+    rng = np.random.default_rng(3)
+    ter = jacksboro.terrain
+    x0, x1, y0, y1 = ter.bounds
+    for trial in range(120):
+        n = 2 if trial % 10 == 0 else int(rng.integers(3, 50))
+        kind = trial % 4
+        if kind == 0:
+            th = np.cumsum(rng.uniform(-2, 2, n))
+            step = rng.uniform(1, 1500, n)[:, None] * np.column_stack([np.cos(th), np.sin(th)])
+            xy = np.array([rng.uniform(x0 + 5000, x1 - 5000), rng.uniform(y0 + 5000, y1 - 5000)]) + np.cumsum(step, 0)
+        elif kind == 1:
+            th = np.linspace(0, rng.uniform(2, 30), n)
+            xy = np.array([rng.uniform(x0 + 900, x1 - 900), rng.uniform(y0 + 900, y1 - 900)]) + \
+                rng.uniform(50, 400) * np.column_stack([np.cos(th), np.sin(th)])
+        elif kind == 2:
+            xy = np.column_stack([rng.uniform(x0 - 3000, x1 + 3000, n), rng.uniform(y0 - 3000, y1 + 3000, n)])
+        else:
+            col, row = rng.integers(1, 60, (2, n)).astype(float)
+            xy = np.column_stack([x0 + 30.0 * col, y0 + 30.0 * row])
+        p = np.column_stack([xy, rng.uniform(200, 700, n)])
+        if n > 6:
+            p[2] = p[1] + [0.0, 0.0, 15.0]  # vertical
+            p[4] = p[3]  # repeated
+            p[6, 1] = p[5, 1]  # along a row of the frame
+        assert np.array_equal(exact_minimum_points(ter, p), _exact_minimum_points_chord_by_chord(ter, p))
+
+
+def test_exact_minimum_of_a_polyline_is_each_chords_dense_minimum(jacksboro) -> None:
+    """All chords are cut at once: each one's points must stay its own (a crossing or vertex given to the
+    wrong chord, or a chord's cuts lost where the one before has none, moves a chord's minimum)."""
+    rng = np.random.default_rng(11)
+    sp, ter = jacksboro.space, jacksboro.terrain
+    for _ in range(6):
+        c = np.array([rng.uniform(sp.x_min + 2000, sp.x_max - 2000), rng.uniform(sp.y_min + 2000, sp.y_max - 2000)])
+        th = np.cumsum(rng.uniform(-1.5, 1.5, 14))  # a walk of legs 20–300 m long, as the test above
+        step = rng.uniform(20, 300, 14)[:, None] * np.column_stack([np.cos(th), np.sin(th)])
+        p = np.column_stack([c + np.cumsum(step, axis=0), rng.uniform(300, 700, 14)])
+        p[5] = p[4] + [0.0, 0.0, 20.0]  # a vertical chord: no crossings
+        p[9, 1] = p[8, 1]  # a chord along a row of the map
+        out = exact_minimum_points(ter, p)
+        at = [int(np.flatnonzero((out == q).all(axis=1))[0]) for q in p]  # the corners, kept exactly, in order
+        assert at == sorted(at) and at[-1] == len(out) - 1
+        clr = out[:, 2] - ter.elevation(out[:, 0], out[:, 1])
+        t = np.linspace(0, 1, 20001)[:, None]
+        for k in range(len(p) - 1):
+            exact = float(np.min(clr[at[k]:at[k + 1] + 1]))
+            dense = p[k] + t * (p[k + 1] - p[k])
+            brute = float(np.min(dense[:, 2] - ter.elevation(dense[:, 0], dense[:, 1])))
+            assert brute - 0.01 <= exact <= brute + 1e-3
+
+
 def test_departure_turns_at_the_radius_and_points_at_the_target() -> None:
     p = np.array([0.0, 0.0, 100.0])
     target = np.array([-2000.0, 500.0, 300.0])
